@@ -1,0 +1,152 @@
+"""reconfsim: simulate the reconfiguration of a docked 6-DOF arm with lockable cylindrical joints.
+
+Commands:
+  run --scenario NAME|FILE [--out DIR] [--set TABLE.KEY=VALUE ...] [--no-plots]
+      Simulate a scenario; write OUT/trajectory.npz, OUT/summary.json and OUT/figures/*.png.
+      [--viz] [--html FILE]   show the run live in meshcat / write a standalone HTML replay
+  scenarios
+      List the built-in scenarios.
+  replay OUT_DIR [--speed X] [--html FILE]
+      Animate a result folder in meshcat (127.0.0.1 only), or write a standalone HTML replay.
+  bench [--json FILE]
+      Time the dynamics against Pinocchio's own solvers and the unfold with each integrator.
+
+Exit codes: 0 done; 2 bad input (nothing written); 3 the run stopped early (singularity or
+Ctrl-C; what was computed is written and marked partial in summary.json).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from .errors import ReconfsimError
+
+EXIT_BAD_INPUT = 2
+EXIT_PARTIAL = 3
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m reconfsim", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="command", required=True)
+    run = sub.add_parser("run", help="simulate a scenario")
+    run.add_argument("--scenario", required=True, help="built-in name or path to a .toml file")
+    run.add_argument("--out", type=Path, help="result folder (default: runs/<scenario name>)")
+    run.add_argument("--set", action="append", default=[], metavar="TABLE.KEY=VALUE",
+                     help="override a scenario value, e.g. --set sim.duration=120")
+    run.add_argument("--no-plots", action="store_true", help="do not write figures")
+    run.add_argument("--viz", action="store_true", help="show the run live in meshcat")
+    run.add_argument("--html", type=Path, metavar="FILE",
+                     help="write a standalone HTML replay when the run ends")
+    sub.add_parser("scenarios", help="list the built-in scenarios")
+    replay = sub.add_parser("replay", help="replay a result folder in meshcat")
+    replay.add_argument("run_dir", type=Path, metavar="OUT_DIR")
+    replay.add_argument("--speed", type=float, default=1.0, help="playback speed (1 = real time)")
+    replay.add_argument("--html", type=Path, metavar="FILE",
+                        help="write a standalone HTML replay and exit (no server kept)")
+    bench = sub.add_parser("bench", help="time the dynamics and the unfold")
+    bench.add_argument("--json", type=Path, metavar="FILE", help="also write the numbers as JSON")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point; returns the exit code."""
+    args = _parser().parse_args(argv)
+    try:
+        if args.command == "scenarios":
+            return _scenarios()
+        if args.command == "replay":
+            from . import viz
+
+            return viz.replay_command(args.run_dir, speed=args.speed, html=args.html)
+        if args.command == "bench":
+            from . import bench
+
+            return bench.bench_command(json_path=args.json)
+        return _run(args)
+    except ReconfsimError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+
+
+def _scenarios() -> int:
+    from . import scenarios
+
+    for name in scenarios.builtin_names():
+        sc = scenarios.load(name)
+        print(f"{name:<16} {sc.description}")
+    return 0
+
+
+def _run(args: argparse.Namespace) -> int:
+    from . import experiment, scenarios
+
+    sc = scenarios.load(args.scenario, args.set)
+    exp = experiment.prepare(sc)  # every input check happens before anything is written
+    out = args.out if args.out is not None else Path("runs") / sc.name
+    if out.exists() and not out.is_dir():
+        raise ReconfsimError.at(str(out), "--out", "exists and is not a folder")
+
+    from .results import format_summary, summarize, trajectory_arrays, write_run
+    from .simulate import simulate
+
+    print(f"reconfsim: {sc.name} ({sc.source}): {sc.duration:g} s, {sc.integrator}, "
+          f"dt = {sc.dt:g} s", flush=True)
+    live = None
+    if args.viz:
+        from . import viz
+
+        live = viz.LiveView(exp.arm, exp.constraint.oM_dock)  # prints its URL
+    with _progress(sc.duration, live) as progress:
+        traj = simulate(exp.system, exp.x0, sc.duration, exp.settings, progress)
+    diag = experiment.diagnose(exp, traj)
+    summary = summarize(exp, traj, diag)
+    arrays = trajectory_arrays(exp, traj, diag)
+    write_run(out, arrays, summary)
+    if not args.no_plots:
+        from . import plots
+
+        figures = (plots.energy_figures if sc.mode == "free" else plots.reconfiguration_figures)
+        figures(arrays, out / "figures")
+    if args.html is not None:
+        from . import viz
+
+        viz.write_replay_html(out, args.html)
+        print(f"replay: {args.html}")
+    print(format_summary(summary))
+    print(f"results: {out}/")
+    if traj.partial:
+        print(f"error: {sc.source}: run stopped early: {traj.message}; the computed part is "
+              f"in {out}/ (partial)", file=sys.stderr)
+        return EXIT_PARTIAL
+    return 0
+
+
+class _progress:
+    """A tqdm bar on a terminal and/or a live meshcat view; called with (t [s], state x)."""
+
+    def __init__(self, total: float, live=None):
+        self.total, self.bar, self.last, self.live = total, None, 0.0, live
+
+    def __enter__(self):
+        if sys.stderr.isatty():
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=self.total, unit="s", unit_scale=True, leave=False,
+                            bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} s [{elapsed}<"
+                            "{remaining}]")
+        return self if (self.bar is not None or self.live is not None) else None
+
+    def __call__(self, t: float, x) -> None:
+        if self.bar is not None:
+            self.bar.update(t - self.last)
+        if self.live is not None:
+            self.live.show(t, x)
+        self.last = t
+
+    def __exit__(self, *exc):
+        if self.bar is not None:
+            self.bar.close()
+        return False

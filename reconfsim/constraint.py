@@ -1,0 +1,142 @@
+"""The docking constraint: Phi (Eq. 5, via the SE(3) log), A (Eq. 8), the projector (Eq. 7) and
+drift compensation (Eqs. 15-19).
+
+Frames: B = universe, EE = frame ``ee``, D = the dock pose (the EE pose at docking). Spatial
+vectors are [linear; angular] in the EE (LOCAL) frame. ``directions`` selects r rows of the
+6-vector ``log6(dMee)`` = (x, y, z, rx, ry, rz); the selection is what the dock holds.
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+import pinocchio as pin
+
+from .errors import ReconfsimError, SingularConfigurationError
+from .model import Arm
+
+DIRECTIONS = ("x", "y", "z", "rx", "ry", "rz")
+LOCAL = pin.ReferenceFrame.LOCAL
+# Drift compensation stops when |Phi| is below this [m, rad]: round-off of log6 is ~1e-15.
+PROJECTION_TOL = 1e-12
+PROJECTION_MAX_ITER = 20
+
+
+def direction_rows(directions: Sequence[str], source: str = "dock") -> np.ndarray:
+    """Row indices into the LOCAL 6-vector for the constrained directions, in canonical order."""
+    for d in directions:
+        if d not in DIRECTIONS:
+            raise ReconfsimError.at(source, "dock.directions", f"unknown direction {d!r}; "
+                                    "allowed: " + ", ".join(DIRECTIONS))
+    if len(set(directions)) != len(directions) or not directions:
+        raise ReconfsimError.at(source, "dock.directions",
+                                f"must be distinct and non-empty, got {list(directions)}")
+    return np.array(sorted(DIRECTIONS.index(d) for d in directions), dtype=np.intp)
+
+
+def check_counts(n_active: int, m_unlocked: int, r: int, source: str = "scenario") -> None:
+    """Eq. (3): 2m <= r <= min(n, 6), so the system is neither under-actuated nor over-constrained."""
+    if not 2 * m_unlocked <= r <= min(n_active, 6):
+        raise ReconfsimError.at(source, "dock.directions", f"Eq. (3) needs 2m <= r <= min(n, 6); "
+                                f"got m = {m_unlocked} unlocked cylinders, r = {r} directions, "
+                                f"n = {n_active}")
+
+
+class DockConstraint:
+    """Phi(q) = S log6(oM_dock^-1 oM_ee) and its Jacobians for one arm and dock pose.
+
+    Args:
+        arm: the loaded arm.
+        oM_dock: the dock pose D in B.
+        directions: constrained EE directions (subset of :data:`DIRECTIONS`); r = len.
+    """
+
+    def __init__(self, arm: Arm, oM_dock: pin.SE3, directions: Sequence[str] = DIRECTIONS):
+        self.model = arm.model
+        self.frame = arm.ee_frame
+        self.oM_dock = pin.SE3(oM_dock)
+        self.dockM_o = self.oM_dock.inverse()
+        self.rows = direction_rows(directions)
+        self.r = len(self.rows)
+        self.data = self.model.createData()
+
+    def residual_at(self, data: pin.Data) -> np.ndarray:
+        """Phi [m, rad] (r,), Eq. (5) with the SE(3) log (corrected, see PHYSICS.md), read from a
+        ``data`` whose ``oMf[ee]`` is current."""
+        return pin.log6(self.dockM_o * data.oMf[self.frame]).vector[self.rows]
+
+    def residual(self, q: np.ndarray) -> np.ndarray:
+        """Phi(q) [m, rad] (r,)."""
+        pin.framesForwardKinematics(self.model, self.data, q)
+        return self.residual_at(self.data)
+
+    def velocity_jacobian(self, q: np.ndarray) -> np.ndarray:
+        """A(q) (r x nv): the selected rows of the EE Jacobian in LOCAL, Eq. (8) on the manifold."""
+        return ee_jacobian(self.model, self.data, q, self.frame)[self.rows]
+
+    def residual_jacobian(self, q: np.ndarray) -> np.ndarray:
+        """dPhi/dq (r x nv) = S Jlog6(dMee) J_ee_local: exact off the manifold too."""
+        J = ee_jacobian(self.model, self.data, q, self.frame)
+        dMee = self.dockM_o * self.data.oMf[self.frame]
+        return (pin.Jlog6(dMee) @ J)[self.rows]
+
+    def project(self, q: np.ndarray, v: np.ndarray,
+                tol: float = PROJECTION_TOL) -> tuple[np.ndarray, np.ndarray, int]:
+        """Drift compensation, Eqs. (15)-(19): Gauss-Newton on q, then v <- P v.
+
+        Returns:
+            (q, v, iterations). q is moved by the minimum-norm step dq = -A^+ Phi until
+            |Phi| < tol; v is projected onto null(A(q)).
+
+        Raises:
+            SingularConfigurationError: A lost rank or the iteration did not converge.
+        """
+        model, data, frame, rows = self.model, self.data, self.frame, self.rows
+        q = q.copy()
+        for it in range(PROJECTION_MAX_ITER + 1):
+            J = ee_jacobian(model, data, q, frame)
+            dMee = self.dockM_o * data.oMf[frame]
+            phi = pin.log6(dMee).vector[rows]
+            if np.linalg.norm(phi) < tol:
+                break
+            if it == PROJECTION_MAX_ITER:
+                raise SingularConfigurationError(
+                    f"drift compensation did not converge: |Phi| = {np.linalg.norm(phi):.3e}")
+            A = (pin.Jlog6(dMee) @ J)[rows]
+            # every joint is 1-DOF (revolute or prismatic), so q + dq is pin.integrate
+            q -= A.T @ _solve_gram(A, phi)
+        A = J[rows]
+        v = v - A.T @ _solve_gram(A, A @ v)
+        return q, v, it
+
+
+def ee_jacobian(model: pin.Model, data: pin.Data, q: np.ndarray, frame: int) -> np.ndarray:
+    """J_ee in LOCAL (6 x nv) at q; also leaves ``data.oMi`` and ``data.oMf[frame]`` current.
+
+    (``computeFrameJacobian(model, data, q, ...)`` does not update ``data.oMf``, so Phi read after
+    it would be stale: compute joint Jacobians, then read the frame's.)
+    """
+    pin.computeJointJacobians(model, data, q)
+    return pin.getFrameJacobian(model, data, frame, LOCAL)
+
+
+def _solve_gram(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(A A^T)^-1 b; raises SingularConfigurationError when A loses row rank."""
+    try:
+        return np.linalg.solve(A @ A.T, b)
+    except np.linalg.LinAlgError:
+        raise SingularConfigurationError("the constraint Jacobian A lost rank") from None
+
+
+def projector(A: np.ndarray) -> np.ndarray:
+    """P = I - A^+ A, Eq. (7), with A^+ = A^T (A A^T)^-1 (A of full row rank)."""
+    return np.eye(A.shape[1]) - A.T @ np.linalg.solve(A @ A.T, A)
+
+
+def singular_values(A: np.ndarray, arm: Arm) -> tuple[float, float]:
+    """(sigma_min(A_theta), sigma_min(A_psi)): the smallest singular values of the active and
+    passive column blocks of A; near zero is a singularity of the closed chain."""
+    s_theta = np.linalg.svd(A[:, arm.active], compute_uv=False)
+    s_psi = np.linalg.svd(A[:, arm.passive], compute_uv=False) if len(arm.passive) else [np.inf]
+    return float(np.min(s_theta)), float(np.min(s_psi))

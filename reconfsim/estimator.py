@@ -1,0 +1,48 @@
+"""The passive-joint estimator, Eqs. (13)-(14): psi has no sensors, so it is integrated from the
+measured theta' and corrected by the closure error at the estimate (corrected, see PHYSICS.md:
+the first line of (13) is the rate).
+
+Index arrays ``active``/``passive`` select theta and psi (psi order) from Pinocchio's v.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+def estimator_gain(gain: float, r: int, W: np.ndarray | None = None) -> np.ndarray:
+    """K_omega = W^T K W, Eq. (14), with K = gain * I_r [1/s] and W the weight (default I_r)."""
+    W = np.eye(r) if W is None else np.asarray(W, dtype=float)
+    return W.T @ (gain * np.eye(r)) @ W
+
+
+@njit(cache=True)
+def passive_rate_estimate(A_hat, phi_hat, v, K_omega, active, passive):
+    """psi_hat' = Q(theta, psi_hat) theta' - A_psi^T K_omega Phi(theta, psi_hat), Eq. (13).
+
+    Args:
+        A_hat: constraint Jacobian at q_hat = (theta, psi_hat) (r x nv).
+        phi_hat: Phi at q_hat (r,) [m, rad].
+        v: joint velocities (nv,); only theta' = v[active] (the sensed part) is read.
+        K_omega: estimator gain (r x r) [1/s].
+        active, passive: index arrays of theta and psi in v.
+
+    Returns:
+        psi_hat' (k,) [m/s, rad/s], with Q = -pinv(A_psi) A_theta.
+    """
+    r = A_hat.shape[0]
+    k = passive.shape[0]
+    A_theta = np.empty((r, active.shape[0]))
+    A_psi = np.empty((r, k))
+    for j in range(active.shape[0]):
+        A_theta[:, j] = A_hat[:, active[j]]
+    for j in range(k):
+        A_psi[:, j] = A_hat[:, passive[j]]
+    theta_dot = np.empty(active.shape[0])
+    for j in range(active.shape[0]):
+        theta_dot[j] = v[active[j]]
+    # pinv(A_psi) b by the normal equations: A_psi has full column rank away from singularities
+    b = A_theta @ theta_dot
+    closure_rate = np.linalg.solve(A_psi.T @ A_psi, A_psi.T @ b)
+    return -closure_rate - A_psi.T @ (K_omega @ phi_hat)

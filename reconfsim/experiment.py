@@ -1,0 +1,187 @@
+"""From a validated scenario to a ready system, and from a trajectory to its diagnostics.
+
+``prepare`` does every check that needs the model (joint ranges, the initial singularity test)
+before anything is written; ``diagnose`` recomputes per-sample quantities (tau, Phi, the docking
+wrench, sigma_min, K) from the saved state, outside the integration loop.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from .constraint import DIRECTIONS, DockConstraint, singular_values
+from .errors import ReconfsimError
+from .estimator import estimator_gain
+from .model import Arm, load_arm
+from .scenarios import Scenario
+from .simulate import SINGULAR_SIGMA, ClosedLoop, ControlLaw, IntegratorSettings, Trajectory
+
+
+@dataclass
+class Experiment:
+    """A scenario made concrete: the arm, the dock, the closed loop and x0."""
+
+    scenario: Scenario
+    arm: Arm
+    constraint: DockConstraint
+    system: ClosedLoop
+    x0: np.ndarray
+    settings: IntegratorSettings
+
+    @property
+    def psi_target(self) -> np.ndarray:
+        """psi_d in psi order [m, rad] (empty in free mode)."""
+        if self.system.law is None:
+            return np.zeros(0)
+        return self.system.law.psi_d
+
+
+def _in_range(src: str, key: str, value: float, lo: float, hi: float, unit: str) -> None:
+    if not lo <= value <= hi:
+        raise ReconfsimError.at(src, key, f"{value:g} {unit} is outside the joint range "
+                                f"[{lo:g}, {hi:g}] {unit}")
+
+
+def prepare(sc: Scenario) -> Experiment:
+    """Build the model and the closed loop; check ranges and the initial configuration."""
+    src = sc.source
+    locked = {n: v for n, v in sc.psi0.items() if n not in sc.unlocked_names}
+    arm = load_arm(sc.model_args, sc.unlock, locked_psi=locked, gravity=sc.gravity)
+    model = arm.model
+    lo, hi = model.lowerPositionLimit, model.upperPositionLimit
+    for i, (j, th) in enumerate(zip(arm.active, sc.theta0)):
+        _in_range(src, f"initial.theta[{i}]", th, lo[j], hi[j], "rad")
+    full_limits = _passive_limits(arm)
+    for name, value in sc.psi0.items():
+        unit = "m" if name.startswith("L") else "rad"
+        _in_range(src, f"initial.psi.{name}", value, *full_limits[name], unit)
+    for name, value in sc.target.items():
+        unit = "m" if name.startswith("L") else "rad"
+        _in_range(src, f"target.psi.{name}", value, *full_limits[name], unit)
+        est = sc.psi0[name] + sc.initial_error.get(name, 0.0)
+        _in_range(src, f"estimator.initial_error.{name}", est, *full_limits[name], unit)
+
+    q0 = arm.q_from(sc.theta0, [sc.psi0[n] for n in arm.passive_names])
+    data = model.createData()
+    pin.framesForwardKinematics(model, data, q0)
+    # The dock pose is the EE pose at the initial configuration: Phi(q0) = 0 by construction.
+    constraint = DockConstraint(arm, data.oMf[arm.ee_frame], sc.directions)
+    A0 = constraint.velocity_jacobian(q0)
+    s_theta, s_psi = singular_values(A0, arm)
+    if min(s_theta, s_psi) < 10 * SINGULAR_SIGMA or np.linalg.matrix_rank(A0) < constraint.r:
+        raise ReconfsimError.at(src, "initial", f"at or near a singular configuration: "
+                                f"sigma_min(A_theta) = {s_theta:.2e}, sigma_min(A_psi) = "
+                                f"{s_psi:.2e}; both must be >= {10 * SINGULAR_SIGMA:g}")
+
+    if sc.mode == "free":
+        system = ClosedLoop(arm, constraint)
+        v0 = _free_initial_velocity(sc, arm, constraint, system, q0)
+        x0 = np.concatenate((q0, v0))
+    else:
+        names = arm.passive_names
+        law = ControlLaw(
+            psi_d=np.array([sc.target[n] for n in names]),
+            kp=np.array([sc.kp[n] for n in names]), kd=np.array([sc.kd[n] for n in names]),
+            K_omega=estimator_gain(sc.estimator_gain, constraint.r),
+            printed_sign=sc.printed_sign)
+        system = ClosedLoop(arm, constraint, law)
+        psi_hat0 = np.array([sc.psi0[n] + sc.initial_error[n] for n in names])
+        x0 = np.concatenate((q0, np.zeros(model.nv), psi_hat0))
+    settings = IntegratorSettings(method=sc.integrator, dt=sc.dt, rtol=sc.rtol, atol=sc.atol,
+                                  max_step=sc.max_step,
+                                  drift_compensation=sc.drift_compensation)
+    return Experiment(sc, arm, constraint, system, x0, settings)
+
+
+def _passive_limits(arm: Arm) -> dict[str, tuple[float, float]]:
+    """Joint ranges of all four passive coordinates, read from the full (unlocked) model."""
+    from .model import CYLINDERS
+
+    full = pin.buildModelFromXML(arm.urdf)
+    out = {}
+    for pairs in CYLINDERS.values():
+        for name, joint in pairs:
+            idx = full.joints[full.getJointId(joint)].idx_q
+            out[name] = (float(full.lowerPositionLimit[idx]), float(full.upperPositionLimit[idx]))
+    return out
+
+
+def _free_initial_velocity(sc: Scenario, arm: Arm, constraint: DockConstraint,
+                           system: ClosedLoop, q0: np.ndarray) -> np.ndarray:
+    """q'(0) in null(A) with psi'(0) along ``psi_rate``, scaled so K(0) = ``kinetic_energy``."""
+    A = constraint.velocity_jacobian(q0)
+    direction = np.array([sc.psi_rate[n] for n in arm.passive_names])
+    v = np.zeros(arm.model.nv)
+    v[arm.passive] = direction
+    # theta' closes the chain: A_theta theta' = -A_psi psi' (minimum norm when r < 6)
+    v[arm.active] = -np.linalg.lstsq(A[:, arm.active], A[:, arm.passive] @ direction,
+                                     rcond=None)[0]
+    v -= A.T @ np.linalg.solve(A @ A.T, A @ v)  # exactly in null(A)
+    K = system.dynamics.kinetic_energy(q0, v)
+    return v * np.sqrt(sc.kinetic_energy / K)
+
+
+def diagnose(exp: Experiment, traj: Trajectory) -> dict[str, np.ndarray]:
+    """Per-sample tau, Phi (all 6 directions), docking wrench, sigma_min, K and psi, psi_hat."""
+    system, arm, c = exp.system, exp.arm, exp.constraint
+    n = len(traj.t)
+    nv, r = arm.model.nv, c.r
+    tau = np.zeros((n, nv))
+    phi = np.zeros((n, 6))
+    wrench = np.zeros((n, 6))
+    sigma = np.zeros((n, 2))
+    energy = np.zeros(n)
+    rows = c.rows
+    for i, x in enumerate(traj.x):
+        q, v, _ = system.split(x)
+        tau_i = system.control(x)[0] if system.law is not None else np.zeros(nv)
+        tau[i] = tau_i
+        _, lam = system.dynamics.evaluate(q, v, tau_i)
+        wrench[i, rows] = lam
+        pin.framesForwardKinematics(arm.model, c.data, q)
+        phi[i] = pin.log6(c.dockM_o * c.data.oMf[c.frame]).vector
+        sigma[i] = singular_values(c.velocity_jacobian(q), arm)
+        energy[i] = system.dynamics.kinetic_energy(q, v)
+    q = traj.x[:, :system.nq]
+    out = {"tau": tau, "phi": phi, "wrench": wrench, "sigma_min_A_theta": sigma[:, 0],
+           "sigma_min_A_psi": sigma[:, 1], "kinetic_energy": energy,
+           "psi": q[:, arm.passive]}
+    if system.law is not None:
+        out["psi_hat"] = traj.x[:, system.nq + system.nv:]
+    out["phi_norm"] = np.linalg.norm(phi[:, rows], axis=1)
+    return out
+
+
+
+
+
+@dataclass
+class RunResult:
+    """Everything one simulation produced: the experiment, its samples, diagnostics and summary."""
+
+    experiment: Experiment
+    trajectory: Trajectory
+    diagnostics: dict
+    summary: dict
+
+
+def run_scenario(scenario: "Scenario | str", overrides: list[str] | None = None,
+                 progress=None) -> RunResult:
+    """Load (if a name or path), prepare, simulate and diagnose a scenario; writes nothing.
+
+    Args:
+        scenario: a :class:`Scenario`, a built-in name or a ``.toml`` path.
+        overrides: ``"table.key=value"`` strings, as the CLI's ``--set``.
+    """
+    from . import scenarios
+    from .results import summarize
+    from .simulate import simulate
+
+    sc = scenario if isinstance(scenario, Scenario) else scenarios.load(scenario, overrides)
+    exp = prepare(sc)
+    traj = simulate(exp.system, exp.x0, sc.duration, exp.settings, progress)
+    diag = diagnose(exp, traj)
+    return RunResult(exp, traj, diag, summarize(exp, traj, diag))

@@ -1,0 +1,49 @@
+"""Pinocchio's own constrained solvers, used as independent references by the tests and ``bench``.
+
+All calls into Pinocchio's version-specific constraint API live here (it changed between
+Pinocchio 3 and 4).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+LOCAL = pin.ReferenceFrame.LOCAL
+
+
+def kkt_acceleration(model: pin.Model, data: pin.Data, q: np.ndarray, v: np.ndarray,
+                     tau: np.ndarray, frame: int) -> tuple[np.ndarray, np.ndarray]:
+    """q'' and the contact wrench from the KKT system, ``pin.forwardDynamics(.., J, gamma)``,
+    for a 6-D weld of ``frame`` (J = J_local, gamma = the frame's bias acceleration)."""
+    pin.computeAllTerms(model, data, q, v)
+    J = pin.getFrameJacobian(model, data, frame, LOCAL)
+    gamma = pin.getFrameAcceleration(model, data, frame, LOCAL).vector
+    qdd = pin.forwardDynamics(model, data, tau, J, gamma, 0.0)
+    return qdd.copy(), data.lambda_c.copy()
+
+
+class ProximalWeld:
+    """``pin.constraintDynamics`` with a 6-D ``RigidConstraintModel`` welding a frame to oM_dock.
+
+    Args:
+        model: the robot model.
+        frame: the welded frame id; oM_dock: its fixed pose in the world.
+    """
+
+    def __init__(self, model: pin.Model, frame: int, oM_dock: pin.SE3):
+        f = model.frames[frame]
+        self.model, self.data = model, model.createData()
+        constraint = pin.RigidConstraintModel(pin.ContactType.CONTACT_6D, model, f.parentJoint,
+                                              f.placement, 0, oM_dock, LOCAL)
+        self.models = pin.StdVec_RigidConstraintModel()
+        self.models.append(constraint)
+        self.datas = pin.StdVec_RigidConstraintData()
+        self.datas.append(constraint.createData())
+        pin.initConstraintDynamics(model, self.data, self.models, self.datas)
+        # mu = 0 (no proximal damping), one iteration: the plain constrained solve
+        self.settings = pin.ProximalSettings(1e-14, 0.0, 1)
+
+    def acceleration(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        return pin.constraintDynamics(self.model, self.data, q, v, tau, self.models, self.datas,
+                                      self.settings).copy()

@@ -1,0 +1,191 @@
+"""Result folders: ``trajectory.npz``, ``summary.json`` and ``figures/``, each written atomically
+(to a temporary name in the same folder, then renamed), plus the figures a run reports.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .experiment import Experiment
+from .model import EE_FRAME
+from .simulate import Trajectory
+
+# Settling band: 1 % of a coordinate's step, or this much [m or rad] for one that does not move.
+SETTLE_FRACTION = 0.01
+SETTLE_STILL = 0.01
+
+
+def _tmp(path: Path) -> Path:
+    return path.with_name(f".{path.name}.tmp{os.getpid()}")
+
+
+def write_bytes_atomic(path: Path, write) -> None:
+    """Call ``write(file)`` on a temporary file next to ``path``, then rename it to ``path``."""
+    tmp = _tmp(path)
+    try:
+        with open(tmp, "wb") as fh:
+            write(fh)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def write_json(path: Path, obj: Any) -> None:
+    """Atomic ``json.dump`` with 2-space indents."""
+    text = json.dumps(obj, indent=2, sort_keys=False, default=_jsonable) + "\n"
+    write_bytes_atomic(path, lambda fh: fh.write(text.encode()))
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if isinstance(x, np.generic):
+        return x.item()
+    raise TypeError(f"not JSON serializable: {type(x)}")
+
+
+def package_versions() -> dict[str, str]:
+    """Versions of the packages that decide a run's numbers."""
+    out = {"python": platform.python_version()}
+    for name in ("reconfsim", "pin", "numpy", "scipy", "numba"):
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = "not installed"
+    return out
+
+
+def trajectory_arrays(exp: Experiment, traj: Trajectory, diag: dict) -> dict[str, np.ndarray]:
+    """The arrays of ``trajectory.npz`` (see README.md for their meaning and units)."""
+    system, arm = exp.system, exp.arm
+    arrays = {
+        "t": traj.t, "q": traj.x[:, :system.nq], "v": traj.x[:, system.nq:system.nq + system.nv],
+        "tau": diag["tau"], "joint_names": np.array(arm.joint_names),
+        "passive_names": np.array(arm.passive_names), "psi": diag["psi"],
+        "ee_frame": np.array(EE_FRAME), "dock_pose": exp.constraint.oM_dock.homogeneous,
+        "gravity": np.array(exp.scenario.gravity, dtype=float), "model_urdf": np.array(arm.urdf),
+        "phi": diag["phi"], "dock_wrench": diag["wrench"],
+        "sigma_min_A_theta": diag["sigma_min_A_theta"],
+        "sigma_min_A_psi": diag["sigma_min_A_psi"], "kinetic_energy": diag["kinetic_energy"],
+        "constrained_directions": np.array(exp.constraint.rows),
+        "locked_joints": np.array(list(arm.locked_q)),
+        "locked_values": np.array(list(arm.locked_q.values()), dtype=float),
+    }
+    if "psi_hat" in diag:
+        arrays["psi_hat"] = diag["psi_hat"]
+        arrays["psi_target"] = exp.psi_target
+    return arrays
+
+
+def settling_time(t: np.ndarray, psi: np.ndarray, psi0: np.ndarray, psi_d: np.ndarray) -> float:
+    """The last time any coordinate is outside its band (1 % of its step, or 0.01 for still
+    coordinates); 0 if always inside. [s]"""
+    step = np.abs(psi_d - psi0)
+    band = np.where(step > 0, SETTLE_FRACTION * step, SETTLE_STILL)
+    outside = np.any(np.abs(psi - psi_d) > band, axis=1)
+    if not outside.any():
+        return 0.0
+    last = int(np.nonzero(outside)[0][-1])
+    return float(t[min(last + 1, len(t) - 1)])
+
+
+def summarize(exp: Experiment, traj: Trajectory, diag: dict) -> dict[str, Any]:
+    """The figures a run reports (SI units), for summary.json and the printed table."""
+    sc, arm = exp.scenario, exp.arm
+    t, v = traj.t, traj.x[:, exp.system.nq:exp.system.nq + exp.system.nv]
+    out: dict[str, Any] = {
+        "scenario": sc.name, "description": sc.description, "mode": sc.mode,
+        "source": sc.source, "partial": traj.partial, "message": traj.message,
+        "duration_s": float(t[-1]), "samples": len(t), "integrator": sc.integrator,
+        "dt_s": sc.dt, "steps": traj.steps, "rejected_steps": traj.rejected,
+        "rhs_evaluations": traj.evaluations, "wall_s": traj.wall_s,
+        "realtime_factor": float(t[-1] / traj.wall_s) if traj.wall_s > 0 else None,
+        "unlocked": list(sc.unlock), "constrained_directions": list(sc.directions),
+        "max_phi": float(diag["phi_norm"].max()),
+        "min_sigma_A_theta": float(diag["sigma_min_A_theta"].min()),
+        "min_sigma_A_psi": float(diag["sigma_min_A_psi"].min()),
+    }
+    K = diag["kinetic_energy"]
+    if sc.mode == "free":
+        out.update({"K0_J": float(K[0]), "std_K_J": float(K.std()),
+                    "std_K_over_K0": float(K.std() / K[0]),
+                    "max_abs_K_minus_K0_J": float(np.abs(K - K[0]).max())})
+    else:
+        names = arm.passive_names
+        psi, psi_hat, psi_d = diag["psi"], diag["psi_hat"], exp.psi_target
+        err = psi[-1] - psi_d
+        est = np.linalg.norm(psi_hat - psi, axis=1)
+        below = np.nonzero(est < 1e-6)[0]
+        tau_act = np.abs(diag["tau"][:, arm.active])
+        out.update({
+            "targets": dict(zip(names, psi_d.tolist())),
+            "final_psi": dict(zip(names, psi[-1].tolist())),
+            "final_error": dict(zip(names, err.tolist())),
+            "max_abs_final_error": float(np.abs(err).max()),
+            "settling_time_s": settling_time(t, psi, psi[0], psi_d),
+            "peak_torque_Nm": float(tau_act.max()),
+            "peak_torque_joint": arm.joint_names[arm.active[int(tau_act.max(axis=0).argmax())]],
+            "max_abs_passive_torque": float(np.abs(diag["tau"][:, arm.passive]).max()),
+            "peak_active_speed_rad_s": float(np.abs(v[:, arm.active]).max()),
+            "peak_passive_speed": dict(zip(names, np.abs(v[:, arm.passive]).max(0).tolist())),
+            "peak_dock_force_N": float(np.linalg.norm(diag["wrench"][:, :3], axis=1).max()),
+            "peak_dock_moment_Nm": float(np.linalg.norm(diag["wrench"][:, 3:], axis=1).max()),
+            "estimator": {
+                "initial_error": float(est[0]), "final_error": float(est[-1]),
+                "time_below_1e-6_s": float(t[below[0]]) if len(below) else None,
+                "decay_rate_1_s": _decay_rate(t, est),
+            },
+        })
+    out["versions"] = package_versions()
+    return out
+
+
+def _decay_rate(t: np.ndarray, e: np.ndarray) -> float | None:
+    """Exponential decay rate [1/s] of |psi_hat - psi| fitted while it is in [1e-9, 1e-2]."""
+    mask = (e > 1e-9) & (e < 1e-2)
+    if mask.sum() < 3 or e[0] == 0:
+        return None
+    slope = np.polyfit(t[mask], np.log(e[mask]), 1)[0]
+    return float(-slope)
+
+
+def write_run(out: Path, arrays: dict[str, np.ndarray], summary: dict[str, Any]) -> None:
+    """Write trajectory.npz then summary.json into ``out`` (created if missing)."""
+    out.mkdir(parents=True, exist_ok=True)
+    write_bytes_atomic(out / "trajectory.npz", lambda fh: np.savez_compressed(fh, **arrays))
+    write_json(out / "summary.json", summary)
+
+
+def format_summary(s: dict[str, Any]) -> str:
+    """A short plain-text table of a summary."""
+    rows = [("scenario", s["scenario"]), ("simulated", f"{s['duration_s']:g} s, "
+            f"{s['samples']} samples, {s['integrator']}"),
+            ("wall time", f"{s['wall_s']:.2f} s ({s['realtime_factor'] or 0:.0f}x real time), "
+             f"{s['steps']} steps, {s['rhs_evaluations']} evaluations"),
+            ("max |Phi|", f"{s['max_phi']:.2e}")]
+    if s["mode"] == "free":
+        rows += [("K0", f"{s['K0_J']:.4g} J"), ("std K", f"{s['std_K_J']:.3e} J "
+                 f"(std K / K0 = {s['std_K_over_K0']:.2e})"),
+                 ("max |K - K0|", f"{s['max_abs_K_minus_K0_J']:.3e} J")]
+    else:
+        errs = ", ".join(f"{k} {v:+.1e}" for k, v in s["final_error"].items())
+        est = s["estimator"]
+        rows += [("final error", errs), ("settling (1 %)", f"{s['settling_time_s']:.2f} s"),
+                 ("peak torque", f"{s['peak_torque_Nm']:.2f} N m ({s['peak_torque_joint']}); "
+                  f"passive {s['max_abs_passive_torque']:g}"),
+                 ("peak speed", f"{s['peak_active_speed_rad_s']:.3f} rad/s (active)"),
+                 ("estimator |e|", f"{est['initial_error']:.2e} -> {est['final_error']:.2e}"),
+                 ("min sigma", f"A_theta {s['min_sigma_A_theta']:.3f}, "
+                  f"A_psi {s['min_sigma_A_psi']:.3f}")]
+    if s["partial"]:
+        rows.append(("PARTIAL", s["message"]))
+    width = max(len(k) for k, _ in rows)
+    return "\n".join(f"  {k:<{width}}  {v}" for k, v in rows)

@@ -1,0 +1,307 @@
+"""Scenario files: TOML -> a frozen :class:`Scenario`, validated once at load.
+
+Every table and key is optional unless noted; unknown keys are errors. SI units, radians.
+``--scenario`` takes a built-in name (a ``.toml`` shipped in ``reconfsim/scenario_files``) or a path.
+Schema (see README.md for the full example)::
+
+    name, description, mode = "reconfigure" | "free", unlock = ["cyl1", "cyl2"]
+    [model]      xacro argument overrides, e.g. tube_density = 2.0
+    [initial]    theta = [6 x rad], psi = {L1, alpha1, L2, alpha2}
+    [target]     psi = {...}  (reconfigure: required, the unlocked coordinates only)
+    [control]    kp, kd: a number or a table per coordinate; printed_sign = false
+    [estimator]  gain [1/s] (K_omega = gain I_r), initial_error = {...}
+    [free]       kinetic_energy [J], psi_rate = {...} (the direction of the initial rates)
+    [sim]        duration [s], integrator = "rk4" | "adaptive", dt [s], rtol, atol, max_step [s],
+                 gravity = [3 x m/s^2], drift_compensation = true
+    [dock]       directions = subset of ["x", "y", "z", "rx", "ry", "rz"]
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from .constraint import DIRECTIONS, check_counts, direction_rows
+from .errors import ReconfsimError
+from .model import CANONICAL_PSI0, CYLINDERS, canonical_theta0, xacro_defaults, default_model_path
+from .simulate import INTEGRATORS
+
+PSI_NAMES = tuple(name for pairs in CYLINDERS.values() for name, _ in pairs)  # L1 alpha1 L2 alpha2
+MODES = ("reconfigure", "free")
+
+SCHEMA: dict[str, Any] = {
+    "name": str, "description": str, "mode": str, "unlock": list,
+    "model": dict,
+    "initial": {"theta": list, "psi": dict},
+    "target": {"psi": dict},
+    "control": {"kp": (float, dict), "kd": (float, dict), "printed_sign": bool},
+    "estimator": {"gain": float, "initial_error": dict},
+    "free": {"kinetic_energy": float, "psi_rate": dict},
+    "sim": {"duration": float, "integrator": str, "dt": float, "rtol": float, "atol": float,
+            "max_step": float, "gravity": list, "drift_compensation": bool},
+    "dock": {"directions": list},
+}
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A validated scenario. psi-valued fields map psi names (``L1`` ...) to values.
+
+    Attributes:
+        source: the file it came from (named in every error message).
+        theta0: initial active angles th1..th6 [rad].
+        psi0: initial passive coordinates, all four [m, rad] (locked ones stay there).
+        target: targets of the unlocked coordinates [m, rad].
+        kp, kd: PD gains per unlocked coordinate [N/m, N m/rad], [N s/m, N m s/rad].
+        estimator_gain: K_omega = gain * I_r [1/s].
+        initial_error: psi_hat(0) - psi(0) per unlocked coordinate [m, rad].
+        kinetic_energy: free mode: K0 [J]; psi_rate: the direction of psi'(0) (scaled to K0).
+        duration, dt [s]; integrator in :data:`INTEGRATORS`; rtol, atol, max_step [s].
+        gravity: [m/s^2] in B; directions: the constrained EE directions.
+    """
+
+    name: str
+    source: str
+    description: str = ""
+    mode: str = "reconfigure"
+    unlock: tuple[str, ...] = ("cyl1", "cyl2")
+    model_args: dict = field(default_factory=dict)
+    theta0: tuple[float, ...] = tuple(canonical_theta0())
+    psi0: dict = field(default_factory=lambda: dict(CANONICAL_PSI0))
+    target: dict = field(default_factory=dict)
+    kp: dict = field(default_factory=dict)
+    kd: dict = field(default_factory=dict)
+    printed_sign: bool = False
+    estimator_gain: float = 10.0
+    initial_error: dict = field(default_factory=dict)
+    kinetic_energy: float = 0.032
+    psi_rate: dict = field(default_factory=dict)
+    duration: float = 80.0
+    integrator: str = "rk4"
+    dt: float = 0.005
+    rtol: float = 1e-9
+    atol: float = 1e-11
+    max_step: float = 0.1
+    drift_compensation: bool = True
+    gravity: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    directions: tuple[str, ...] = DIRECTIONS
+
+    @property
+    def unlocked_names(self) -> tuple[str, ...]:
+        """The psi names of the unlocked cylinders, in psi order."""
+        return tuple(n for c in CYLINDERS if c in self.unlock for n, _ in CYLINDERS[c])
+
+
+def builtin_names() -> list[str]:
+    """Names of the scenarios shipped with the package."""
+    folder = resources.files("reconfsim.scenario_files")
+    return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".toml"))
+
+
+def resolve(name_or_path: str) -> Path:
+    """A built-in scenario's file, or the given path."""
+    if name_or_path in builtin_names():
+        return Path(str(resources.files("reconfsim.scenario_files") / f"{name_or_path}.toml"))
+    path = Path(name_or_path)
+    if not path.is_file():
+        raise ReconfsimError.at(name_or_path, "scenario", "no such file or built-in scenario; "
+                                "built-ins: " + ", ".join(builtin_names()))
+    return path
+
+
+def load(name_or_path: str, overrides: list[str] | None = None) -> Scenario:
+    """Read and validate a scenario; ``overrides`` are ``"table.key=TOML value"`` strings."""
+    path = resolve(name_or_path)
+    src = path.name
+    try:
+        raw = tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise ReconfsimError.at(src, "toml", f"malformed TOML: {exc}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ReconfsimError.at(src, "file", f"cannot read: {exc}") from None
+    for item in overrides or []:
+        _apply_override(raw, item, src)
+    return from_dict(raw, src, default_name=path.stem)
+
+
+def _apply_override(raw: dict, item: str, src: str) -> None:
+    key, sep, value = item.partition("=")
+    if not sep or not key.strip():
+        raise ReconfsimError.at(src, f"--set {item}", "expected TABLE.KEY=VALUE, e.g. "
+                                "sim.duration=120")
+    try:
+        parsed = tomllib.loads(f"v = {value.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        parsed = value.strip()  # a bare word: take it as a string
+    node = raw
+    *tables, last = key.strip().split(".")
+    for t in tables:
+        node = node.setdefault(t, {})
+        if not isinstance(node, dict):
+            raise ReconfsimError.at(src, key, "is not a table")
+    node[last] = parsed
+
+
+def _check_keys(table: dict, schema: dict, src: str, prefix: str) -> None:
+    for key, value in table.items():
+        where = f"{prefix}{key}"
+        if key not in schema:
+            raise ReconfsimError.at(src, where, "unknown key; allowed: " + ", ".join(schema))
+        kind = schema[key]
+        if isinstance(kind, dict):
+            if not isinstance(value, dict):
+                raise ReconfsimError.at(src, where, "must be a table")
+            _check_keys(value, kind, src, where + ".")
+            continue
+        kinds = kind if isinstance(kind, tuple) else (kind,)
+        ok = any(_is(value, k) for k in kinds)
+        if not ok:
+            names = " or ".join("number" if k is float else "table" if k is dict else
+                                "array" if k is list else k.__name__ for k in kinds)
+            raise ReconfsimError.at(src, where, f"must be a {names}, got {value!r}")
+
+
+def _is(value: Any, kind: type) -> bool:
+    if kind is float:
+        return isinstance(value, (int, float)) and not isinstance(value, bool)
+    return isinstance(value, kind)
+
+
+def _finite(src: str, key: str, value: Any) -> float:
+    if not _is(value, float):
+        raise ReconfsimError.at(src, key, f"must be a number, got {value!r}")
+    if not math.isfinite(value):
+        raise ReconfsimError.at(src, key, f"must be finite, got {value!r}")
+    return float(value)
+
+
+def _psi_table(src: str, key: str, table: dict, allowed: tuple[str, ...]) -> dict:
+    out = {}
+    for name, value in table.items():
+        if name not in allowed:
+            hint = (f"; {name} belongs to a locked cylinder" if name in PSI_NAMES else "")
+            raise ReconfsimError.at(src, f"{key}.{name}", "not allowed here" + hint +
+                                    "; allowed: " + ", ".join(allowed))
+        out[name] = _finite(src, f"{key}.{name}", value)
+    return out
+
+
+def _gains(src: str, key: str, value: Any, names: tuple[str, ...], default: float) -> dict:
+    if value is None:
+        return {n: default for n in names}
+    if isinstance(value, dict):
+        gains = {n: default for n in names}
+        gains.update(_psi_table(src, key, value, names))
+    else:
+        gains = {n: _finite(src, key, value) for n in names}
+    for n, g in gains.items():
+        if g < 0:
+            raise ReconfsimError.at(src, key, f"gains must be >= 0, got {n} = {g:g}")
+    return gains
+
+
+def from_dict(raw: dict, src: str, default_name: str = "scenario") -> Scenario:
+    """Validate a parsed scenario table (see the module docstring for the schema)."""
+    _check_keys(raw, SCHEMA, src, "")
+    mode = raw.get("mode", "reconfigure")
+    if mode not in MODES:
+        raise ReconfsimError.at(src, "mode", f"must be one of {', '.join(MODES)}, got {mode!r}")
+    unlock = raw.get("unlock", ["cyl1", "cyl2"])
+    for c in unlock:
+        if c not in CYLINDERS:
+            raise ReconfsimError.at(src, "unlock", f"unknown cylinder {c!r}; allowed: "
+                                    + ", ".join(CYLINDERS))
+    if len(set(unlock)) != len(unlock):
+        raise ReconfsimError.at(src, "unlock", f"cylinders must be distinct, got {unlock}")
+    unlocked = tuple(n for c in CYLINDERS if c in unlock for n, _ in CYLINDERS[c])
+
+    model_args = dict(raw.get("model", {}))
+    allowed_args = xacro_defaults(default_model_path())
+    for k, v in model_args.items():
+        if k not in allowed_args:
+            raise ReconfsimError.at(src, f"model.{k}", "unknown model argument; allowed: "
+                                    + ", ".join(sorted(allowed_args)))
+        model_args[k] = _finite(src, f"model.{k}", v)
+
+    initial = raw.get("initial", {})
+    theta0 = initial.get("theta", list(canonical_theta0()))
+    if len(theta0) != 6:
+        raise ReconfsimError.at(src, "initial.theta", f"must hold 6 angles [rad], got "
+                                f"{len(theta0)}")
+    theta0 = tuple(_finite(src, f"initial.theta[{i}]", x) for i, x in enumerate(theta0))
+    psi0 = dict(CANONICAL_PSI0)
+    psi0.update(_psi_table(src, "initial.psi", initial.get("psi", {}), PSI_NAMES))
+
+    target: dict = {}
+    if mode == "reconfigure":
+        if "target" not in raw or "psi" not in raw["target"]:
+            raise ReconfsimError.at(src, "target.psi", "required: targets of the unlocked "
+                                    "coordinates " + ", ".join(unlocked))
+        target = {n: psi0[n] for n in unlocked}
+        target.update(_psi_table(src, "target.psi", raw["target"]["psi"], unlocked))
+    elif "target" in raw:
+        raise ReconfsimError.at(src, "target", "not used in mode 'free'")
+
+    control = raw.get("control", {})
+    kp = _gains(src, "control.kp", control.get("kp"), unlocked, 5.0)
+    kd = _gains(src, "control.kd", control.get("kd"), unlocked, 30.0)
+    est = raw.get("estimator", {})
+    gain = _finite(src, "estimator.gain", est.get("gain", 10.0))
+    if gain < 0:
+        raise ReconfsimError.at(src, "estimator.gain", f"must be >= 0 [1/s], got {gain:g}")
+    initial_error = {n: 0.0 for n in unlocked}
+    initial_error.update(_psi_table(src, "estimator.initial_error",
+                                    est.get("initial_error", {}), unlocked))
+
+    free = raw.get("free", {})
+    kinetic_energy = _finite(src, "free.kinetic_energy", free.get("kinetic_energy", 0.032))
+    if not kinetic_energy > 0:
+        raise ReconfsimError.at(src, "free.kinetic_energy", f"must be > 0 [J], got "
+                                f"{kinetic_energy:g}")
+    psi_rate = {n: 1.0 if n.startswith("L") else 0.1 for n in unlocked}
+    if "psi_rate" in free:
+        psi_rate = {n: 0.0 for n in unlocked}
+        psi_rate.update(_psi_table(src, "free.psi_rate", free["psi_rate"], unlocked))
+    if mode == "free" and not any(psi_rate.values()):
+        raise ReconfsimError.at(src, "free.psi_rate", "must not be all zero")
+
+    sim = raw.get("sim", {})
+    numbers = {}
+    for key, default in (("duration", 80.0), ("dt", 0.005), ("rtol", 1e-9), ("atol", 1e-11),
+                         ("max_step", 0.1)):
+        numbers[key] = _finite(src, f"sim.{key}", sim.get(key, default))
+        if not numbers[key] > 0:
+            raise ReconfsimError.at(src, f"sim.{key}", f"must be > 0, got {numbers[key]:g}")
+    if numbers["dt"] > numbers["duration"]:
+        raise ReconfsimError.at(src, "sim.dt", f"must be <= sim.duration = "
+                                f"{numbers['duration']:g} s, got {numbers['dt']:g}")
+    integrator = sim.get("integrator", "rk4")
+    if integrator not in INTEGRATORS:
+        raise ReconfsimError.at(src, "sim.integrator", f"must be one of "
+                                f"{', '.join(INTEGRATORS)}, got {integrator!r}")
+    gravity = sim.get("gravity", [0.0, 0.0, 0.0])
+    if len(gravity) != 3:
+        raise ReconfsimError.at(src, "sim.gravity", f"must hold 3 numbers [m/s^2], got "
+                                f"{len(gravity)}")
+    gravity = tuple(_finite(src, f"sim.gravity[{i}]", g) for i, g in enumerate(gravity))
+
+    directions = raw.get("dock", {}).get("directions", list(DIRECTIONS))
+    if not all(isinstance(d, str) for d in directions):
+        raise ReconfsimError.at(src, "dock.directions", "must be an array of strings from "
+                                + ", ".join(DIRECTIONS))
+    rows = direction_rows(directions, src)
+    check_counts(6, len(unlock), len(rows), src)
+
+    return Scenario(
+        name=raw.get("name", default_name), source=src, description=raw.get("description", ""),
+        mode=mode, unlock=tuple(c for c in CYLINDERS if c in unlock), model_args=model_args,
+        theta0=theta0, psi0=psi0, target=target, kp=kp, kd=kd,
+        printed_sign=bool(control.get("printed_sign", False)), estimator_gain=gain,
+        initial_error=initial_error, kinetic_energy=kinetic_energy, psi_rate=psi_rate,
+        integrator=integrator, gravity=gravity,
+        drift_compensation=bool(sim.get("drift_compensation", True)),
+        directions=tuple(DIRECTIONS[i] for i in rows), **numbers)

@@ -1,0 +1,43 @@
+"""Shared fixtures: the canonical arm docked at its canonical start, and random consistent states."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import reconfsim as rs
+
+
+@pytest.fixture(scope="session")
+def arm() -> rs.Arm:
+    return rs.load_arm()
+
+
+@pytest.fixture(scope="session")
+def q0(arm) -> np.ndarray:
+    return arm.q_from(rs.canonical_theta0(), [1.0, 0.0, 1.0, 0.0])
+
+
+@pytest.fixture(scope="session")
+def constraint(arm, q0) -> rs.DockConstraint:
+    data = arm.model.createData()
+    pin.framesForwardKinematics(arm.model, data, q0)
+    return rs.DockConstraint(arm, data.oMf[arm.ee_frame])
+
+
+def consistent_states(constraint: rs.DockConstraint, q0: np.ndarray, n: int, seed: int = 0,
+                      spread: float = 0.3):
+    """n random (q, v, tau): q on the manifold near q0, v in null(A), tau ~ N(0, 1)."""
+    rng = np.random.default_rng(seed)
+    model = constraint.model
+    out = []
+    while len(out) < n:
+        q = pin.integrate(model, q0, spread * rng.normal(size=model.nv))
+        q = np.clip(q, model.lowerPositionLimit, model.upperPositionLimit)
+        try:
+            q, v, _ = constraint.project(q, rng.normal(size=model.nv))
+        except rs.SingularConfigurationError:
+            continue
+        out.append((q, v, rng.normal(size=model.nv)))
+    return out
