@@ -1,0 +1,388 @@
+"""Meshcat views of the arm: a live view during a run, a replay of a result folder, and a
+standalone HTML replay.
+
+Frames: B is the world (the satellite, Pinocchio's universe), D the dock, ``ee`` the
+end-effector frame. Every pose sent to meshcat is a 4x4 homogeneous transform expressed in B
+[m]. The scene, under ``/meshcat``:
+
+* ``arm/visuals/<geometry>``: the arm and the satellite box (Pinocchio's
+  :class:`~pinocchio.visualize.MeshcatVisualizer`, geometry from the URDF);
+* ``estimate/visuals/<geometry>``: the estimated arm (q with psi replaced by psi_hat), a
+  semi-transparent ghost, visible only while ``max |psi_hat - psi| > GHOST_THRESHOLD``;
+* ``B``, ``dock``: triads of B and of the dock pose D.
+
+The meshcat server only ever listens on 127.0.0.1. This module imports meshcat, so
+``reconfsim`` imports it lazily (only for ``--viz``, ``--html`` and ``replay``).
+"""
+
+from __future__ import annotations
+
+import atexit
+import contextlib
+import io
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import meshcat
+import meshcat.animation
+import meshcat.geometry as mg
+import numpy as np
+import pinocchio as pin
+from pinocchio.visualize import MeshcatVisualizer
+
+from .errors import ReconfsimError
+from .model import CYLINDERS, Arm, load_arm
+
+HOST = "127.0.0.1"
+HTML_FPS = 30.0          # frames per second of sim time kept in an HTML replay / a replay [1/s]
+LIVE_FPS = 30.0          # at most this many live updates per wall-clock second [1/s]
+GHOST_THRESHOLD = 1e-3   # show the estimate while max |psi_hat - psi| exceeds this [m, rad]
+GHOST_RGBA = (0.55, 0.8, 1.0, 0.35)
+VIEW_CENTER = np.array([1.0, 0.25, 0.5])    # point of B the camera orbits around [m]
+CAMERA_OFFSET = np.array([0.9, -2.4, 1.3])  # camera position relative to VIEW_CENTER, in B [m]
+
+# Run meshcat's own server, but with its HTTP port bound to 127.0.0.1: meshcat 0.3.2 binds
+# ZMQ to its ``host`` (127.0.0.1) yet calls ``app.listen(port)``, i.e. on every interface.
+_SERVER_CODE = """
+import tornado.web
+_listen = tornado.web.Application.listen
+def _listen_local(self, port, address=None, **kwargs):
+    return _listen(self, port, %r, **kwargs)
+tornado.web.Application.listen = _listen_local
+from meshcat.servers.zmqserver import main
+main()
+""" % HOST
+
+
+class MeshcatServer:
+    """A meshcat server subprocess listening on 127.0.0.1 only, and a client connected to it.
+
+    Attributes:
+        vis: the :class:`meshcat.Visualizer` at ``/meshcat``.
+        web_url: the page to open, e.g. ``http://127.0.0.1:7000/static/``.
+        proc: the server process.
+    """
+
+    def __init__(self, timeout: float = 20.0):
+        self._stderr = tempfile.TemporaryFile()
+        self.proc = subprocess.Popen([sys.executable, "-u", "-c", _SERVER_CODE],
+                                     stdout=subprocess.PIPE, stderr=self._stderr,
+                                     stdin=subprocess.DEVNULL, start_new_session=True)
+        atexit.register(self.close)
+        urls: dict[str, str] = {}
+        deadline = time.monotonic() + timeout
+        while "web_url" not in urls:
+            line = self.proc.stdout.readline().decode("utf-8", "replace").strip()
+            if not line and (self.proc.poll() is not None or time.monotonic() > deadline):
+                self._stderr.seek(0)
+                err = self._stderr.read().decode("utf-8", "replace").strip().splitlines()
+                self.close()
+                raise ReconfsimError.at("meshcat", "server", "did not start: "
+                                        + (err[-1] if err else "no output"))
+            key, _, value = line.partition("=")
+            if key in ("zmq_url", "web_url"):
+                urls[key] = value
+        self.web_url = urls["web_url"]
+        with contextlib.redirect_stdout(io.StringIO()):  # meshcat prints the URL its own way
+            self.vis = meshcat.Visualizer(zmq_url=urls["zmq_url"])
+
+    @property
+    def port(self) -> int:
+        """The HTTP port of the server."""
+        return int(self.web_url.rsplit(":", 1)[1].split("/", 1)[0])
+
+    def close(self) -> None:
+        """Stop the server (idempotent)."""
+        vis = getattr(self, "vis", None)
+        if vis is not None:
+            vis.window.zmq_socket.close(linger=0)
+            self.vis = None
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()
+        self.proc.stdout.close()
+        self._stderr.close()
+        atexit.unregister(self.close)
+
+
+@dataclass
+class Run:
+    """A result folder read back for display.
+
+    Attributes:
+        arm: the arm rebuilt from the stored URDF (same reduction as the run).
+        t: sample times (N,) [s].
+        q: configurations (N, nq) in Pinocchio order [rad, m].
+        q_hat: q with psi replaced by psi_hat (N, nq), or None (no estimator in "free" runs).
+        ghost: (N,) True where max |psi_hat - psi| > GHOST_THRESHOLD.
+        dock: dock pose D in B (4, 4).
+        partial: the run stopped early.
+        message: the run's final message.
+    """
+
+    arm: Arm
+    t: np.ndarray
+    q: np.ndarray
+    q_hat: np.ndarray | None
+    ghost: np.ndarray
+    dock: np.ndarray
+    partial: bool
+    message: str
+
+
+def load_run(run_dir: Path) -> Run:
+    """Read ``run_dir/trajectory.npz`` (and ``summary.json`` if present) and rebuild the arm.
+
+    Raises:
+        ReconfsimError: the folder or its trajectory is missing or unreadable.
+    """
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        raise ReconfsimError.at(str(run_dir), "replay", "no such result folder")
+    path = run_dir / "trajectory.npz"
+    if not path.is_file():
+        raise ReconfsimError.at(str(run_dir), "replay", "no trajectory.npz in this folder "
+                                "(write one with: python -m reconfsim run --out DIR)")
+    try:
+        with np.load(path, allow_pickle=False) as npz:
+            d = {k: npz[k] for k in npz.files}
+        joint_names = [str(n) for n in d["joint_names"]]
+        t, q = np.asarray(d["t"], float), np.asarray(d["q"], float)
+        passive_names = [str(n) for n in d["passive_names"]]
+        psi = np.asarray(d["psi"], float)
+        psi_hat = d.get("psi_hat")
+        dock = np.asarray(d["dock_pose"], float)
+        urdf = str(d["model_urdf"])
+        locked = dict(zip((str(j) for j in d["locked_joints"]),
+                          (float(v) for v in d["locked_values"])))
+    except (OSError, ValueError, KeyError) as exc:
+        raise ReconfsimError.at(str(path), "replay", f"unreadable trajectory: {exc}") from None
+    if len(t) == 0 or q.shape != (len(t), len(joint_names)):
+        raise ReconfsimError.at(str(path), "replay", f"inconsistent arrays: t {t.shape}, "
+                                f"q {q.shape}, {len(joint_names)} joints")
+    unlocked = [cyl for cyl, ((_, length), _) in CYLINDERS.items() if length in joint_names]
+    psi_of_joint = {joint: name for pairs in CYLINDERS.values() for name, joint in pairs}
+    arm = load_arm(urdf=urdf, unlocked=unlocked,
+                   locked_psi={psi_of_joint[j]: v for j, v in locked.items()})
+    if list(arm.joint_names) != joint_names:
+        raise ReconfsimError.at(str(path), "replay", "joint_names do not match the stored URDF")
+
+    q_hat, ghost = None, np.zeros(len(t), bool)
+    if psi_hat is not None and len(passive_names):
+        psi_hat = np.asarray(psi_hat, float)
+        cols = [passive_names.index(n) for n in arm.passive_names]
+        q_hat = q.copy()
+        q_hat[:, arm.passive] = psi_hat[:, cols]
+        ghost = np.max(np.abs(psi_hat - psi), axis=1) > GHOST_THRESHOLD
+
+    partial, message = False, ""
+    summary = run_dir / "summary.json"
+    if summary.is_file():
+        try:
+            s = json.loads(summary.read_text())
+            partial, message = bool(s.get("partial", False)), str(s.get("message", ""))
+        except (OSError, ValueError):
+            pass
+    return Run(arm, t, q, q_hat, ghost, dock, partial, message)
+
+
+def replay_frames(t: np.ndarray, fps: float = HTML_FPS) -> np.ndarray:
+    """Indices of the samples shown: the first sample at or after each 1/fps tick of sim time,
+    plus the last sample.
+
+    Args:
+        t: sample times (N,), increasing [s].
+        fps: frames per second of sim time [1/s].
+    """
+    ticks = np.arange(0.0, t[-1], 1.0 / fps)
+    idx = np.searchsorted(t, ticks - 1e-12)
+    return np.unique(np.concatenate([idx[idx < len(t)], [len(t) - 1]]))
+
+
+class _Scene:
+    """The arm, the ghost, the base and dock triads in one meshcat visualizer."""
+
+    def __init__(self, vis: meshcat.Visualizer, arm: Arm, oM_dock: np.ndarray,
+                 with_ghost: bool):
+        self.vis, self.arm = vis, arm
+        vis.delete()
+        self.robot = MeshcatVisualizer(arm.model, None, arm.visual_model)
+        self.robot.initViewer(viewer=vis)
+        self.robot.loadViewerModel(rootNodeName="arm")
+        self.ghost = None
+        if with_ghost:
+            self.ghost = MeshcatVisualizer(arm.model, None, arm.visual_model.copy())
+            self.ghost.initViewer(viewer=vis)
+            self.ghost.loadViewerModel(rootNodeName="estimate", visual_color=list(GHOST_RGBA))
+            vis["estimate"].set_property("visible", False)
+        vis["B"].set_object(mg.triad(0.4))
+        vis["dock"].set_object(mg.triad(0.3))
+        vis["dock"].set_transform(np.asarray(oM_dock, float))
+        # The camera orbits around the origin of the viewer, so shift the scene to put
+        # VIEW_CENTER there; the grid and meshcat's own axes are hidden (B has its triad).
+        shift = np.eye(4)
+        shift[:3, 3] = -VIEW_CENTER
+        vis.set_transform(shift)
+        vis["/Grid"].set_property("visible", False)
+        vis["/Axes"].set_property("visible", False)
+        dx, dy, dz = CAMERA_OFFSET  # the camera node is rotated: (x, y, z)_B -> (x, z, -y)
+        vis["/Cameras/default/rotated/<object>"].set_property("position", [dx, dz, -dy])
+
+    def placements(self, q: np.ndarray) -> dict[str, np.ndarray]:
+        """Node path (relative to ``arm/visuals``) -> pose in B (4, 4) of each geometry at q."""
+        m, gm = self.arm.model, self.arm.visual_model
+        data, gdata = self.robot.data, self.robot.visual_data
+        pin.forwardKinematics(m, data, q)
+        pin.updateGeometryPlacements(m, data, gm, gdata)
+        return {g.name: gdata.oMg[i].homogeneous for i, g in enumerate(gm.geometryObjects)}
+
+    def show(self, q: np.ndarray, q_hat: np.ndarray | None = None, ghost: bool = False):
+        """Place the arm at q and, when ``ghost``, the estimate at q_hat [rad, m]."""
+        self.robot.display(q)
+        if self.ghost is not None:
+            if ghost and q_hat is not None:
+                self.ghost.display(q_hat)
+            self.vis["estimate"].set_property("visible", bool(ghost))
+
+    def animation(self, run: Run, idx: np.ndarray, speed: float) -> meshcat.animation.Animation:
+        """The keyframes of samples ``idx``; keyframe time t [s] plays at t / speed."""
+        anim = meshcat.animation.Animation(default_framerate=speed)
+        for i in idx:
+            frame = anim.at_frame(self.vis, float(run.t[i]))
+            for name, T in self.placements(run.q[i]).items():
+                frame["arm/visuals/" + name].set_transform(T)
+            if self.ghost is not None and run.q_hat is not None:
+                for name, T in self.placements(run.q_hat[i]).items():
+                    frame["estimate/visuals/" + name].set_transform(T)
+                frame["estimate"].set_property("visible", "boolean", bool(run.ghost[i]))
+        return anim
+
+
+def write_replay_html(run_dir: Path, html_path: Path, speed: float = 1.0,
+                      fps: float = HTML_FPS) -> None:
+    """Write a standalone HTML replay of a result folder (atomically; no server kept).
+
+    Args:
+        run_dir: the result folder (holds trajectory.npz).
+        html_path: the file to write.
+        speed: playback speed (1 = real time).
+        fps: keyframes per second of sim time [1/s].
+    """
+    run = load_run(run_dir)
+    html_path = Path(html_path)
+    _check_speed(speed, html_path)
+    server = MeshcatServer()
+    try:
+        scene = _Scene(server.vis, run.arm, run.dock, run.q_hat is not None)
+        scene.show(run.q[0], None if run.q_hat is None else run.q_hat[0], bool(run.ghost[0]))
+        idx = replay_frames(run.t, fps)
+        server.vis.set_animation(scene.animation(run, idx, speed), play=True, repetitions=1)
+        html = server.vis.static_html()
+    finally:
+        server.close()
+    html_path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix="." + html_path.name, suffix=".tmp", dir=html_path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(html)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give it a normal file's mode
+        os.replace(tmp, html_path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+
+
+def _check_speed(speed: float, source: Path) -> None:
+    if not (np.isfinite(speed) and speed > 0):
+        raise ReconfsimError.at(str(source), "--speed", f"must be > 0, got {speed:g}")
+
+
+def replay_command(run_dir: Path, speed: float = 1.0, html: Path | None = None) -> int:
+    """``python -m reconfsim replay``: animate a result folder in meshcat, or write HTML.
+
+    Without ``html``, serves on 127.0.0.1, prints the URL, waits for a browser, plays the
+    run at ``speed`` times real time, then leaves the animation in the page (meshcat's
+    Animations panel replays it) until Ctrl-C.
+
+    Returns:
+        The exit code (0).
+    """
+    run = load_run(run_dir)
+    _check_speed(speed, Path(run_dir))
+    n = len(run.t)
+    if run.partial:
+        print(f"replay: {run_dir} is a partial run ({run.message}); replaying the "
+              f"{n} samples computed, t = 0 .. {run.t[-1]:g} s")
+    if html is not None:
+        write_replay_html(run_dir, html, speed=speed)
+        print(f"replay: {html}")
+        return 0
+    server = MeshcatServer()
+    try:
+        scene = _Scene(server.vis, run.arm, run.dock, run.q_hat is not None)
+        scene.show(run.q[0], None if run.q_hat is None else run.q_hat[0], bool(run.ghost[0]))
+        print(f"meshcat: {server.web_url} (listening on {HOST} only); open it to start",
+              flush=True)
+        server.vis.wait()
+        idx = replay_frames(run.t, HTML_FPS)
+        print(f"replay: {run.t[-1]:g} s at {speed:g}x ({len(idx)} frames)", flush=True)
+        start = time.monotonic()
+        for i in idx:
+            delay = start + run.t[i] / speed - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            scene.show(run.q[i], None if run.q_hat is None else run.q_hat[i], bool(run.ghost[i]))
+        server.vis.set_animation(scene.animation(run, idx, speed), play=False)
+        print("replay: done; the Animations panel plays it again. Ctrl-C to quit.", flush=True)
+        while True:
+            time.sleep(3600)
+    except KeyboardInterrupt:
+        return 0
+    finally:
+        server.close()
+
+
+class LiveView:
+    """A live meshcat view of a running simulation (127.0.0.1 only); prints its URL.
+
+    Args:
+        arm: the simulated arm.
+        oM_dock: dock pose D in B (pin.SE3 or 4x4).
+        max_fps: at most this many updates per wall-clock second; calls in between are dropped
+            so the view does not slow the simulation down [1/s].
+    """
+
+    def __init__(self, arm: Arm, oM_dock, max_fps: float = LIVE_FPS):
+        self.arm, self.period, self.last = arm, 1.0 / max_fps, -np.inf
+        self.server = MeshcatServer()
+        dock = oM_dock.homogeneous if isinstance(oM_dock, pin.SE3) else np.asarray(oM_dock)
+        self.scene = _Scene(self.server.vis, arm, dock, with_ghost=False)
+        print(f"meshcat: {self.server.web_url} (live view, listening on {HOST} only)",
+              flush=True)
+
+    @property
+    def web_url(self) -> str:
+        """The page showing the view."""
+        return self.server.web_url
+
+    def show(self, t: float, x: np.ndarray) -> None:
+        """Show state x (x[:nq] = q [rad, m]) at sim time t [s], unless the last update was
+        less than 1 / max_fps of wall-clock time ago."""
+        now = time.monotonic()
+        if now - self.last < self.period:
+            return
+        self.last = now
+        self.scene.show(np.asarray(x[:self.arm.model.nq], float))
+
+    def close(self) -> None:
+        """Stop the server (also done at interpreter exit)."""
+        self.server.close()
