@@ -1,0 +1,41 @@
+"""The notebooks in notebooks/ run top to bottom (in short mode) and are committed without outputs.
+
+Short mode (``RECONFSIM_NOTEBOOK_SHORT=1``, set here for the kernel) shortens the simulated
+durations so the whole set runs in about a minute; the notebooks read it themselves.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import nbformat
+import pytest
+from nbclient import NotebookClient
+
+NOTEBOOKS = sorted((Path(__file__).resolve().parents[1] / "notebooks").glob("*.ipynb"))
+CELL_TIMEOUT = 300  # [s] per cell
+
+
+def test_notebooks_exist():
+    assert len(NOTEBOOKS) >= 3, f"expected the three tutorial notebooks, found {NOTEBOOKS}"
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])
+def test_notebook_runs(path: Path, monkeypatch: pytest.MonkeyPatch):
+    nb = nbformat.read(path, as_version=4)
+    # the kernel inherits this process's environment
+    monkeypatch.setenv("RECONFSIM_NOTEBOOK_SHORT", "1")
+    monkeypatch.setenv("MPLBACKEND", "Agg")
+    client = NotebookClient(nb, timeout=CELL_TIMEOUT, kernel_name="python3",
+                            resources={"metadata": {"path": str(path.parent)}})
+    client.execute()  # raises CellExecutionError, naming the cell, if any cell raises
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])
+def test_notebook_outputs_stripped(path: Path):
+    nb = nbformat.read(path, as_version=4)
+    dirty = [i for i, cell in enumerate(nb.cells) if cell.cell_type == "code"
+             and (cell.get("outputs") or cell.get("execution_count") is not None)]
+    assert not dirty, (f"{path.name}: code cells {dirty} have outputs or execution counts; "
+                       "strip them before committing")
