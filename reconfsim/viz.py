@@ -22,6 +22,7 @@ import contextlib
 import io
 import json
 import os
+import signal
 import subprocess
 import sys
 import tempfile
@@ -41,15 +42,24 @@ from .model import CYLINDERS, Arm, load_arm
 
 HOST = "127.0.0.1"
 HTML_FPS = 30.0          # frames per second of sim time kept in an HTML replay / a replay [1/s]
+MAX_FRAMES = 1200        # fewer keyframes per second of sim time beyond this (file size)
 LIVE_FPS = 30.0          # at most this many live updates per wall-clock second [1/s]
 GHOST_THRESHOLD = 1e-3   # show the estimate while max |psi_hat - psi| exceeds this [m, rad]
 GHOST_RGBA = (0.55, 0.8, 1.0, 0.35)
-VIEW_CENTER = np.array([1.0, 0.25, 0.5])    # point of B the camera orbits around [m]
-CAMERA_OFFSET = np.array([0.9, -2.4, 1.3])  # camera position relative to VIEW_CENTER, in B [m]
+VIEW_CENTER = np.array([1.0, 0.2, 0.05])    # point of B the camera orbits around [m]
+CAMERA_OFFSET = np.array([0.7, -1.9, 0.9])  # camera position relative to VIEW_CENTER, in B [m]
 
 # Run meshcat's own server, but with its HTTP port bound to 127.0.0.1: meshcat 0.3.2 binds
 # ZMQ to its ``host`` (127.0.0.1) yet calls ``app.listen(port)``, i.e. on every interface.
+# The server also exits when its parent dies (even by SIGKILL), so no server is orphaned.
 _SERVER_CODE = """
+import os, threading, time
+_parent = os.getppid()
+def _watch_parent():
+    while os.getppid() == _parent:
+        time.sleep(0.5)
+    os._exit(0)
+threading.Thread(target=_watch_parent, daemon=True).start()
 import tornado.web
 _listen = tornado.web.Application.listen
 def _listen_local(self, port, address=None, **kwargs):
@@ -194,12 +204,14 @@ def load_run(run_dir: Path) -> Run:
 
 def replay_frames(t: np.ndarray, fps: float = HTML_FPS) -> np.ndarray:
     """Indices of the samples shown: the first sample at or after each 1/fps tick of sim time,
-    plus the last sample.
+    plus the last sample (fps is lowered so that there are at most about MAX_FRAMES).
 
     Args:
         t: sample times (N,), increasing [s].
         fps: frames per second of sim time [1/s].
     """
+    if t[-1] > 0:
+        fps = min(fps, MAX_FRAMES / t[-1])
     ticks = np.arange(0.0, t[-1], 1.0 / fps)
     idx = np.searchsorted(t, ticks - 1e-12)
     return np.unique(np.concatenate([idx[idx < len(t)], [len(t) - 1]]))
@@ -309,9 +321,9 @@ def _check_speed(speed: float, source: Path) -> None:
 def replay_command(run_dir: Path, speed: float = 1.0, html: Path | None = None) -> int:
     """``python -m reconfsim replay``: animate a result folder in meshcat, or write HTML.
 
-    Without ``html``, serves on 127.0.0.1, prints the URL, waits for a browser, plays the
-    run at ``speed`` times real time, then leaves the animation in the page (meshcat's
-    Animations panel replays it) until Ctrl-C.
+    Without ``html``, serves on 127.0.0.1 and prints the URL; each page that opens it plays the
+    run at ``speed`` times real time (meshcat's Animations panel replays it), until Ctrl-C
+    or SIGTERM.
 
     Returns:
         The exit code (0).
@@ -326,29 +338,29 @@ def replay_command(run_dir: Path, speed: float = 1.0, html: Path | None = None) 
         write_replay_html(run_dir, html, speed=speed)
         print(f"replay: {html}")
         return 0
+    idx = replay_frames(run.t, HTML_FPS)
+    previous = signal.signal(signal.SIGTERM, _interrupt)
     server = MeshcatServer()
     try:
         scene = _Scene(server.vis, run.arm, run.dock, run.q_hat is not None)
         scene.show(run.q[0], None if run.q_hat is None else run.q_hat[0], bool(run.ghost[0]))
-        print(f"meshcat: {server.web_url} (listening on {HOST} only); open it to start",
-              flush=True)
-        server.vis.wait()
-        idx = replay_frames(run.t, HTML_FPS)
-        print(f"replay: {run.t[-1]:g} s at {speed:g}x ({len(idx)} frames)", flush=True)
-        start = time.monotonic()
-        for i in idx:
-            delay = start + run.t[i] / speed - time.monotonic()
-            if delay > 0:
-                time.sleep(delay)
-            scene.show(run.q[i], None if run.q_hat is None else run.q_hat[i], bool(run.ghost[i]))
-        server.vis.set_animation(scene.animation(run, idx, speed), play=False)
-        print("replay: done; the Animations panel plays it again. Ctrl-C to quit.", flush=True)
+        # The server sends the scene and its animation to each page that connects; the page
+        # plays it at `speed` (and replays it from meshcat's Animations panel).
+        server.vis.set_animation(scene.animation(run, idx, speed), play=True, repetitions=1)
+        print(f"meshcat: {server.web_url} (listening on {HOST} only)", flush=True)
+        print(f"replay: {run.t[-1]:g} s at {speed:g}x ({len(idx)} frames) plays when the page "
+              "opens; Ctrl-C to quit", flush=True)
         while True:
             time.sleep(3600)
     except KeyboardInterrupt:
         return 0
     finally:
         server.close()
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt
 
 
 class LiveView:
