@@ -10,8 +10,13 @@ from __future__ import annotations
 
 from typing import Sequence
 
+import math
+
 import numpy as np
 import pinocchio as pin
+from numba import njit
+
+from .dense import spd_solve_vector
 
 from .errors import ReconfsimError, SingularConfigurationError
 from .model import Arm
@@ -94,21 +99,46 @@ class DockConstraint:
         """
         model, data, frame, rows = self.model, self.data, self.frame, self.rows
         q = q.copy()
-        for it in range(PROJECTION_MAX_ITER + 1):
-            J = ee_jacobian(model, data, q, frame)
-            dMee = self.dockM_o * data.oMf[frame]
-            phi = pin.log6(dMee).vector[rows]
-            if np.linalg.norm(phi) < tol:
-                break
-            if it == PROJECTION_MAX_ITER:
-                raise SingularConfigurationError(
-                    f"drift compensation did not converge: |Phi| = {np.linalg.norm(phi):.3e}")
-            A = (pin.Jlog6(dMee) @ J)[rows]
-            # every joint is 1-DOF (revolute or prismatic), so q + dq is pin.integrate
-            q -= A.T @ _solve_gram(A, phi)
-        A = J[rows]
-        v = v - A.T @ _solve_gram(A, A @ v)
-        return q, v, it
+        try:
+            for it in range(PROJECTION_MAX_ITER + 1):
+                J = ee_jacobian(model, data, q, frame)
+                dMee = self.dockM_o * data.oMf[frame]
+                err = pin.log6(dMee).vector
+                norm = selected_norm(err, rows)
+                if norm < tol:
+                    break
+                if it == PROJECTION_MAX_ITER:
+                    raise SingularConfigurationError(
+                        f"drift compensation did not converge: |Phi| = {norm:.3e}")
+                # every joint is 1-DOF (revolute or prismatic), so q + dq is pin.integrate
+                q -= gauss_newton_step(pin.Jlog6(dMee), J, err, rows)
+            return q, velocity_projection(J, rows, v), it
+        except np.linalg.LinAlgError:
+            raise SingularConfigurationError("the constraint Jacobian A lost rank") from None
+
+
+@njit(cache=True)
+def selected_norm(err, rows):
+    """|S err|: the Euclidean norm of the constrained rows of a 6-vector."""
+    s = 0.0
+    for i in rows:
+        s += err[i] * err[i]
+    return math.sqrt(s)
+
+
+@njit(cache=True)
+def gauss_newton_step(Jlog, J, err, rows):
+    """dq = A^+ Phi with A = S Jlog6 J (r x nv) and Phi = S err: the minimum-norm correction,
+    Eqs. (15)-(18); q - dq is the next iterate."""
+    A = (Jlog @ J)[rows]
+    return A.T @ spd_solve_vector(A @ A.T, err[rows])
+
+
+@njit(cache=True)
+def velocity_projection(J, rows, v):
+    """P v = v - A^+ A v with A = S J (Eq. 19): v moved onto null(A), the tangent space."""
+    A = J[rows]
+    return v - A.T @ spd_solve_vector(A @ A.T, A @ v)
 
 
 def ee_jacobian(model: pin.Model, data: pin.Data, q: np.ndarray, frame: int) -> np.ndarray:
@@ -121,14 +151,6 @@ def ee_jacobian(model: pin.Model, data: pin.Data, q: np.ndarray, frame: int) -> 
     return pin.getFrameJacobian(model, data, frame, LOCAL)
 
 
-def _solve_gram(A: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(A A^T)^-1 b; raises SingularConfigurationError when A loses row rank."""
-    try:
-        return np.linalg.solve(A @ A.T, b)
-    except np.linalg.LinAlgError:
-        raise SingularConfigurationError("the constraint Jacobian A lost rank") from None
-
-
 def projector(A: np.ndarray) -> np.ndarray:
     """P = I - A^+ A, Eq. (7), with A^+ = A^T (A A^T)^-1 (A of full row rank)."""
     return np.eye(A.shape[1]) - A.T @ np.linalg.solve(A @ A.T, A)
@@ -137,6 +159,12 @@ def projector(A: np.ndarray) -> np.ndarray:
 def singular_values(A: np.ndarray, arm: Arm) -> tuple[float, float]:
     """(sigma_min(A_theta), sigma_min(A_psi)): the smallest singular values of the active and
     passive column blocks of A; near zero is a singularity of the closed chain."""
-    s_theta = np.linalg.svd(A[:, arm.active], compute_uv=False)
-    s_psi = np.linalg.svd(A[:, arm.passive], compute_uv=False) if len(arm.passive) else [np.inf]
-    return float(np.min(s_theta)), float(np.min(s_psi))
+    if not len(arm.passive):
+        return float(_sigma_min(A, arm.active)), math.inf
+    return float(_sigma_min(A, arm.active)), float(_sigma_min(A, arm.passive))
+
+
+@njit(cache=True)
+def _sigma_min(A, columns):
+    """The smallest singular value of A[:, columns] (LAPACK gesdd through numba)."""
+    return np.linalg.svd(np.ascontiguousarray(A[:, columns]))[1].min()

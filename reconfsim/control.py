@@ -11,6 +11,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from .dense import spd_solve, spd_solve_vector
+
 # pinv(P_aa) cut-off: P_aa has rank n + 2m - r (4 for the paper's case), its zero eigenvalues are
 # round-off (~1e-16) and its smallest true one is O(0.1) away from singularities.
 PINV_RCOND = 1e-8
@@ -21,6 +23,10 @@ def reconfiguration_torque(A_hat, psi_hat, psi_hat_dot, psi_d, kp, kd, g_hat, ac
                            rcond):
     """Generalized forces of Eq. (12), corrected (see PHYSICS.md): passive entries exactly 0.
 
+    tau_theta = pinv(P_aa) P_ap u + g_theta. With r = n (A_theta square) this is computed as the
+    minimum-norm solution of Q^T tau = u, Q = -A_theta^-1 A_psi (PHYSICS.md section 1): the same
+    vector without P or an SVD. Otherwise (r < n) P_aa is formed and pseudo-inverted.
+
     Args:
         A_hat: constraint Jacobian at q_hat (r x nv).
         psi_hat, psi_hat_dot: the estimated passive state (k,) [m, rad], [m/s, rad/s].
@@ -28,37 +34,30 @@ def reconfiguration_torque(A_hat, psi_hat, psi_hat_dot, psi_d, kp, kd, g_hat, ac
         kp, kd: gains per passive coordinate (k,) [N/m or N m/rad], [N s/m or N m s/rad].
         g_hat: gravity torques G(q_hat) (nv,) [N, N m].
         active, passive: index arrays of theta and psi in v.
-        rcond: relative cut-off of pinv(P_aa).
+        rcond: relative cut-off of pinv(P_aa) (used when r < n).
 
     Returns:
         tau (nv,) [N, N m].
     """
-    n = A_hat.shape[1]
-    A_pinv = np.linalg.solve(A_hat @ A_hat.T, A_hat).T
-    P = np.eye(n) - A_pinv @ A_hat  # Eq. (7) at q_hat
-    na, k = active.shape[0], passive.shape[0]
-    u = np.empty(k)
-    for j in range(k):
-        u[j] = -kp[j] * (psi_hat[j] - psi_d[j]) - kd[j] * psi_hat_dot[j] + g_hat[passive[j]]
-    P_aa = np.empty((na, na))
-    P_ap = np.empty((na, k))
-    for i in range(na):
-        for j in range(na):
-            P_aa[i, j] = P[active[i], active[j]]
-        for j in range(k):
-            P_ap[i, j] = P[active[i], passive[j]]
-    tau_theta = np.linalg.pinv(P_aa, rcond) @ (P_ap @ u)
-    tau = np.zeros(n)
-    for i in range(na):
-        tau[active[i]] = tau_theta[i] + g_hat[active[i]]
+    u = -kp * (psi_hat - psi_d) - kd * psi_hat_dot + g_hat[passive]
+    A_theta = A_hat[:, active]
+    A_psi = A_hat[:, passive]
+    if A_hat.shape[0] == active.shape[0]:
+        Q = -np.ascontiguousarray(np.linalg.solve(A_theta, A_psi))
+        tau_theta = Q @ spd_solve_vector(Q.T @ Q, u)
+    else:
+        tau_theta = _pinv_form(A_hat, u, active, passive, rcond)
+    tau = np.zeros(A_hat.shape[1])
+    tau[active] = tau_theta + g_hat[active]
     return tau
 
 
 @njit(cache=True)
-def printed_torque(A_hat, psi_hat, psi_hat_dot, psi_d, kp, kd, g_hat, active, passive, rcond):
-    """Eq. (12) as the paper prints it (positive PD feedback), for demonstrating that it diverges.
-
-    Same arguments as :func:`reconfiguration_torque`.
-    """
-    return reconfiguration_torque(A_hat, psi_hat, psi_hat_dot, psi_d, -kp, -kd, g_hat, active,
-                                  passive, rcond)
+def _pinv_form(A_hat, u, active, passive, rcond):
+    """pinv(P_aa) P_ap u with P = I - A^+ A, Eq. (7), at q_hat."""
+    P = -(A_hat.T @ spd_solve(A_hat @ A_hat.T, A_hat))
+    for i in range(P.shape[0]):
+        P[i, i] += 1.0
+    P_aa = P[active][:, active]
+    P_ap = P[active][:, passive]
+    return np.linalg.pinv(P_aa, rcond) @ (P_ap @ u)

@@ -12,6 +12,7 @@ import pinocchio as pin
 from numba import njit
 
 from .constraint import DockConstraint
+from .dense import spd_solve
 
 LOCAL = pin.ReferenceFrame.LOCAL
 
@@ -35,14 +36,15 @@ def projected_acceleration(M, V, A, gamma, tau):
         [N; N m], solving M q'' + V = tau + A^T lam.
     """
     n = M.shape[0]
-    gram = A @ A.T
-    A_pinv = np.linalg.solve(gram, A).T  # A^T (A A^T)^-1; gram is symmetric
-    P = np.eye(n) - A_pinv @ A
+    X = spd_solve(A @ A.T, A)  # (A A^T)^-1 A, so A^+ = X^T
+    P = -(A.T @ X)  # Eq. (7)
+    for i in range(n):
+        P[i, i] += 1.0
     PM = P @ M
     M_C = M + PM - PM.T
-    rhs = P @ (tau - V) - M @ (A_pinv @ gamma)
+    rhs = P @ (tau - V) - M @ (X.T @ gamma)
     qdd = np.linalg.solve(M_C, rhs)
-    lam = A_pinv.T @ (M @ qdd + V - tau)
+    lam = X @ (M @ qdd + V - tau)
     return qdd, lam
 
 

@@ -10,6 +10,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from .dense import spd_solve_vector
+
 
 def estimator_gain(gain: float, r: int, W: np.ndarray | None = None) -> np.ndarray:
     """K_omega = W^T K W, Eq. (14), with K = gain * I_r [1/s] and W the weight (default I_r)."""
@@ -31,18 +33,8 @@ def passive_rate_estimate(A_hat, phi_hat, v, K_omega, active, passive):
     Returns:
         psi_hat' (k,) [m/s, rad/s], with Q = -pinv(A_psi) A_theta.
     """
-    r = A_hat.shape[0]
-    k = passive.shape[0]
-    A_theta = np.empty((r, active.shape[0]))
-    A_psi = np.empty((r, k))
-    for j in range(active.shape[0]):
-        A_theta[:, j] = A_hat[:, active[j]]
-    for j in range(k):
-        A_psi[:, j] = A_hat[:, passive[j]]
-    theta_dot = np.empty(active.shape[0])
-    for j in range(active.shape[0]):
-        theta_dot[j] = v[active[j]]
+    A_theta = A_hat[:, active]
+    A_psi = A_hat[:, passive]
     # pinv(A_psi) b by the normal equations: A_psi has full column rank away from singularities
-    b = A_theta @ theta_dot
-    closure_rate = np.linalg.solve(A_psi.T @ A_psi, A_psi.T @ b)
+    closure_rate = spd_solve_vector(A_psi.T @ A_psi, A_psi.T @ (A_theta @ v[active]))
     return -closure_rate - A_psi.T @ (K_omega @ phi_hat)

@@ -149,12 +149,17 @@ def summarize(exp: Experiment, traj: Trajectory, diag: dict) -> dict[str, Any]:
 
 
 def _decay_rate(t: np.ndarray, e: np.ndarray) -> float | None:
-    """Exponential decay rate [1/s] of |psi_hat - psi| fitted while it is in [1e-9, 1e-2]."""
-    mask = (e > 1e-9) & (e < 1e-2)
-    if mask.sum() < 3 or e[0] == 0:
+    """Exponential decay rate [1/s] of |psi_hat - psi|, fitted from when it first falls below
+    1e-2 until it first falls below 1e-6: later it sits on the integrator's error floor (about
+    1e-8 for Radau at rtol 1e-5, 1e-12 for RK4 at 5 ms), which is not the estimator's rate."""
+    if e[0] == 0:
         return None
-    slope = np.polyfit(t[mask], np.log(e[mask]), 1)[0]
-    return float(-slope)
+    start = np.flatnonzero(e < 1e-2)
+    stop = np.flatnonzero(e < 1e-6)
+    if not len(start) or not len(stop) or stop[0] - start[0] < 3:
+        return None
+    window = slice(start[0], stop[0] + 1)
+    return float(-np.polyfit(t[window], np.log(e[window]), 1)[0])
 
 
 def write_run(out: Path, arrays: dict[str, np.ndarray], summary: dict[str, Any]) -> None:

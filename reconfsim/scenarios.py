@@ -11,7 +11,8 @@ Schema (see README.md for the full example)::
     [control]    kp, kd: a number or a table per coordinate; printed_sign = false
     [estimator]  gain [1/s] (K_omega = gain I_r), initial_error = {...}
     [free]       kinetic_energy [J], psi_rate = {...} (the direction of the initial rates)
-    [sim]        duration [s], integrator = "rk4" | "adaptive", dt [s], rtol, atol, max_step [s],
+    [sim]        duration [s], integrator = "rk4" | "adaptive" | "radau", dt [s], rtol, atol,
+                 max_step [s],
                  gravity = [3 x m/s^2], drift_compensation = true
     [dock]       directions = subset of ["x", "y", "z", "rx", "ry", "rz"]
 """
@@ -60,7 +61,8 @@ class Scenario:
         estimator_gain: K_omega = gain * I_r [1/s].
         initial_error: psi_hat(0) - psi(0) per unlocked coordinate [m, rad].
         kinetic_energy: free mode: K0 [J]; psi_rate: the direction of psi'(0) (scaled to K0).
-        duration, dt [s]; integrator in :data:`INTEGRATORS`; rtol, atol, max_step [s].
+        duration, dt [s]; integrator in :data:`INTEGRATORS`; rtol, atol, max_step [s] (None:
+            the method's default, :data:`METHOD_DEFAULTS`).
         gravity: [m/s^2] in B; directions: the constrained EE directions.
     """
 
@@ -83,9 +85,9 @@ class Scenario:
     duration: float = 80.0
     integrator: str = "rk4"
     dt: float = 0.005
-    rtol: float = 1e-9
-    atol: float = 1e-11
-    max_step: float = 0.1
+    rtol: float | None = None
+    atol: float | None = None
+    max_step: float | None = None
     drift_compensation: bool = True
     gravity: tuple[float, float, float] = (0.0, 0.0, 0.0)
     directions: tuple[str, ...] = DIRECTIONS
@@ -271,8 +273,11 @@ def from_dict(raw: dict, src: str, default_name: str = "scenario") -> Scenario:
 
     sim = raw.get("sim", {})
     numbers = {}
-    for key, default in (("duration", 80.0), ("dt", 0.005), ("rtol", 1e-9), ("atol", 1e-11),
-                         ("max_step", 0.1)):
+    for key, default in (("duration", 80.0), ("dt", 0.005), ("rtol", None), ("atol", None),
+                         ("max_step", None)):
+        if key not in sim and default is None:
+            numbers[key] = None  # the integrator's own default
+            continue
         numbers[key] = _finite(src, f"sim.{key}", sim.get(key, default))
         if not numbers[key] > 0:
             raise ReconfsimError.at(src, f"sim.{key}", f"must be > 0, got {numbers[key]:g}")

@@ -14,14 +14,16 @@ from typing import Callable
 
 import numpy as np
 import pinocchio as pin
+from scipy.integrate import Radau
 
 from . import integrate
-from .constraint import DockConstraint, ee_jacobian, singular_values
-from .control import PINV_RCOND, printed_torque, reconfiguration_torque
+from .constraint import LOCAL, DockConstraint, singular_values
+from .control import PINV_RCOND, reconfiguration_torque
 from .dynamics import ClosedChainDynamics
 from .errors import SingularConfigurationError
 from .estimator import passive_rate_estimate
 from .model import Arm
+from .rates import closed_loop_rates, free_rates
 
 # Below this sigma_min(A_theta) or sigma_min(A_psi) the closed chain is treated as singular: the
 # canonical unfold stays above 0.5, and the controller's pinv and the estimator's normal
@@ -66,12 +68,15 @@ class ClosedLoop:
         self.nq, self.nv = model.nq, model.nv
         self.k = len(arm.passive) if law is not None else 0
         self.nx = self.nq + self.nv + self.k
+        self._data = self.dynamics.data
         self._data_hat = model.createData()
         self._has_gravity = bool(np.any(model.gravity.linear != 0.0))
         self._zero_tau = np.zeros(self.nv)
-        self._torque_fn = None
         if law is not None:
-            self._torque_fn = printed_torque if law.printed_sign else reconfiguration_torque
+            # Eq. (12) as printed is the corrected law with the PD gains' sign flipped
+            sign = -1.0 if law.printed_sign else 1.0
+            self._law_args = (arm.active, arm.passive, law.psi_d, sign * law.kp, sign * law.kd,
+                              law.K_omega, PINV_RCOND)
         self.evaluations = 0
 
     # --- views into x -------------------------------------------------------------------------
@@ -88,31 +93,44 @@ class ClosedLoop:
         return q_hat
 
     # --- controller and estimator -------------------------------------------------------------
+    def _estimate_terms(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(J_ee (6 x nv), log6 error (6,), G) at q_hat: what the controller can compute."""
+        c, model, data = self.constraint, self.arm.model, self._data_hat
+        q_hat = self.q_hat(x)
+        pin.computeJointJacobians(model, data, q_hat)
+        J_hat = pin.getFrameJacobian(model, data, c.frame, LOCAL)
+        phi_hat = pin.log6(c.dockM_o * data.oMf[c.frame]).vector
+        g_hat = (pin.computeGeneralizedGravity(model, data, q_hat) if self._has_gravity
+                 else self._zero_tau)
+        return J_hat, phi_hat, g_hat
+
     def control(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(tau (nv,) [N, N m], psi_hat' (k,)) from the measured theta, theta' and psi_hat."""
-        law = self.law
-        if law is None:
+        if self.law is None:
             return self._zero_tau, np.zeros(0)
         _, v, psi_hat = self.split(x)
-        arm, c, data = self.arm, self.constraint, self._data_hat
-        q_hat = self.q_hat(x)
-        A_hat = ee_jacobian(arm.model, data, q_hat, c.frame)[c.rows]
-        phi_hat = pin.log6(c.dockM_o * data.oMf[c.frame]).vector[c.rows]
-        psi_hat_dot = passive_rate_estimate(A_hat, phi_hat, v, law.K_omega, arm.active,
-                                            arm.passive)
-        g_hat = (pin.computeGeneralizedGravity(arm.model, data, q_hat) if self._has_gravity
-                 else self._zero_tau)
-        tau = self._torque_fn(A_hat, psi_hat, psi_hat_dot, law.psi_d, law.kp, law.kd, g_hat,
-                              arm.active, arm.passive, PINV_RCOND)
+        rows = self.constraint.rows
+        J_hat, phi_hat, g_hat = self._estimate_terms(x)
+        active, passive, psi_d, kp, kd, K_omega, rcond = self._law_args
+        A_hat = J_hat[rows]
+        psi_hat_dot = passive_rate_estimate(A_hat, phi_hat[rows], v, K_omega, active, passive)
+        tau = reconfiguration_torque(A_hat, psi_hat, psi_hat_dot, psi_d, kp, kd, g_hat, active,
+                                     passive, rcond)
         return tau, psi_hat_dot
 
     def rhs(self, x: np.ndarray) -> np.ndarray:
-        """x' = [q', q'', psi_hat'] with q'' from Eq. (9)."""
+        """x' = [q', q'', psi_hat'] with q'' from Eq. (9): two Pinocchio passes (the plant at q,
+        the controller at q_hat) and one compiled kernel (:mod:`reconfsim.rates`)."""
         self.evaluations += 1
-        q, v, _ = self.split(x)
-        tau, psi_hat_dot = self.control(x)
-        qdd = self.dynamics.evaluate(q, v, tau)[0]
-        return np.concatenate((v, qdd, psi_hat_dot))
+        model, data, c = self.arm.model, self._data, self.constraint
+        nq = self.nq
+        pin.computeAllTerms(model, data, x[:nq], x[nq:nq + self.nv])
+        J = pin.getFrameJacobian(model, data, c.frame, LOCAL)
+        gamma = pin.getFrameAcceleration(model, data, c.frame, LOCAL).vector
+        if self.law is None:
+            return free_rates(x, data.M, data.nle, J, gamma, c.rows)
+        return closed_loop_rates(x, data.M, data.nle, J, gamma, *self._estimate_terms(x),
+                                 c.rows, *self._law_args)
 
     def project(self, x: np.ndarray) -> np.ndarray:
         """x with (q, q') moved onto the constraint manifold, Eqs. (15)-(19); psi_hat untouched."""
@@ -148,28 +166,43 @@ class Trajectory:
     extra: dict = field(default_factory=dict)
 
 
+INTEGRATORS = ("rk4", "adaptive", "radau")
+# Per-method rtol, atol and max_step [s] of the error-controlled methods. The explicit method's
+# step is bounded by stability (the closed loop's fast pole reaches -214 1/s as the arm unfolds:
+# about 15 ms), so tight tolerances cost it little. Radau's step is bounded by accuracy only: at
+# rtol = 1e-5 the unfold takes 160 steps, its final state is 7e-9 from RK4 at 5 ms and every sample
+# is within 1.5e-6 of Dormand-Prince at 1e-9.
+METHOD_DEFAULTS = {"adaptive": {"rtol": 1e-9, "atol": 1e-11, "max_step": 0.1},
+                   "radau": {"rtol": 1e-5, "atol": 1e-7, "max_step": math.inf}}
+
+
 @dataclass(frozen=True)
 class IntegratorSettings:
     """How to integrate.
 
     Attributes:
-        method: "rk4" (fixed step dt) or "adaptive" (Dormand-Prince 5(4), error-controlled).
+        method: one of :data:`INTEGRATORS`: "rk4" (classical, fixed step dt), "adaptive"
+            (Dormand-Prince 5(4), explicit, error-controlled) or "radau" (Radau IIA of order 5,
+            implicit and L-stable, error-controlled: for the stiff closed loop).
         dt: the RK4 step and the output sampling period [s].
-        rtol, atol: the adaptive method's tolerances (relative, absolute in SI units).
-        max_step: the adaptive method's largest step [s].
+        rtol, atol: the error-controlled methods' tolerances (relative, absolute in SI units).
+        max_step: the error-controlled methods' largest step [s].
+            For these three, None takes the method's entry in :data:`METHOD_DEFAULTS`.
         drift_compensation: project onto the manifold after every step (Eqs. 15-19); off only
             to show why it is needed.
     """
 
     method: str = "rk4"
     dt: float = 0.005
-    rtol: float = 1e-9
-    atol: float = 1e-11
-    max_step: float = 0.1
+    rtol: float | None = None
+    atol: float | None = None
+    max_step: float | None = None
     drift_compensation: bool = True
 
-
-INTEGRATORS = ("rk4", "adaptive")
+    def resolved(self, key: str) -> float:
+        """rtol, atol or max_step in effect (NaN for rk4, which has none)."""
+        value = getattr(self, key)
+        return METHOD_DEFAULTS.get(self.method, {}).get(key, math.nan) if value is None else value
 
 
 def simulate(system: ClosedLoop, x0: np.ndarray, duration: float,
@@ -188,36 +221,49 @@ def simulate(system: ClosedLoop, x0: np.ndarray, duration: float,
     t = dt * np.arange(n)
     X = np.empty((n, system.nx))
     X[0] = x0
-    system.evaluations = 0
     traj = Trajectory(t=t, x=X)
     check_every = max(1, int(round(SINGULAR_CHECK_PERIOD / dt)))
     report_every = max(1, n // 200)
     start = time.perf_counter()
     filled = 1
     try:
-        stepper = _rk4_samples if settings.method == "rk4" else _adaptive_samples
+        # Load the compiled kernels (numba's cache) before the clock starts: a one-off cost of
+        # the process, not of the simulation.
+        system.rhs(x0), system.project(x0), system.sigma_min(x0)
+        system.evaluations = 0
+        start = time.perf_counter()
+        stepper = {"rk4": _rk4_samples, "adaptive": _adaptive_samples,
+                   "radau": _radau_samples}[settings.method]
         for i, x in stepper(system, x0, t, settings, traj):
-            if not np.all(np.isfinite(x)):
+            if not math.isfinite(x @ x):  # NaN, inf or overflow anywhere in x
                 raise SingularConfigurationError(f"the state became non-finite at t = {t[i]:g} s")
             X[i] = x
             filled = i + 1
             if i % check_every == 0:
-                s_theta, s_psi = system.sigma_min(x)
-                if min(s_theta, s_psi) < SINGULAR_SIGMA:
-                    raise SingularConfigurationError(
-                        f"singular configuration at t = {t[i]:g} s: sigma_min(A_theta) = "
-                        f"{s_theta:.2e}, sigma_min(A_psi) = {s_psi:.2e} (threshold "
-                        f"{SINGULAR_SIGMA:g})")
+                check_regular(system, x, t[i])
             if progress is not None and i % report_every == 0:
                 progress(t[i], x)
     except KeyboardInterrupt:
         traj.partial, traj.message = True, f"interrupted at t = {t[filled - 1]:g} s"
-    except (SingularConfigurationError, np.linalg.LinAlgError) as exc:
+    except SingularConfigurationError as exc:
         traj.partial, traj.message = True, str(exc)
+    except np.linalg.LinAlgError as exc:  # a factorization in a kernel: A lost rank
+        traj.partial = True
+        traj.message = (f"a linear solve failed after t = {t[filled - 1]:g} s ({exc}): the "
+                        "closed chain became singular or the state diverged")
     traj.wall_s = time.perf_counter() - start
     traj.evaluations = system.evaluations
     traj.t, traj.x = t[:filled], X[:filled]
     return traj
+
+
+def check_regular(system: ClosedLoop, x: np.ndarray, t: float) -> None:
+    """Raise SingularConfigurationError if x is at a singularity (sigma_min < SINGULAR_SIGMA)."""
+    s_theta, s_psi = system.sigma_min(x)
+    if min(s_theta, s_psi) < SINGULAR_SIGMA:
+        raise SingularConfigurationError(
+            f"singular configuration at t = {t:g} s: sigma_min(A_theta) = {s_theta:.2e}, "
+            f"sigma_min(A_psi) = {s_psi:.2e} (threshold {SINGULAR_SIGMA:g})")
 
 
 def _identity(x: np.ndarray) -> np.ndarray:
@@ -238,15 +284,16 @@ def _adaptive_samples(system, x, t, settings, traj):
     """Dormand-Prince 5(4) with step-size control; samples from its dense output, projected."""
     f = system.rhs
     project = system.project if settings.drift_compensation else _identity
-    rtol, atol = settings.rtol, settings.atol
+    rtol, atol = settings.resolved("rtol"), settings.resolved("atol")
+    max_step = settings.resolved("max_step")
     K = np.empty((7, system.nx))
     k1 = f(x)
     t_now, t_end = 0.0, t[-1]
-    h = min(settings.dt, settings.max_step)
+    h = min(settings.dt, max_step)
     i = 1
     exponent = -1.0 / (integrate.ORDER_ERROR_ESTIMATE + 1)
     while i < len(t):
-        h = min(h, settings.max_step, t_end - t_now)
+        h = min(h, max_step, t_end - t_now)
         x_new = integrate.dopri5_step(f, x, h, k1, K)
         scale = atol + rtol * np.maximum(np.abs(x), np.abs(x_new))
         err = integrate.dopri5_error(K, h, scale)
@@ -271,3 +318,46 @@ def _adaptive_samples(system, x, t, settings, traj):
         h *= factor
         if h < 1e-12 * max(1.0, t_end):
             raise SingularConfigurationError(f"step size underflow at t = {t_now:g} s")
+
+
+def _radau_samples(system, x, t, settings, traj):
+    """Radau IIA of order 5 (``scipy.integrate.Radau``) with projection after every step.
+
+    scipy's solvers have no hook for a projection, so it is applied to ``solver.y`` between
+    steps, and ``solver.f`` is re-evaluated there. That is sound for Radau, a one-step method:
+    the next step starts from (y, f) alone; the previous collocation polynomial only seeds
+    Newton's iteration. (Keeping the f of the unprojected point corrupts the error estimate, which
+    uses f + Z E: at rtol = 1e-4 the step size then collapses at t = 4.2 s.) Samples come from the
+    step's dense output, projected.
+    """
+    project = system.project if settings.drift_compensation else _identity
+    max_step = settings.resolved("max_step")
+    t_end = t[-1]
+
+    def f(t_now, y):
+        dx = system.rhs(y)
+        if not math.isfinite(dx @ dx):  # scipy's LU would fail on it with a bare ValueError
+            raise SingularConfigurationError(f"the state became non-finite at t = {t_now:g} s")
+        return dx
+
+    solver = Radau(f, 0.0, x, t_end, rtol=settings.resolved("rtol"),
+                   atol=settings.resolved("atol"), max_step=max_step,
+                   first_step=min(settings.dt, max_step))
+    i = 1
+    while i < len(t):
+        message = solver.step()
+        if solver.status == "failed":
+            raise SingularConfigurationError(
+                f"the Radau solver stopped at t = {solver.t:g} s: {message}")
+        traj.steps += 1
+        j = int(np.searchsorted(t, solver.t + 1e-12 * t_end, side="right"))
+        if j > i:
+            samples = solver.dense_output()(t[i:j]).T.copy()  # (j - i, nx), C order
+            for k in range(i, j):
+                yield k, project(samples[k - i])
+            i = j
+        # a step may span many samples, or grind below one near a singularity: check every end
+        check_regular(system, solver.y, solver.t)
+        if settings.drift_compensation:
+            solver.y = project(solver.y)
+            solver.f = f(solver.t, solver.y)

@@ -94,15 +94,18 @@ def test_passive_torques_are_exactly_zero_under_gravity():
     assert not r.trajectory.partial
 
 
-def test_singularity_midway_stops_and_keeps_the_samples(monkeypatch):
-    import importlib
-
-    sim = importlib.import_module("reconfsim.simulate")
+@pytest.mark.parametrize("method", ["rk4", "adaptive", "radau"])
+def test_singularity_midway_stops_and_keeps_the_samples(method):
+    """A chain that becomes singular once L1 passes 1.3 m (as if the workspace ended there): the
+    run stops there, keeps every sample before it and says why."""
     exp = rs.prepare(rs.load_scenario("unfold"))
-    # sigma_min(A_theta) stays near 0.53 along the unfold: a threshold above it is met at the
-    # loop's first check (0.1 s), after the start passed the load-time check
-    monkeypatch.setattr(sim, "SINGULAR_SIGMA", 0.6)
-    traj = rs.simulate(exp.system, exp.x0, 30.0, exp.settings)
+    system = exp.system
+    L1 = exp.arm.passive[exp.arm.passive_names.index("L1")]
+    sigma_min = system.sigma_min
+    system.sigma_min = lambda x: (1e-4, 1.0) if x[L1] > 1.3 else sigma_min(x)
+    traj = rs.simulate(system, exp.x0, 30.0, rs.IntegratorSettings(method=method))
     assert traj.partial and "singular configuration" in traj.message
-    assert 0 < traj.t[-1] < 30.0 and len(traj.t) == len(traj.x)
+    assert 1.0 < traj.t[-1] < 30.0 and len(traj.t) == len(traj.x)
     assert np.all(np.isfinite(traj.x))
+    # checked every 0.1 s (and at every Radau step): stopped within ~0.1 s (< 2 cm) of the crossing
+    assert 1.3 < traj.x[-1, L1] == traj.x[:, L1].max() < 1.32

@@ -1,0 +1,64 @@
+"""The state derivative x' = [q', q'', psi_hat'] as one compiled kernel per evaluation.
+
+The Pinocchio quantities (M, V, the EE Jacobians and bias acceleration, Phi at the estimate) are
+computed by the caller; everything after them (the estimator (13), the controller (12) and the
+projection dynamics (9)) runs here in one numba call, so the hot path pays one dispatch.
+Joint order is Pinocchio's; x = [q (nq), q' (nv), psi_hat (k)] with nq = nv (1-DOF joints).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from .control import reconfiguration_torque
+from .dynamics import projected_acceleration
+from .estimator import passive_rate_estimate
+
+
+@njit(cache=True)
+def free_rates(x, M, V, J, gamma, rows):
+    """x' = [q', q''] of the unactuated docked arm (tau = 0), Eq. (9).
+
+    Args:
+        x: [q, q'] (2 nv,).
+        M, V: inertia and nonlinear effects at (q, q').
+        J, gamma: the EE Jacobian (6 x nv) and bias acceleration (6,) in LOCAL.
+        rows: the constrained directions (r,) into the 6-vectors.
+    """
+    nv = M.shape[0]
+    v = x[nv:2 * nv]
+    qdd, _ = projected_acceleration(M, V, J[rows], gamma[rows], np.zeros(nv))
+    out = np.empty(2 * nv)
+    out[:nv] = v
+    out[nv:] = qdd
+    return out
+
+
+@njit(cache=True)
+def closed_loop_rates(x, M, V, J, gamma, J_hat, phi_hat, g_hat, rows, active, passive, psi_d,
+                      kp, kd, K_omega, rcond):
+    """x' = [q', q'', psi_hat'] under the corrected reconfiguration law and estimator.
+
+    Args:
+        x: [q, q', psi_hat] (2 nv + k,).
+        M, V, J, gamma, rows: as in :func:`free_rates`, at the true (q, q').
+        J_hat, phi_hat: the EE Jacobian (6 x nv) and log6 error (6,) at q_hat = (theta, psi_hat).
+        g_hat: G(q_hat) (nv,).
+        active, passive: index arrays of theta and psi in v.
+        psi_d, kp, kd, K_omega, rcond: the law (see :class:`reconfsim.simulate.ControlLaw`).
+    """
+    nv = M.shape[0]
+    k = passive.shape[0]
+    v = x[nv:2 * nv]
+    psi_hat = x[2 * nv:]
+    A_hat = J_hat[rows]
+    psi_hat_dot = passive_rate_estimate(A_hat, phi_hat[rows], v, K_omega, active, passive)
+    tau = reconfiguration_torque(A_hat, psi_hat, psi_hat_dot, psi_d, kp, kd, g_hat, active,
+                                 passive, rcond)
+    qdd, _ = projected_acceleration(M, V, J[rows], gamma[rows], tau)
+    out = np.empty(2 * nv + k)
+    out[:nv] = v
+    out[nv:2 * nv] = qdd
+    out[2 * nv:] = psi_hat_dot
+    return out

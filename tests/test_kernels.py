@@ -1,0 +1,75 @@
+"""The compiled hot path against plain numpy: the Q-form of the controller (PHYSICS.md section 1)
+against pinv(P_aa) P_ap, the fused right-hand side against its parts, the small SPD solve."""
+
+import numpy as np
+import pinocchio as pin
+import pytest
+import scipy.linalg
+
+import reconfsim as rs
+from reconfsim.control import PINV_RCOND, reconfiguration_torque
+from reconfsim.dense import spd_solve, spd_solve_vector
+from conftest import consistent_states
+
+# Both sides are exact formulas in double precision on matrices with cond ~1e2: 1e-10 relative.
+REL = 1e-10
+
+
+def _printed_form(A, psi_hat, psi_hat_dot, psi_d, kp, kd, g, active, passive):
+    """Eq. (12) corrected, literally: pinv(P_aa) P_ap u + g_theta, with numpy only."""
+    P = rs.projector(A)
+    u = -kp * (psi_hat - psi_d) - kd * psi_hat_dot + g[passive]
+    tau = np.zeros(A.shape[1])
+    tau[active] = (np.linalg.pinv(P[np.ix_(active, active)], rcond=PINV_RCOND)
+                   @ P[np.ix_(active, passive)] @ u + g[active])
+    return tau
+
+
+@pytest.mark.parametrize("directions", [rs.DIRECTIONS, ("x", "y", "z", "rx", "ry")])
+def test_torque_equals_the_pseudo_inverse_form(arm, q0, directions):
+    """r = 6 takes the Q-form, r = 5 the pinv path; both equal pinv(P_aa) P_ap u + g_theta and
+    give P [tau_theta; 0] = P G + P [0; u_pd]."""
+    data = arm.model.createData()
+    pin.framesForwardKinematics(arm.model, data, q0)
+    c = rs.DockConstraint(arm, data.oMf[arm.ee_frame], directions)
+    rng = np.random.default_rng(3)
+    k = len(arm.passive)
+    for q, _, _ in consistent_states(c, q0, 20, seed=4):
+        A = c.velocity_jacobian(q)
+        psi_hat, psi_hat_dot, psi_d = (rng.normal(size=k) for _ in range(3))
+        kp, kd, g = rng.uniform(1, 10, k), rng.uniform(1, 40, k), rng.normal(size=arm.model.nv)
+        args = (psi_hat, psi_hat_dot, psi_d, kp, kd, g, arm.active, arm.passive)
+        tau = reconfiguration_torque(A, *args, PINV_RCOND)
+        ref = _printed_form(A, *args)
+        assert np.abs(tau - ref).max() <= REL * np.abs(ref).max()
+        assert np.all(tau[arm.passive] == 0.0)
+        P = rs.projector(A)
+        u_pd = np.zeros(arm.model.nv)
+        u_pd[arm.passive] = -kp * (psi_hat - psi_d) - kd * psi_hat_dot
+        assert np.abs(P @ tau - P @ (g + u_pd)).max() <= REL * np.abs(ref).max()
+
+
+def test_fused_rhs_equals_its_parts():
+    """ClosedLoop.rhs (one kernel) equals [q', Eq. (9) at control(x), psi_hat'] composed."""
+    exp = rs.prepare(rs.load_scenario("unfold"))
+    system, c = exp.system, exp.constraint
+    rng = np.random.default_rng(5)
+    for q, v, _ in consistent_states(c, exp.x0[:system.nq], 10, seed=6):
+        x = np.concatenate((q, v, q[exp.arm.passive] + 0.05 * rng.normal(size=system.k)))
+        tau, psi_hat_dot = system.control(x)
+        qdd = system.dynamics.acceleration(q, v, tau)
+        expected = np.concatenate((v, qdd, psi_hat_dot))
+        assert np.abs(system.rhs(x) - expected).max() <= REL * np.abs(expected).max()
+
+
+def test_spd_solve_matches_scipy():
+    rng = np.random.default_rng(7)
+    for n, k in ((6, 10), (4, 1), (10, 3)):
+        B = rng.normal(size=(n, n + 2))
+        G = B @ B.T
+        R = rng.normal(size=(n, k))
+        ref = scipy.linalg.cho_solve(scipy.linalg.cho_factor(G), R)
+        assert np.abs(spd_solve(G, R) - ref).max() <= REL * np.abs(ref).max()
+        assert np.abs(spd_solve_vector(G, R[:, 0]) - ref[:, 0]).max() <= REL * np.abs(ref).max()
+    with pytest.raises(np.linalg.LinAlgError):
+        spd_solve(np.diag([1.0, -1.0]), np.ones((2, 1)))
