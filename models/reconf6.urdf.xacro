@@ -36,6 +36,10 @@
   <xacro:arg name="joint_inertia" default="0.003"/><!-- isotropic, about its centre [kg m^2] -->
   <!-- Satellite (visual only: the base is fixed) [m] -->
   <xacro:arg name="satellite_size" default="1.2"/>
+  <!-- Model-size studies only (`python -m reconfsim bench`): this many extra modules, each a pitch
+       joint ext<k>_pitch and a cylindrical joint cylx<k>, between link 2 and th4 (nv = 10 + 3k).
+       The reconfiguration arm itself needs 0. -->
+  <xacro:arg name="extra_modules" default="0"/>
 
   <xacro:property name="d1" value="$(arg d1)"/>
   <xacro:property name="d4" value="$(arg d4)"/>
@@ -178,7 +182,23 @@
               material="orange"/>
   <xacro:cylinder_joint n="2" parent="link2" distal="link2_distal"/>
 
-  <xacro:revolute name="th4" parent="link2_distal" child="wrist_pitch" xyz="0 0 0" axis="0 1 0"/>
+  <!-- k extra modules (k = extra_modules, counted down), each like link 2 -->
+  <xacro:macro name="extra_module" params="k parent">
+    <xacro:if value="${k > 0}">
+      <xacro:revolute name="ext${k}_pitch" parent="${parent}" child="ext${k}" xyz="0 0 0"
+                      axis="0 1 0"/>
+      <xacro:joint_body_link name="ext${k}" rpy="${rpy_y}" material="blue"/>
+      <xacro:tube name="ext${k}_outer_tube" parent="ext${k}" x0="0" length="${outer}"
+                  radius="${r_tube}" material="orange"/>
+      <xacro:cylinder_joint n="x${k}" parent="ext${k}" distal="ext${k}_distal"/>
+      <xacro:extra_module k="${k - 1}" parent="ext${k}_distal"/>
+    </xacro:if>
+  </xacro:macro>
+  <xacro:property name="n_extra" value="${int($(arg extra_modules))}"/>
+  <xacro:extra_module k="${n_extra}" parent="link2_distal"/>
+
+  <xacro:revolute name="th4" parent="${'ext1_distal' if n_extra > 0 else 'link2_distal'}"
+                  child="wrist_pitch" xyz="0 0 0" axis="0 1 0"/>
   <xacro:joint_body_link name="wrist_pitch" rpy="${rpy_y}" material="blue"/>
   <xacro:revolute name="th5" parent="wrist_pitch" child="wrist_yaw" xyz="0 ${d4} 0" axis="0 0 1"/>
   <xacro:joint_body_link name="wrist_yaw" rpy="${rpy_z}" material="blue"/>

@@ -1,103 +1,206 @@
 """``python -m reconfsim bench``: per-call cost against Pinocchio's own solvers, measured in one
-process on the same random consistent states, and the unfold's wall time per integrator."""
+process on the same random consistent states; the unfold's wall time per integrator; and how the
+per-call cost grows with the chain's length (extra modules through the xacro argument)."""
 
 from __future__ import annotations
 
 import os
 import platform
 import time
+from importlib.metadata import version
 from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 
+from .constraint import DockConstraint
+from .dynamics import ClosedChainDynamics
 from .experiment import prepare
+from .model import EE_FRAME, Arm, expand_urdf
 from .oracles import ProximalWeld, kkt_acceleration
 from .scenarios import load
-from .simulate import IntegratorSettings, simulate
+from .simulate import INTEGRATORS, IntegratorSettings, simulate
 
 N_STATES = 50
 REPEATS = 40
+SCALING_MODULES = (0, 1, 2, 4, 8)
+UNFOLD_S = 80.0
+UNFOLD_REPEATS = 3
+# The issue's targets (Speed): ratios to (c) and the unfold's wall time and accuracy.
+TARGETS = {"a/c": 2.0, "b/c": 3.0, "unfold_wall_s": 1.0, "max_phi": 1e-10,
+           "final_state_diff": 1e-6}
 
 
-def _median_us(fn, states) -> float:
-    """Median over states of the mean time of REPEATS calls [us]."""
-    times = []
+def _median_us(fns: dict, states) -> dict[str, float]:
+    """Median over states of the mean time of REPEATS calls [us], per function.
+
+    The functions take turns on each state, so slow spells of the machine hit them alike and
+    the ratios between them stay meaningful.
+    """
+    times: dict[str, list[float]] = {name: [] for name in fns}
     for args in states:
-        fn(*args)  # warm (JIT, caches)
-        start = time.perf_counter()
-        for _ in range(REPEATS):
-            fn(*args)
-        times.append((time.perf_counter() - start) / REPEATS)
-    return float(np.median(times) * 1e6)
+        for name, fn in fns.items():
+            fn(*args)  # warm (JIT, caches)
+            start = time.perf_counter()
+            for _ in range(REPEATS):
+                fn(*args)
+            times[name].append((time.perf_counter() - start) / REPEATS)
+    return {name: float(np.median(t) * 1e6) for name, t in times.items()}
 
 
-def per_call(seed: int = 0) -> dict[str, float]:
-    """Median us per call of (a) Eq. (9), (b) the closed-loop rhs, (c) KKT, (d) proximal, (e) aba."""
-    exp = prepare(load("unfold"))
-    system, c, arm = exp.system, exp.constraint, exp.arm
-    model = arm.model
-    rng = np.random.default_rng(seed)
-    states = []
-    for _ in range(N_STATES):
-        q, v, _ = c.project(exp.x0[:model.nq] + 0.2 * rng.normal(size=model.nv),
-                            rng.normal(size=model.nv))
-        states.append((q, v, rng.normal(size=model.nv)))
-    kkt_data, aba_data = model.createData(), model.createData()
-    prox = ProximalWeld(model, c.frame, c.oM_dock)
-    xs = [(np.concatenate((q, v, q[arm.passive] + 0.01)),) for q, v, _ in states]
-    return {
-        "closed_chain": _median_us(system.dynamics.evaluate, states),
-        "closed_loop": _median_us(system.rhs, xs),
-        "kkt_forward_dynamics": _median_us(
-            lambda q, v, tau: kkt_acceleration(model, kkt_data, q, v, tau, c.frame), states),
-        "constraint_dynamics": _median_us(prox.acceleration, states),
-        "aba": _median_us(lambda q, v, tau: pin.aba(model, aba_data, q, v, tau), states),
-    }
-
-
-def unfold_runs() -> dict[str, dict[str, float]]:
-    """The built-in unfold with each integrator; final-state difference to RK4 at 5 ms."""
-    exp = prepare(load("unfold"))
-    out, reference = {}, None
-    for method in ("rk4", "adaptive"):
-        settings = IntegratorSettings(method=method, dt=0.005, rtol=1e-9, atol=1e-11)
-        traj = simulate(exp.system, exp.x0, 80.0, settings)
-        if method == "rk4":
-            reference = traj.x[-1]
-        out[method] = {"wall_s": traj.wall_s, "rhs_evals": traj.evaluations,
-                       "steps": traj.steps, "realtime_factor": 80.0 / traj.wall_s,
-                       "final_state_diff": float(np.abs(traj.x[-1] - reference).max())}
+def _states(constraint: DockConstraint, q_center: np.ndarray, rng, spread: float = 0.2):
+    """N_STATES random (q, v, tau): q on the manifold near q_center, v in null(A)."""
+    nv = constraint.model.nv
+    out = []
+    while len(out) < N_STATES:
+        q, v, _ = constraint.project(q_center + spread * rng.normal(size=nv), rng.normal(size=nv))
+        out.append((q, v, rng.normal(size=nv)))
     return out
 
 
+def _solver_functions(dynamics: ClosedChainDynamics) -> dict:
+    """(a) Eq. (9), (c) KKT, (d) proximal, (e) aba, each called as f(q, v, tau, *_)."""
+    c = dynamics.constraint
+    model = c.model
+    kkt_data, aba_data = model.createData(), model.createData()
+    prox = ProximalWeld(model, c.frame, c.oM_dock)
+    evaluate = dynamics.evaluate
+    return {
+        "closed_chain": lambda q, v, tau, *_: evaluate(q, v, tau),
+        "kkt_forward_dynamics":
+            lambda q, v, tau, *_: kkt_acceleration(model, kkt_data, q, v, tau, c.frame),
+        "constraint_dynamics": lambda q, v, tau, *_: prox.acceleration(q, v, tau),
+        "aba": lambda q, v, tau, *_: pin.aba(model, aba_data, q, v, tau),
+    }
+
+
+def per_call(seed: int = 0) -> dict[str, float]:
+    """Median us per call of (a) Eq. (9), (b) the closed-loop rhs, (c) KKT, (d) proximal, (e) aba,
+    on the canonical arm at states around the unfold's start (psi_hat 1 cm / 10 mrad off)."""
+    exp = prepare(load("unfold"))
+    system, arm = exp.system, exp.arm
+    states = [(q, v, tau, np.concatenate((q, v, q[arm.passive] + 0.01))) for q, v, tau in
+              _states(exp.constraint, exp.x0[:arm.model.nq], np.random.default_rng(seed))]
+    rhs = system.rhs
+    return _median_us({**_solver_functions(system.dynamics),
+                       "closed_loop": lambda q, v, tau, x: rhs(x)}, states)
+
+
+def scaling(seed: int = 1) -> list[dict[str, float]]:
+    """Per-call cost against nv: the arm with k extra modules (nv = 10 + 3k), EE welded in 6-D."""
+    rows = []
+    for k in SCALING_MODULES:
+        model = pin.buildModelFromXML(expand_urdf({"extra_modules": k}))
+        model.gravity = pin.Motion.Zero()
+        frame = model.getFrameId(EE_FRAME)
+        rng = np.random.default_rng(seed)
+        q_dock = np.clip(pin.neutral(model) + 0.4 * rng.normal(size=model.nq),
+                         model.lowerPositionLimit, model.upperPositionLimit)
+        data = model.createData()
+        pin.framesForwardKinematics(model, data, q_dock)
+        # only the model and the EE frame matter to the constraint and the dynamics
+        arm = Arm(urdf="", model=model, visual_model=pin.GeometryModel(),
+                  collision_model=pin.GeometryModel(), unlocked=(), ee_frame=frame)
+        constraint = DockConstraint(arm, data.oMf[frame])
+        costs = _median_us(_solver_functions(ClosedChainDynamics(constraint)),
+                           _states(constraint, q_dock, rng))
+        rows.append({"extra_modules": k, "nv": model.nv, **costs})
+    return rows
+
+
+def unfold_runs() -> dict[str, dict[str, float]]:
+    """The built-in unfold with each integrator (median wall time of UNFOLD_REPEATS runs);
+    final-state difference to RK4 at 5 ms and the worst |Phi| over the 5 ms samples."""
+    exp = prepare(load("unfold"))
+    c, nq = exp.constraint, exp.system.nq
+    out, reference = {}, None
+    for method in ("rk4",) + tuple(m for m in INTEGRATORS if m != "rk4"):
+        settings = IntegratorSettings(method=method, dt=0.005)
+        trajs = [simulate(exp.system, exp.x0, UNFOLD_S, settings) for _ in range(UNFOLD_REPEATS)]
+        traj = trajs[0]
+        if method == "rk4":
+            reference = traj.x[-1]
+        wall = float(np.median([tr.wall_s for tr in trajs]))
+        out[method] = {"wall_s": wall, "rhs_evals": traj.evaluations,
+                       "steps": traj.steps, "realtime_factor": UNFOLD_S / wall,
+                       "final_state_diff": float(np.abs(traj.x[-1] - reference).max()),
+                       "max_phi": max(float(np.abs(c.residual(x[:nq])).max()) for x in traj.x),
+                       "complete": not traj.partial}
+    return out
+
+
+def machine() -> dict[str, object]:
+    """What the numbers were measured on."""
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as f:
+            cpu = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    return {"cpu": cpu, "cpus": os.cpu_count(), "system": platform.platform(),
+            "python": platform.python_version(),
+            **{pkg: version(pkg) for pkg in ("pin", "numpy", "scipy", "numba")}}
+
+
+def _targets(calls, ratios, runs) -> dict[str, dict]:
+    ok = {m: r for m, r in runs.items() if r["complete"] and r["max_phi"] <= TARGETS["max_phi"]
+          and r["final_state_diff"] <= TARGETS["final_state_diff"]}
+    best = min(ok, key=lambda m: ok[m]["wall_s"]) if ok else None
+    return {
+        "a/c": {"value": ratios["a/c"], "limit": TARGETS["a/c"]},
+        "b/c": {"value": ratios["b/c"], "limit": TARGETS["b/c"]},
+        "unfold_wall_s": {"value": runs[best]["wall_s"] if best else float("inf"),
+                          "limit": TARGETS["unfold_wall_s"], "integrator": best},
+    }
+
+
 def bench_command(json_path: Path | None = None) -> int:
-    """Print the table; optionally write it as JSON."""
+    """Print the table; optionally write it as JSON (atomically)."""
     from .results import write_json
 
+    start = time.perf_counter()
     calls = per_call()
+    ratios = {"a/c": calls["closed_chain"] / calls["kkt_forward_dynamics"],
+              "a/d": calls["closed_chain"] / calls["constraint_dynamics"],
+              "b/c": calls["closed_loop"] / calls["kkt_forward_dynamics"]}
     runs = unfold_runs()
-    result = {"per_call_us": calls, "unfold": runs,
-              "ratios": {"a/c": calls["closed_chain"] / calls["kkt_forward_dynamics"],
-                         "a/d": calls["closed_chain"] / calls["constraint_dynamics"],
-                         "b/c": calls["closed_loop"] / calls["kkt_forward_dynamics"]},
-              "machine": {"cpus": os.cpu_count(), "processor": platform.processor(),
-                          "python": platform.python_version(), "pinocchio": pin.__version__}}
+    sizes = scaling()
+    targets = _targets(calls, ratios, runs)
+    result = {"per_call_us": calls, "ratios": ratios, "unfold": runs, "scaling": sizes,
+              "targets": targets, "machine": machine()}
+
     labels = {"closed_chain": "(a) closed-chain q'', Eq. (9)",
-              "closed_loop": "(b) closed-loop rhs (dyn + control + estimator)",
+              "closed_loop": "(b) closed-loop rhs (dynamics, controller, estimator)",
               "kkt_forward_dynamics": "(c) KKT, pin.forwardDynamics from Python",
               "constraint_dynamics": "(d) pin.constraintDynamics", "aba": "(e) pin.aba"}
-    print("per call [us, median]")
+    print(f"per call [us, median of {N_STATES} consistent states x {REPEATS} calls]")
     for key, label in labels.items():
-        print(f"  {label:<50} {calls[key]:8.1f}")
-    for key, value in result["ratios"].items():
-        print(f"  ratio {key:<44} {value:8.2f}")
-    print("unfold, 80 s simulated")
+        print(f"  {label:<56} {calls[key]:8.1f}")
+    for key, value in ratios.items():
+        print(f"  ratio {key:<50} {value:8.2f}")
+    print(f"unfold, {UNFOLD_S:g} s simulated, samples every 5 ms; wall: median of "
+          f"{UNFOLD_REPEATS} runs")
     print(f"  {'integrator':<10} {'wall [s]':>9} {'evals':>8} {'steps':>7} {'x real time':>12} "
-          f"{'|x - x_rk4|':>12}")
+          f"{'|x - x_rk4|':>12} {'max |Phi|':>10}")
     for method, r in runs.items():
-        print(f"  {method:<10} {r['wall_s']:9.2f} {r['rhs_evals']:8d} {r['steps']:7d} "
-              f"{r['realtime_factor']:12.1f} {r['final_state_diff']:12.2e}")
+        print(f"  {method:<10} {r['wall_s']:9.3f} {r['rhs_evals']:8d} {r['steps']:7d} "
+              f"{r['realtime_factor']:12.1f} {r['final_state_diff']:12.2e} {r['max_phi']:10.1e}"
+              + ("" if r["complete"] else "  (stopped early)"))
+    print("model size: the arm with k extra modules, EE welded in 6-D [us per call]")
+    print(f"  {'k':>3} {'nv':>4} {'(a) Eq. 9':>10} {'(c) KKT':>9} {'(d) prox':>9} {'(e) aba':>8} "
+          f"{'a/c':>6}")
+    for row in sizes:
+        print(f"  {row['extra_modules']:3d} {row['nv']:4d} {row['closed_chain']:10.1f} "
+              f"{row['kkt_forward_dynamics']:9.1f} {row['constraint_dynamics']:9.1f} "
+              f"{row['aba']:8.1f} {row['closed_chain'] / row['kkt_forward_dynamics']:6.2f}")
+    print("targets")
+    for key, t in targets.items():
+        met = "met" if t["value"] <= t["limit"] else "MISSED"
+        extra = f" ({t['integrator']})" if "integrator" in t else ""
+        print(f"  {key:<14} {t['value']:8.3f} <= {t['limit']:g}{extra}: {met}")
+    m = result["machine"]
+    print(f"machine: {m['cpu']}, {m['cpus']} CPUs, Python {m['python']}, pin {m['pin']}; "
+          f"bench took {time.perf_counter() - start:.1f} s")
     if json_path is not None:
         write_json(Path(json_path), result)
     return 0

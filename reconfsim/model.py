@@ -70,6 +70,10 @@ def check_model_args(path: Path, args: Mapping[str, float]) -> None:
     for key in positive:
         if key in args and not args[key] > 0:
             raise ReconfsimError.at(src, key, f"must be > 0, got {args[key]!r}")
+    if "extra_modules" in args and not (args["extra_modules"] >= 0
+                                        and float(args["extra_modules"]).is_integer()):
+        raise ReconfsimError.at(src, "extra_modules", f"must be an integer >= 0, got "
+                                f"{args['extra_modules']!r}")
     for key in ("d1", "d4", "d5", "d6"):
         if key in args and args[key] < 0:
             raise ReconfsimError.at(src, key, f"must be >= 0 [m], got {args[key]!r}")
@@ -210,9 +214,18 @@ def load_arm(model_args: Mapping[str, float] | None = None,
         if name not in CYLINDERS:
             raise ReconfsimError.at(source, "unlock", f"unknown cylinder {name!r}; allowed: "
                                     + ", ".join(CYLINDERS))
+    if dict(model_args or {}).get("extra_modules", 0) != 0:
+        raise ReconfsimError.at(source, "extra_modules", "the reconfigurable arm has exactly six "
+                                "motors and two cylinders; extra modules are for the bench's "
+                                "model-size study (allowed: 0)")
     if urdf is None:
         urdf = expand_urdf(model_args, path)
     full = pin.buildModelFromXML(urdf)
+    known = set(ACTIVE_JOINTS) | {j for pairs in CYLINDERS.values() for _, j in pairs}
+    unknown = [n for n in full.names[1:] if n not in known]
+    if unknown:
+        raise ReconfsimError.at(source, "model", f"joints {unknown} are neither active "
+                                f"({', '.join(ACTIVE_JOINTS)}) nor a cylinder's")
     full.gravity = pin.Motion(np.asarray(gravity, dtype=float), np.zeros(3))
     visual = pin.buildGeomFromUrdfString(full, urdf, pin.GeometryType.VISUAL)
     collision = pin.buildGeomFromUrdfString(full, urdf, pin.GeometryType.COLLISION)

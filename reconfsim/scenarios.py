@@ -83,7 +83,7 @@ class Scenario:
     kinetic_energy: float = 0.032
     psi_rate: dict = field(default_factory=dict)
     duration: float = 80.0
-    integrator: str = "rk4"
+    integrator: str = "radau"
     dt: float = 0.005
     rtol: float | None = None
     atol: float | None = None
@@ -284,7 +284,9 @@ def from_dict(raw: dict, src: str, default_name: str = "scenario") -> Scenario:
     if numbers["dt"] > numbers["duration"]:
         raise ReconfsimError.at(src, "sim.dt", f"must be <= sim.duration = "
                                 f"{numbers['duration']:g} s, got {numbers['dt']:g}")
-    integrator = sim.get("integrator", "rk4")
+    # reconfiguration is stiff (PHYSICS.md section 2): Radau; the free system is conservative, and
+    # an L-stable method damps its fast modes: RK4, as in the paper's energy test
+    integrator = sim.get("integrator", "radau" if mode == "reconfigure" else "rk4")
     if integrator not in INTEGRATORS:
         raise ReconfsimError.at(src, "sim.integrator", f"must be one of "
                                 f"{', '.join(INTEGRATORS)}, got {integrator!r}")

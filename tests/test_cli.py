@@ -97,6 +97,7 @@ BAD = [
      "initial"),
     ("bad_model_arg", UNFOLD_HEAD + "[model]\ntube_density = -1.0\n", "tube_density"),
     ("unknown_model_arg", UNFOLD_HEAD + "[model]\nwheels = 4\n", "model.wheels"),
+    ("extra_modules", UNFOLD_HEAD + "[model]\nextra_modules = 2\n", "extra_modules"),
     ("missing_target", "[control]\nkp = 1.0\n", "target.psi"),
 ]
 
@@ -112,7 +113,7 @@ def test_bad_input_gives_one_line_error_exit_2_and_writes_nothing(tmp_path, labe
     assert len(lines) == 1, r.stderr
     assert "Traceback" not in r.stderr
     assert key in lines[0]
-    if label not in ("bad_model_arg",):  # model errors name the xacro file instead
+    if label not in ("bad_model_arg", "extra_modules"):  # model errors name the xacro file instead
         assert path.name in lines[0]
     assert not out.exists()
     assert not (tmp_path / "runs").exists()

@@ -63,6 +63,8 @@ def test_model_arguments_change_the_model():
     ({"length_min": 1.5, "length_max": 1.2}, "length_min"),
     ({"no_such_arg": 1.0}, "no_such_arg"),
     ({"d4": float("nan")}, "d4"),
+    ({"extra_modules": 1.5}, "extra_modules"),
+    ({"extra_modules": -1}, "extra_modules"),
 ])
 def test_bad_model_argument_gives_one_line_error_naming_it(args, key):
     with pytest.raises(rs.ReconfsimError) as err:
@@ -70,6 +72,20 @@ def test_bad_model_argument_gives_one_line_error_naming_it(args, key):
     message = str(err.value)
     assert f": {key}:" in message and "\n" not in message
     assert "reconf6.urdf.xacro" in message
+
+
+def test_extra_modules_lengthen_the_chain_for_the_bench():
+    """Each extra module adds a pitch joint and a cylinder (3 DOF) and its 4.9 kg; 0 is the arm."""
+    assert rs.expand_urdf({"extra_modules": 0}) == rs.expand_urdf()
+    base = pin.buildModelFromXML(rs.expand_urdf())
+    for k in (1, 3):
+        model = pin.buildModelFromXML(rs.expand_urdf({"extra_modules": k}))
+        assert model.nv == 10 + 3 * k
+        extra_mass = sum(I.mass for I in model.inertias) - sum(I.mass for I in base.inertias)
+        assert extra_mass == pytest.approx(k * (2 * 2.0 + 1.95), abs=1e-12)
+        assert model.names[-3:].tolist() == ["th4", "th5", "th6"]
+    with pytest.raises(rs.ReconfsimError, match="extra_modules"):
+        rs.load_arm({"extra_modules": 1})
 
 
 def test_malformed_urdf_is_rejected():

@@ -1,0 +1,36 @@
+"""``bench`` writes the table's JSON in the documented shape. Times are not asserted (they belong
+to the bench, not to a test); a shortened bench runs here so the command cannot rot."""
+
+import importlib
+import json
+
+import pytest
+
+from reconfsim.simulate import INTEGRATORS
+
+bench = importlib.import_module("reconfsim.bench")
+
+
+def test_bench_json_has_the_documented_shape(tmp_path, monkeypatch, capsys):
+    for name, value in (("N_STATES", 3), ("REPEATS", 2), ("UNFOLD_S", 2.0),
+                        ("UNFOLD_REPEATS", 1), ("SCALING_MODULES", (0, 1))):
+        monkeypatch.setattr(bench, name, value)
+    assert bench.bench_command(tmp_path / "bench.json") == 0
+    out = json.loads((tmp_path / "bench.json").read_text())
+    assert set(out["per_call_us"]) == {"closed_chain", "closed_loop", "kkt_forward_dynamics",
+                                       "constraint_dynamics", "aba"}
+    assert all(v > 0 for v in out["per_call_us"].values())
+    assert set(out["unfold"]) == set(INTEGRATORS)
+    for run in out["unfold"].values():
+        assert {"wall_s", "rhs_evals", "steps", "realtime_factor", "final_state_diff"} <= set(run)
+        assert run["complete"] and run["max_phi"] <= 1e-10
+        assert run["final_state_diff"] <= 1e-5  # 2 s in (measured 2.3e-7): the same motion
+    assert out["unfold"]["rk4"]["final_state_diff"] == 0.0
+    assert out["unfold"]["rk4"]["realtime_factor"] == pytest.approx(
+        2.0 / out["unfold"]["rk4"]["wall_s"])
+    assert [row["nv"] for row in out["scaling"]] == [10, 13]
+    assert {"cpu", "cpus", "python", "pin"} <= set(out["machine"])
+    assert set(out["ratios"]) == {"a/c", "a/d", "b/c"}
+    printed = capsys.readouterr().out
+    for label in ("(a) closed-chain", "(c) KKT", "radau", "model size", "targets"):
+        assert label in printed
