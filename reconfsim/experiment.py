@@ -125,37 +125,41 @@ def _free_initial_velocity(sc: Scenario, arm: Arm, constraint: DockConstraint,
 
 
 def diagnose(exp: Experiment, traj: Trajectory) -> dict[str, np.ndarray]:
-    """Per-sample tau, Phi (all 6 directions), docking wrench, sigma_min, K and psi, psi_hat."""
+    """Per-sample tau, Phi (all 6 directions), docking wrench, sigma_min, K and psi, psi_hat.
+
+    One closed-chain evaluation per sample (``computeAllTerms``) supplies the wrench, the EE
+    Jacobian, the EE pose and M for K = 1/2 q'^T M q' (20); the singular values of the stacked
+    Jacobian blocks are taken in one batched call.
+    """
     system, arm, c = exp.system, exp.arm, exp.constraint
+    model, dyn = arm.model, system.dynamics
     n = len(traj.t)
-    nv, r = arm.model.nv, c.r
+    nq, nv, rows = system.nq, system.nv, c.rows
     tau = np.zeros((n, nv))
     phi = np.zeros((n, 6))
     wrench = np.zeros((n, 6))
-    sigma = np.zeros((n, 2))
+    A = np.zeros((n, c.r, nv))
     energy = np.zeros(n)
-    rows = c.rows
     for i, x in enumerate(traj.x):
-        q, v, _ = system.split(x)
-        tau_i = system.control(x)[0] if system.law is not None else np.zeros(nv)
-        tau[i] = tau_i
-        _, lam = system.dynamics.evaluate(q, v, tau_i)
+        q, v = x[:nq], x[nq:nq + nv]
+        if system.law is not None:
+            tau[i] = system.control(x)[0]
+        _, lam = dyn.evaluate(q, v, tau[i])  # leaves M, the joint Jacobians, oMi at (q, v)
         wrench[i, rows] = lam
-        pin.framesForwardKinematics(arm.model, c.data, q)
-        phi[i] = pin.log6(c.dockM_o * c.data.oMf[c.frame]).vector
-        sigma[i] = singular_values(c.velocity_jacobian(q), arm)
-        energy[i] = system.dynamics.kinetic_energy(q, v)
-    q = traj.x[:, :system.nq]
-    out = {"tau": tau, "phi": phi, "wrench": wrench, "sigma_min_A_theta": sigma[:, 0],
-           "sigma_min_A_psi": sigma[:, 1], "kinetic_energy": energy,
-           "psi": q[:, arm.passive]}
+        A[i] = pin.getFrameJacobian(model, dyn.data, c.frame, pin.LOCAL)[rows]
+        oM_ee = pin.updateFramePlacement(model, dyn.data, c.frame)
+        phi[i] = pin.log6(c.dockM_o * oM_ee).vector
+        energy[i] = 0.5 * v @ dyn.data.M @ v
+    sigma_theta = np.linalg.svd(A[:, :, arm.active], compute_uv=False).min(axis=1)
+    sigma_psi = (np.linalg.svd(A[:, :, arm.passive], compute_uv=False).min(axis=1)
+                 if len(arm.passive) else np.full(n, np.inf))
+    q = traj.x[:, :nq]
+    out = {"tau": tau, "phi": phi, "wrench": wrench, "sigma_min_A_theta": sigma_theta,
+           "sigma_min_A_psi": sigma_psi, "kinetic_energy": energy, "psi": q[:, arm.passive]}
     if system.law is not None:
-        out["psi_hat"] = traj.x[:, system.nq + system.nv:]
+        out["psi_hat"] = traj.x[:, nq + nv:]
     out["phi_norm"] = np.linalg.norm(phi[:, rows], axis=1)
     return out
-
-
-
 
 
 @dataclass

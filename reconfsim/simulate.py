@@ -138,6 +138,16 @@ class ClosedLoop:
         q, v, _ = self.constraint.project(q, v)
         return np.concatenate((q, v, psi_hat))
 
+    def warm_up(self, x: np.ndarray) -> None:
+        """Compile, or load from numba's cache, every kernel the loop calls: a one-off cost of
+        the process that should not count as simulation time. Resets ``evaluations``."""
+        self.rhs(x)
+        off = x.copy()
+        off[:self.nq] += 1e-9  # off the manifold, so the Gauss-Newton step runs too
+        self.project(off)
+        self.sigma_min(x)
+        self.evaluations = 0
+
     def sigma_min(self, x: np.ndarray) -> tuple[float, float]:
         """(sigma_min(A_theta), sigma_min(A_psi)) at the true configuration."""
         return singular_values(self.constraint.velocity_jacobian(self.split(x)[0]), self.arm)
@@ -227,10 +237,7 @@ def simulate(system: ClosedLoop, x0: np.ndarray, duration: float,
     start = time.perf_counter()
     filled = 1
     try:
-        # Load the compiled kernels (numba's cache) before the clock starts: a one-off cost of
-        # the process, not of the simulation.
-        system.rhs(x0), system.project(x0), system.sigma_min(x0)
-        system.evaluations = 0
+        system.warm_up(x0)
         start = time.perf_counter()
         stepper = {"rk4": _rk4_samples, "adaptive": _adaptive_samples,
                    "radau": _radau_samples}[settings.method]
@@ -335,7 +342,8 @@ def _radau_samples(system, x, t, settings, traj):
     t_end = t[-1]
 
     def f(t_now, y):
-        dx = system.rhs(y)
+        # scipy's finite-difference Jacobian passes column views; give the kernels one layout
+        dx = system.rhs(np.ascontiguousarray(y))
         if not math.isfinite(dx @ dx):  # scipy's LU would fail on it with a bare ValueError
             raise SingularConfigurationError(f"the state became non-finite at t = {t_now:g} s")
         return dx
