@@ -154,8 +154,12 @@ def _targets(calls, ratios, runs) -> dict[str, dict]:
     }
 
 
-def bench_command(json_path: Path | None = None) -> int:
-    """Print the table; optionally write it as JSON (atomically)."""
+def bench_command(json_path: Path | None = None, check: bool = False) -> int:
+    """Print the table; optionally write it as JSON (atomically).
+
+    Returns:
+        0, or 1 when ``check`` is set and a target is missed.
+    """
     from .results import write_json
 
     start = time.perf_counter()
@@ -203,4 +207,5 @@ def bench_command(json_path: Path | None = None) -> int:
           f"bench took {time.perf_counter() - start:.1f} s")
     if json_path is not None:
         write_json(Path(json_path), result)
-    return 0
+    missed = [key for key, t in targets.items() if not t["value"] <= t["limit"]]
+    return 1 if check and missed else 0

@@ -8,7 +8,7 @@ Commands:
       List the built-in scenarios.
   replay OUT_DIR [--speed X] [--html FILE]
       Animate a result folder in meshcat (127.0.0.1 only), or write a standalone HTML replay.
-  bench [--json FILE]
+  bench [--json FILE] [--check]
       Time the dynamics against Pinocchio's own solvers and the unfold with each integrator.
 
 Exit codes: 0 done; 2 bad input (nothing written); 3 the run stopped early (singularity or
@@ -48,6 +48,8 @@ def _parser() -> argparse.ArgumentParser:
                         help="write a standalone HTML replay and exit (no server kept)")
     bench = sub.add_parser("bench", help="time the dynamics and the unfold")
     bench.add_argument("--json", type=Path, metavar="FILE", help="also write the numbers as JSON")
+    bench.add_argument("--check", action="store_true",
+                       help="exit with code 1 if a target of the Speed issue is missed")
     return p
 
 
@@ -64,7 +66,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "bench":
             from . import bench
 
-            return bench.bench_command(json_path=args.json)
+            return bench.bench_command(json_path=args.json, check=args.check)
         return _run(args)
     except ReconfsimError as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -138,7 +138,8 @@ def diagnose(exp: Experiment, traj: Trajectory) -> dict[str, np.ndarray]:
     tau = np.zeros((n, nv))
     phi = np.zeros((n, 6))
     wrench = np.zeros((n, 6))
-    A = np.zeros((n, c.r, nv))
+    A = np.zeros((min(n, SVD_CHUNK), c.r, nv))  # Jacobians of one chunk of samples
+    sigma = np.zeros((n, 2))
     energy = np.zeros(n)
     for i, x in enumerate(traj.x):
         q, v = x[:nq], x[nq:nq + nv]
@@ -146,19 +147,32 @@ def diagnose(exp: Experiment, traj: Trajectory) -> dict[str, np.ndarray]:
             tau[i] = system.control(x)[0]
         _, lam = dyn.evaluate(q, v, tau[i])  # leaves M, the joint Jacobians, oMi at (q, v)
         wrench[i, rows] = lam
-        A[i] = pin.getFrameJacobian(model, dyn.data, c.frame, pin.LOCAL)[rows]
+        A[i % SVD_CHUNK] = pin.getFrameJacobian(model, dyn.data, c.frame, pin.LOCAL)[rows]
         oM_ee = pin.updateFramePlacement(model, dyn.data, c.frame)
         phi[i] = pin.log6(c.dockM_o * oM_ee).vector
         energy[i] = 0.5 * v @ dyn.data.M @ v
-    sigma_theta = np.linalg.svd(A[:, :, arm.active], compute_uv=False).min(axis=1)
-    sigma_psi = (np.linalg.svd(A[:, :, arm.passive], compute_uv=False).min(axis=1)
-                 if len(arm.passive) else np.full(n, np.inf))
+        if i % SVD_CHUNK == SVD_CHUNK - 1 or i == n - 1:
+            first = i - i % SVD_CHUNK
+            sigma[first:i + 1] = _sigma_min_batch(A[:i + 1 - first], arm)
     q = traj.x[:, :nq]
-    out = {"tau": tau, "phi": phi, "wrench": wrench, "sigma_min_A_theta": sigma_theta,
-           "sigma_min_A_psi": sigma_psi, "kinetic_energy": energy, "psi": q[:, arm.passive]}
+    out = {"tau": tau, "phi": phi, "wrench": wrench, "sigma_min_A_theta": sigma[:, 0],
+           "sigma_min_A_psi": sigma[:, 1], "kinetic_energy": energy, "psi": q[:, arm.passive]}
     if system.law is not None:
         out["psi_hat"] = traj.x[:, nq + nv:]
     out["phi_norm"] = np.linalg.norm(phi[:, rows], axis=1)
+    return out
+
+
+# Samples per batched SVD in diagnose: large enough to amortize the call, small in memory.
+SVD_CHUNK = 4096
+
+
+def _sigma_min_batch(A: np.ndarray, arm: Arm) -> np.ndarray:
+    """(k, 2): sigma_min of A_theta and A_psi for a stack of k Jacobians (k, r, nv)."""
+    out = np.full((len(A), 2), np.inf)
+    out[:, 0] = np.linalg.svd(A[:, :, arm.active], compute_uv=False).min(axis=1)
+    if len(arm.passive):
+        out[:, 1] = np.linalg.svd(A[:, :, arm.passive], compute_uv=False).min(axis=1)
     return out
 
 

@@ -5,6 +5,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import platform
 from importlib import metadata
@@ -97,6 +98,16 @@ def settling_time(t: np.ndarray, psi: np.ndarray, psi0: np.ndarray, psi_d: np.nd
     return float(t[min(last + 1, len(t) - 1)])
 
 
+def _tolerances(settings) -> dict[str, float | None]:
+    """rtol, atol, max_step [s] in effect; null where there is none (RK4) or no limit (inf), so
+    that summary.json stays strict JSON."""
+    out = {}
+    for key in ("rtol", "atol", "max_step"):
+        value = settings.resolved(key)
+        out[key if key != "max_step" else "max_step_s"] = value if math.isfinite(value) else None
+    return out
+
+
 def summarize(exp: Experiment, traj: Trajectory, diag: dict) -> dict[str, Any]:
     """The figures a run reports (SI units), for summary.json and the printed table."""
     sc, arm = exp.scenario, exp.arm
@@ -105,7 +116,8 @@ def summarize(exp: Experiment, traj: Trajectory, diag: dict) -> dict[str, Any]:
         "scenario": sc.name, "description": sc.description, "mode": sc.mode,
         "source": sc.source, "partial": traj.partial, "message": traj.message,
         "duration_s": float(t[-1]), "samples": len(t), "integrator": sc.integrator,
-        "dt_s": sc.dt, "steps": traj.steps, "rejected_steps": traj.rejected,
+        "dt_s": sc.dt, **_tolerances(exp.settings),
+        "steps": traj.steps, "rejected_steps": traj.rejected,
         "rhs_evaluations": traj.evaluations, "wall_s": traj.wall_s,
         "realtime_factor": float(t[-1] / traj.wall_s) if traj.wall_s > 0 else None,
         "unlocked": list(sc.unlock), "constrained_directions": list(sc.directions),
@@ -150,15 +162,16 @@ def summarize(exp: Experiment, traj: Trajectory, diag: dict) -> dict[str, Any]:
 
 def _decay_rate(t: np.ndarray, e: np.ndarray) -> float | None:
     """Exponential decay rate [1/s] of |psi_hat - psi|, fitted from when it first falls below
-    1e-2 until it first falls below 1e-6: later it sits on the integrator's error floor (about
-    1e-8 for Radau at rtol 1e-5, 1e-12 for RK4 at 5 ms), which is not the estimator's rate."""
+    1e-2 until it first falls below 1e-6 (or the run ends): later it sits on the integrator's
+    error floor (about 1e-8 for Radau at rtol 1e-5, 1e-12 for RK4 at 5 ms), not the estimator's."""
     if e[0] == 0:
         return None
     start = np.flatnonzero(e < 1e-2)
     stop = np.flatnonzero(e < 1e-6)
-    if not len(start) or not len(stop) or stop[0] - start[0] < 3:
+    end = stop[0] if len(stop) else len(e) - 1
+    if not len(start) or end - start[0] < 3:
         return None
-    window = slice(start[0], stop[0] + 1)
+    window = slice(start[0], end + 1)
     return float(-np.polyfit(t[window], np.log(e[window]), 1)[0])
 
 

@@ -173,6 +173,14 @@ def _is(value: Any, kind: type) -> bool:
     return isinstance(value, kind)
 
 
+# Bounds that keep a run finite in memory and time: samples held in memory (states and
+# diagnostics take ~0.5 kB each), integrator steps between two samples, and relative tolerances
+# (below 100 eps the error control only sees round-off; at 1 or above it controls nothing).
+MAX_SAMPLES = 2e7
+MAX_STEPS_PER_SAMPLE = 1000
+RTOL_RANGE = (100 * 2.220446049250313e-16, 1.0)
+
+
 def _finite(src: str, key: str, value: Any) -> float:
     if not _is(value, float):
         raise ReconfsimError.at(src, key, f"must be a number, got {value!r}")
@@ -278,12 +286,29 @@ def from_dict(raw: dict, src: str, default_name: str = "scenario") -> Scenario:
         if key not in sim and default is None:
             numbers[key] = None  # the integrator's own default
             continue
-        numbers[key] = _finite(src, f"sim.{key}", sim.get(key, default))
+        value = sim.get(key, default)
+        if key == "max_step" and value == math.inf:
+            numbers[key] = value  # no limit: Radau's default
+            continue
+        numbers[key] = _finite(src, f"sim.{key}", value)
         if not numbers[key] > 0:
             raise ReconfsimError.at(src, f"sim.{key}", f"must be > 0, got {numbers[key]:g}")
     if numbers["dt"] > numbers["duration"]:
         raise ReconfsimError.at(src, "sim.dt", f"must be <= sim.duration = "
                                 f"{numbers['duration']:g} s, got {numbers['dt']:g}")
+    if numbers["duration"] / numbers["dt"] > MAX_SAMPLES:
+        raise ReconfsimError.at(src, "sim.dt", f"gives {numbers['duration'] / numbers['dt']:.3g} "
+                                f"samples; allowed: at most {MAX_SAMPLES:.0e}, i.e. dt >= "
+                                f"{numbers['duration'] / MAX_SAMPLES:.3g} s")
+    rtol = numbers["rtol"]
+    if rtol is not None and not RTOL_RANGE[0] <= rtol < RTOL_RANGE[1]:
+        raise ReconfsimError.at(src, "sim.rtol", f"must be in [{RTOL_RANGE[0]:g}, "
+                                f"{RTOL_RANGE[1]:g}), got {rtol:g}")
+    max_step = numbers["max_step"]
+    if max_step is not None and max_step < numbers["dt"] / MAX_STEPS_PER_SAMPLE:
+        raise ReconfsimError.at(src, "sim.max_step", f"must be >= sim.dt / "
+                                f"{MAX_STEPS_PER_SAMPLE} = {numbers['dt'] / MAX_STEPS_PER_SAMPLE:g} "
+                                f"s, got {max_step:g}")
     # reconfiguration is stiff (PHYSICS.md section 2): Radau; the free system is conservative, and
     # an L-stable method damps its fast modes: RK4, as in the paper's energy test
     integrator = sim.get("integrator", "radau" if mode == "reconfigure" else "rk4")

@@ -20,7 +20,7 @@ from . import integrate
 from .constraint import LOCAL, DockConstraint, singular_values
 from .control import PINV_RCOND, reconfiguration_torque
 from .dynamics import ClosedChainDynamics
-from .errors import SingularConfigurationError
+from .errors import ReconfsimError, SingularConfigurationError
 from .estimator import passive_rate_estimate
 from .model import Arm
 from .rates import closed_loop_rates, free_rates
@@ -122,6 +122,8 @@ class ClosedLoop:
         """x' = [q', q'', psi_hat'] with q'' from Eq. (9): two Pinocchio passes (the plant at q,
         the controller at q_hat) and one compiled kernel (:mod:`reconfsim.rates`)."""
         self.evaluations += 1
+        if not math.isfinite(x @ x):  # else a kernel's factorization fails with a vaguer message
+            raise SingularConfigurationError("the state became non-finite (NaN or inf)")
         model, data, c = self.arm.model, self._data, self.constraint
         nq = self.nq
         pin.computeAllTerms(model, data, x[:nq], x[nq:nq + self.nv])
@@ -133,7 +135,13 @@ class ClosedLoop:
                                  c.rows, *self._law_args)
 
     def project(self, x: np.ndarray) -> np.ndarray:
-        """x with (q, q') moved onto the constraint manifold, Eqs. (15)-(19); psi_hat untouched."""
+        """x with (q, q') moved onto the constraint manifold, Eqs. (15)-(19); psi_hat untouched.
+
+        Raises:
+            SingularConfigurationError: x is not finite, or the projection failed.
+        """
+        if not math.isfinite(x @ x):  # NaN, inf or overflow: say so, not "did not converge"
+            raise SingularConfigurationError("the state became non-finite (NaN or inf)")
         q, v, psi_hat = self.split(x)
         q, v, _ = self.constraint.project(q, v)
         return np.concatenate((q, v, psi_hat))
@@ -170,16 +178,16 @@ class Trajectory:
     partial: bool = False
     message: str = ""
     steps: int = 0
-    rejected: int = 0
+    rejected: int | None = 0
     evaluations: int = 0
     wall_s: float = 0.0
     extra: dict = field(default_factory=dict)
 
 
 INTEGRATORS = ("rk4", "adaptive", "radau")
-# Per-method rtol, atol and max_step [s] of the error-controlled methods. The explicit method's
-# step is bounded by stability (the closed loop's fast pole reaches -214 1/s as the arm unfolds:
-# about 15 ms), so tight tolerances cost it little. Radau's step is bounded by accuracy only: at
+# Per-method rtol, atol and max_step [s] of the error-controlled methods. Dormand-Prince's step
+# is bounded by stability (the closed loop's fast pole reaches -214 1/s as the arm unfolds: about
+# 3.3 / 214 s = 15 ms; RK4's bound is 2.8 / 214 s = 13 ms), so tight tolerances cost it little. Radau's step is bounded by accuracy only: at
 # rtol = 1e-5 the unfold takes 160 steps, its final state is 7e-9 from RK4 at 5 ms and every sample
 # is within 1.5e-6 of Dormand-Prince at 1e-9.
 METHOD_DEFAULTS = {"adaptive": {"rtol": 1e-9, "atol": 1e-11, "max_step": 0.1},
@@ -226,6 +234,9 @@ def simulate(system: ClosedLoop, x0: np.ndarray, duration: float,
     Args:
         progress: called with (simulated time [s], state x) about every 0.5 % of the run.
     """
+    if settings.method not in INTEGRATORS:
+        raise ReconfsimError.at("IntegratorSettings", "method", f"unknown integrator "
+                                f"{settings.method!r}; allowed: {', '.join(INTEGRATORS)}")
     dt = settings.dt
     n = int(round(duration / dt)) + 1
     t = dt * np.arange(n)
@@ -239,8 +250,7 @@ def simulate(system: ClosedLoop, x0: np.ndarray, duration: float,
     try:
         system.warm_up(x0)
         start = time.perf_counter()
-        stepper = {"rk4": _rk4_samples, "adaptive": _adaptive_samples,
-                   "radau": _radau_samples}[settings.method]
+        stepper = _STEPPERS[settings.method]
         for i, x in stepper(system, x0, t, settings, traj):
             if not math.isfinite(x @ x):  # NaN, inf or overflow anywhere in x
                 raise SingularConfigurationError(f"the state became non-finite at t = {t[i]:g} s")
@@ -254,6 +264,8 @@ def simulate(system: ClosedLoop, x0: np.ndarray, duration: float,
         traj.partial, traj.message = True, f"interrupted at t = {t[filled - 1]:g} s"
     except SingularConfigurationError as exc:
         traj.partial, traj.message = True, str(exc)
+        if " t = " not in traj.message:
+            traj.message += f" after t = {t[filled - 1]:g} s"
     except np.linalg.LinAlgError as exc:  # a factorization in a kernel: A lost rank
         traj.partial = True
         traj.message = (f"a linear solve failed after t = {t[filled - 1]:g} s ({exc}): the "
@@ -334,12 +346,13 @@ def _radau_samples(system, x, t, settings, traj):
     steps, and ``solver.f`` is re-evaluated there. That is sound for Radau, a one-step method:
     the next step starts from (y, f) alone; the previous collocation polynomial only seeds
     Newton's iteration. (Keeping the f of the unprojected point corrupts the error estimate, which
-    uses f + Z E: at rtol = 1e-4 the step size then collapses at t = 4.2 s.) Samples come from the
+    uses f + Z E: at rtol = 1e-4, atol = 1e-6 the step size then collapses at t = 4.2 s.) Samples come from the
     step's dense output, projected.
     """
     project = system.project if settings.drift_compensation else _identity
     max_step = settings.resolved("max_step")
     t_end = t[-1]
+    traj.rejected = None  # scipy does not report its rejected steps
 
     def f(t_now, y):
         # scipy's finite-difference Jacobian passes column views; give the kernels one layout
@@ -369,3 +382,6 @@ def _radau_samples(system, x, t, settings, traj):
         if settings.drift_compensation:
             solver.y = project(solver.y)
             solver.f = f(solver.t, solver.y)
+
+
+_STEPPERS = {"rk4": _rk4_samples, "adaptive": _adaptive_samples, "radau": _radau_samples}

@@ -73,6 +73,22 @@ def test_a_non_finite_state_stops_the_run_and_keeps_the_samples(method):
 
     system.rhs = poisoned
     traj = rs.simulate(system, exp.x0, 80.0, IntegratorSettings(method=method))
-    assert traj.partial and traj.message
+    assert traj.partial and "non-finite" in traj.message and " t = " in traj.message
     assert 0 < traj.t[-1] < 80.0 and len(traj.t) == len(traj.x) > 1
     assert np.all(np.isfinite(traj.x))
+
+
+@pytest.mark.parametrize("rtol, atol", [(1e-4, 1e-6), (3e-4, 1e-6)])
+def test_radau_at_loose_tolerances_completes(rtol, atol):
+    """Regression: with f left at the unprojected end point, the error estimate f + Z E was off
+    by the projection and the step size collapsed (t = 4.2 s and 4.9 s for these two)."""
+    exp = rs.prepare(rs.load_scenario("unfold"))
+    traj = rs.simulate(exp.system, exp.x0, 80.0,
+                       IntegratorSettings(method="radau", rtol=rtol, atol=atol))
+    assert not traj.partial, traj.message
+    assert np.abs(traj.x[-1][exp.arm.passive] - exp.psi_target).max() <= 1e-4
+
+
+def test_unbounded_max_step_is_accepted_from_a_scenario():
+    sc = rs.load_scenario("unfold", ["sim.max_step=inf", "sim.duration=1"])
+    assert sc.max_step == float("inf")

@@ -9,6 +9,7 @@ import scipy.linalg
 import reconfsim as rs
 from reconfsim.control import PINV_RCOND, reconfiguration_torque
 from reconfsim.dense import spd_solve, spd_solve_vector
+from reconfsim.oracles import kkt_acceleration
 from conftest import consistent_states
 
 # Both sides are exact formulas in double precision on matrices with cond ~1e2: 1e-10 relative.
@@ -49,17 +50,32 @@ def test_torque_equals_the_pseudo_inverse_form(arm, q0, directions):
         assert np.abs(P @ tau - P @ (g + u_pd)).max() <= REL * np.abs(ref).max()
 
 
-def test_fused_rhs_equals_its_parts():
-    """ClosedLoop.rhs (one kernel) equals [q', Eq. (9) at control(x), psi_hat'] composed."""
+def test_rhs_matches_an_independent_numpy_and_kkt_computation():
+    """ClosedLoop.rhs (two Pinocchio passes, one kernel) against a reference built from other
+    parts: framesForwardKinematics + computeFrameJacobian at q_hat, np.linalg.pinv for the
+    estimator (13), the literal pinv(P_aa) form of (12), and Pinocchio's KKT solver for q''.
+    KKT and Eq. (9) agree to ~1e-11 on |q''| ~ 10 (test_dynamics), hence 1e-9."""
     exp = rs.prepare(rs.load_scenario("unfold"))
-    system, c = exp.system, exp.constraint
+    system, c, arm = exp.system, exp.constraint, exp.arm
+    model, law = arm.model, system.law
+    data = model.createData()
     rng = np.random.default_rng(5)
+    th, ps = arm.active, arm.passive
     for q, v, _ in consistent_states(c, exp.x0[:system.nq], 10, seed=6):
-        x = np.concatenate((q, v, q[exp.arm.passive] + 0.05 * rng.normal(size=system.k)))
-        tau, psi_hat_dot = system.control(x)
-        qdd = system.dynamics.acceleration(q, v, tau)
+        psi_hat = q[ps] + 0.05 * rng.normal(size=system.k)
+        x = np.concatenate((q, v, psi_hat))
+        q_hat = q.copy()
+        q_hat[ps] = psi_hat
+        pin.framesForwardKinematics(model, data, q_hat)
+        phi_hat = pin.log6(c.dockM_o * data.oMf[c.frame]).vector
+        A_hat = pin.computeFrameJacobian(model, data, q_hat, c.frame, pin.LOCAL)
+        psi_hat_dot = (-np.linalg.pinv(A_hat[:, ps]) @ A_hat[:, th] @ v[th]
+                       - A_hat[:, ps].T @ law.K_omega @ phi_hat)
+        tau = _printed_form(A_hat, psi_hat, psi_hat_dot, law.psi_d, law.kp, law.kd,
+                            np.zeros(model.nv), th, ps)
+        qdd, _ = kkt_acceleration(model, data, q, v, tau, c.frame)
         expected = np.concatenate((v, qdd, psi_hat_dot))
-        assert np.abs(system.rhs(x) - expected).max() <= REL * np.abs(expected).max()
+        assert np.abs(system.rhs(x) - expected).max() <= 1e-9 * max(1.0, np.abs(qdd).max())
 
 
 def test_spd_solve_matches_scipy():
