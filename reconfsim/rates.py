@@ -13,7 +13,17 @@ from numba import njit
 
 from .control import reconfiguration_torque
 from .dynamics import projected_acceleration
+from .errors import SingularConfigurationError
 from .estimator import passive_rate_estimate
+
+
+@njit(cache=True)
+def check_finite(x):
+    """Raise SingularConfigurationError on NaN or inf in x (else a factorization would fail with
+    a vaguer message); inside the kernel it costs nothing next to the Python-level check."""
+    for i in range(x.shape[0]):
+        if not np.isfinite(x[i]):
+            raise SingularConfigurationError("the state became non-finite (NaN or inf)")
 
 
 @njit(cache=True)
@@ -26,6 +36,7 @@ def free_rates(x, M, V, J, gamma, rows):
         J, gamma: the EE Jacobian (6 x nv) and bias acceleration (6,) in LOCAL.
         rows: the constrained directions (r,) into the 6-vectors.
     """
+    check_finite(x)
     nv = M.shape[0]
     v = x[nv:2 * nv]
     qdd, _ = projected_acceleration(M, V, J[rows], gamma[rows], np.zeros(nv))
@@ -48,6 +59,7 @@ def closed_loop_rates(x, M, V, J, gamma, J_hat, phi_hat, g_hat, rows, active, pa
         active, passive: index arrays of theta and psi in v.
         psi_d, kp, kd, K_omega, rcond: the law (see :class:`reconfsim.simulate.ControlLaw`).
     """
+    check_finite(x)
     nv = M.shape[0]
     k = passive.shape[0]
     v = x[nv:2 * nv]

@@ -122,8 +122,6 @@ class ClosedLoop:
         """x' = [q', q'', psi_hat'] with q'' from Eq. (9): two Pinocchio passes (the plant at q,
         the controller at q_hat) and one compiled kernel (:mod:`reconfsim.rates`)."""
         self.evaluations += 1
-        if not math.isfinite(x @ x):  # else a kernel's factorization fails with a vaguer message
-            raise SingularConfigurationError("the state became non-finite (NaN or inf)")
         model, data, c = self.arm.model, self._data, self.constraint
         nq = self.nq
         pin.computeAllTerms(model, data, x[:nq], x[nq:nq + self.nv])
