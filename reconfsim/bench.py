@@ -124,7 +124,8 @@ def unfold_runs() -> dict[str, dict[str, float]]:
         out[method] = {"wall_s": wall, "rhs_evals": traj.evaluations,
                        "steps": traj.steps, "realtime_factor": UNFOLD_S / wall,
                        "final_state_diff": float(np.abs(traj.x[-1] - reference).max()),
-                       "max_phi": max(float(np.abs(c.residual(x[:nq])).max()) for x in traj.x),
+                       "max_phi": max(float(np.linalg.norm(c.residual(x[:nq])))
+                                      for x in traj.x),  # |Phi|, as run's summary
                        "complete": not traj.partial}
     return out
 

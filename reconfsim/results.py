@@ -86,16 +86,17 @@ def trajectory_arrays(exp: Experiment, traj: Trajectory, diag: dict) -> dict[str
     return arrays
 
 
-def settling_time(t: np.ndarray, psi: np.ndarray, psi0: np.ndarray, psi_d: np.ndarray) -> float:
-    """The last time any coordinate is outside its band (1 % of its step, or 0.01 for still
-    coordinates); 0 if always inside. [s]"""
+def settling_time(t: np.ndarray, psi: np.ndarray, psi0: np.ndarray,
+                  psi_d: np.ndarray) -> float | None:
+    """The first time after which every coordinate stays inside its band (1 % of its step, or
+    0.01 for still coordinates); 0 if always inside, None if still outside at the last sample. [s]"""
     step = np.abs(psi_d - psi0)
     band = np.where(step > 0, SETTLE_FRACTION * step, SETTLE_STILL)
     outside = np.any(np.abs(psi - psi_d) > band, axis=1)
     if not outside.any():
         return 0.0
     last = int(np.nonzero(outside)[0][-1])
-    return float(t[min(last + 1, len(t) - 1)])
+    return None if last == len(t) - 1 else float(t[last + 1])
 
 
 def _tolerances(settings) -> dict[str, float | None]:
@@ -103,7 +104,7 @@ def _tolerances(settings) -> dict[str, float | None]:
     that summary.json stays strict JSON."""
     out = {}
     for key in ("rtol", "atol", "max_step"):
-        value = settings.resolved(key)
+        value = settings.resolved(key) if settings.method != "rk4" else math.nan
         out[key if key != "max_step" else "max_step_s"] = value if math.isfinite(value) else None
     return out
 
@@ -124,6 +125,7 @@ def summarize(exp: Experiment, traj: Trajectory, diag: dict) -> dict[str, Any]:
         "max_phi": float(diag["phi_norm"].max()),
         "min_sigma_A_theta": float(diag["sigma_min_A_theta"].min()),
         "min_sigma_A_psi": float(diag["sigma_min_A_psi"].min()),
+        "limit_excursions": limit_excursions(exp, traj),
     }
     K = diag["kinetic_energy"]
     if sc.mode == "free":
@@ -160,6 +162,15 @@ def summarize(exp: Experiment, traj: Trajectory, diag: dict) -> dict[str, Any]:
     return out
 
 
+def limit_excursions(exp: Experiment, traj: Trajectory) -> dict[str, float]:
+    """How far [m or rad] each joint went beyond its URDF range, for those that did. The
+    simulator has no end stops (the paper models none), so a run can pass them: say so."""
+    model = exp.arm.model
+    q = traj.x[:, :model.nq]
+    over = np.maximum(q - model.upperPositionLimit, model.lowerPositionLimit - q).max(axis=0)
+    return {name: float(d) for name, d in zip(exp.arm.joint_names, over) if d > 0}
+
+
 def _decay_rate(t: np.ndarray, e: np.ndarray) -> float | None:
     """Exponential decay rate [1/s] of |psi_hat - psi|, fitted from when it first falls below
     1e-2 until it first falls below 1e-6 (or the run ends): later it sits on the integrator's
@@ -186,7 +197,7 @@ def format_summary(s: dict[str, Any]) -> str:
     """A short plain-text table of a summary."""
     rows = [("scenario", s["scenario"]), ("simulated", f"{s['duration_s']:g} s, "
             f"{s['samples']} samples, {s['integrator']}"),
-            ("wall time", f"{s['wall_s']:.2f} s ({s['realtime_factor'] or 0:.0f}x real time), "
+            ("wall time", f"{s['wall_s']:.2f} s ({s['realtime_factor'] or 0:.3g}x real time), "
              f"{s['steps']} steps, {s['rhs_evaluations']} evaluations"),
             ("max |Phi|", f"{s['max_phi']:.2e}")]
     if s["mode"] == "free":
@@ -196,13 +207,18 @@ def format_summary(s: dict[str, Any]) -> str:
     else:
         errs = ", ".join(f"{k} {v:+.1e}" for k, v in s["final_error"].items())
         est = s["estimator"]
-        rows += [("final error", errs), ("settling (1 %)", f"{s['settling_time_s']:.2f} s"),
+        settle = s["settling_time_s"]
+        rows += [("final error", errs),
+                 ("settling (1 %)", "not settled" if settle is None else f"{settle:.2f} s"),
                  ("peak torque", f"{s['peak_torque_Nm']:.2f} N m ({s['peak_torque_joint']}); "
                   f"passive {s['max_abs_passive_torque']:g}"),
                  ("peak speed", f"{s['peak_active_speed_rad_s']:.3f} rad/s (active)"),
                  ("estimator |e|", f"{est['initial_error']:.2e} -> {est['final_error']:.2e}"),
                  ("min sigma", f"A_theta {s['min_sigma_A_theta']:.3f}, "
                   f"A_psi {s['min_sigma_A_psi']:.3f}")]
+    if s.get("limit_excursions"):
+        rows.append(("JOINT LIMITS", "passed (no end stops are modelled): " + ", ".join(
+            f"{k} by {v:.3g}" for k, v in s["limit_excursions"].items())))
     if s["partial"]:
         rows.append(("PARTIAL", s["message"]))
     width = max(len(k) for k, _ in rows)

@@ -141,6 +141,15 @@ def _apply_override(raw: dict, item: str, src: str) -> None:
         parsed = value.strip()  # a bare word: take it as a string
     node = raw
     *tables, last = key.strip().split(".")
+    schema: Any = SCHEMA
+    for i, part in enumerate(tables + [last]):
+        # a typo on the command line is named there, not blamed on the file
+        if isinstance(schema, dict) and schema is not dict:
+            if part not in schema:
+                where = ".".join(tables[:i] + [part])
+                raise ReconfsimError.at("--set", where, "unknown key; allowed: "
+                                        + ", ".join(schema))
+            schema = schema[part]
     for t in tables:
         node = node.setdefault(t, {})
         if not isinstance(node, dict):

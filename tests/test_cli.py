@@ -127,6 +127,9 @@ def test_bad_override_and_unknown_scenario(tmp_path):
     r = reconfsim("run", "--scenario", "unfold", "--set", "sim.dt=0", "--out",
                   str(tmp_path / "o"))
     assert r.returncode == 2 and "sim.dt" in r.stderr and not (tmp_path / "o").exists()
+    r = reconfsim("run", "--scenario", "unfold", "--set", "sim.duraton=5", "--out",
+                  str(tmp_path / "o"))
+    assert r.returncode == 2 and r.stderr.startswith("error: --set: sim.duraton: unknown key")
     r = reconfsim("run", "--scenario", "no-such-thing", "--out", str(tmp_path / "o"))
     assert r.returncode == 2 and "built-ins" in r.stderr and len(r.stderr.splitlines()) == 1
 

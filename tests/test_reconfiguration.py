@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 import reconfsim as rs
+from reconfsim.results import format_summary
 
 
 def check_converged(result: rs.RunResult, tol_final: float = 1e-3):
@@ -34,6 +35,24 @@ def test_unfold_reaches_the_papers_targets(unfold):
     # the estimator starts off by (0.05, 0.1, -0.05, -0.1) and converges
     assert s["estimator"]["initial_error"] == pytest.approx(np.linalg.norm([0.05, 0.1, 0.05, 0.1]))
     assert s["min_sigma_A_theta"] >= 0.5  # no singularity crossed
+    assert s["limit_excursions"] == {}  # L stays in [0.9, 2.0] m, angles in [-2 pi, 2 pi]
+
+
+def test_a_run_that_has_not_settled_says_so():
+    s = rs.run_scenario("unfold", ["sim.duration=10"]).summary
+    assert s["settling_time_s"] is None
+    assert "not settled" in format_summary(s)
+
+
+def test_passing_a_joint_limit_is_reported():
+    """No end stops are modelled: stiff, underdamped gains drive L past 2.0 m, and the summary
+    names the joints and by how much."""
+    r = rs.run_scenario("unfold", ["target.psi={L1 = 2.0, alpha1 = 0.0, L2 = 2.0, alpha2 = 0.0}",
+                                   "control.kp=50", "control.kd=2", "sim.duration=10"])
+    over = r.summary["limit_excursions"]
+    assert over["cyl1_length"] == pytest.approx(r.diagnostics["psi"][:, 0].max() - 2.0)
+    assert over["cyl1_length"] > 0.1
+    assert "JOINT LIMITS" in format_summary(r.summary)
 
 
 def test_unfold_with_a_perfect_estimate_matches_the_reference_figures():
