@@ -83,7 +83,7 @@ class DockConstraint:
     def residual_jacobian(self, q: np.ndarray) -> np.ndarray:
         """dPhi/dq (r x nv) = S Jlog6(dMee) J_ee_local: exact off the manifold too."""
         J = ee_jacobian(self.model, self.data, q, self.frame)
-        dMee = self.dockM_o * self.data.oMf[self.frame]
+        dMee = self.dockM_o * pin.updateFramePlacement(self.model, self.data, self.frame)
         return (pin.Jlog6(dMee) @ J)[self.rows]
 
     def project(self, q: np.ndarray, v: np.ndarray,
@@ -102,7 +102,7 @@ class DockConstraint:
         try:
             for it in range(PROJECTION_MAX_ITER + 1):
                 J = ee_jacobian(model, data, q, frame)
-                dMee = self.dockM_o * data.oMf[frame]
+                dMee = self.dockM_o * pin.updateFramePlacement(model, data, frame)
                 err = pin.log6(dMee).vector
                 norm = selected_norm(err, rows)
                 if norm < tol:
@@ -142,10 +142,11 @@ def velocity_projection(J, rows, v):
 
 
 def ee_jacobian(model: pin.Model, data: pin.Data, q: np.ndarray, frame: int) -> np.ndarray:
-    """J_ee in LOCAL (6 x nv) at q; also leaves ``data.oMi`` and ``data.oMf[frame]`` current.
+    """J_ee in LOCAL (6 x nv) at q; also leaves ``data.oMi`` current, so that
+    ``pin.updateFramePlacement(model, data, frame)`` then gives the EE pose at q.
 
-    (``computeFrameJacobian(model, data, q, ...)`` does not update ``data.oMf``, so Phi read after
-    it would be stale: compute joint Jacobians, then read the frame's.)
+    (``computeFrameJacobian(model, data, q, ...)`` would not leave ``data`` at q for the pose:
+    compute joint Jacobians, then read the frame's.)
     """
     pin.computeJointJacobians(model, data, q)
     return pin.getFrameJacobian(model, data, frame, LOCAL)

@@ -99,7 +99,7 @@ class ClosedLoop:
         q_hat = self.q_hat(x)
         pin.computeJointJacobians(model, data, q_hat)
         J_hat = pin.getFrameJacobian(model, data, c.frame, LOCAL)
-        phi_hat = pin.log6(c.dockM_o * data.oMf[c.frame]).vector
+        phi_hat = pin.log6(c.dockM_o * pin.updateFramePlacement(model, data, c.frame)).vector
         g_hat = (pin.computeGeneralizedGravity(model, data, q_hat) if self._has_gravity
                  else self._zero_tau)
         return J_hat, phi_hat, g_hat
