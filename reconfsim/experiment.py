@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from .constraint import DIRECTIONS, DockConstraint, singular_values
+from .constraint import DIRECTIONS, DockConstraint, singular_values, singular_values_batch
 from .errors import ReconfsimError
 from .estimator import estimator_gain
 from .model import Arm, load_arm
@@ -124,6 +124,10 @@ def _free_initial_velocity(sc: Scenario, arm: Arm, constraint: DockConstraint,
     return v * np.sqrt(sc.kinetic_energy / K)
 
 
+# Samples per batched SVD in diagnose: large enough to amortize the call, small in memory.
+SVD_CHUNK = 4096
+
+
 def diagnose(exp: Experiment, traj: Trajectory) -> dict[str, np.ndarray]:
     """Per-sample tau, Phi (all 6 directions), docking wrench, sigma_min, K and psi, psi_hat.
 
@@ -153,26 +157,13 @@ def diagnose(exp: Experiment, traj: Trajectory) -> dict[str, np.ndarray]:
         energy[i] = 0.5 * v @ dyn.data.M @ v
         if i % SVD_CHUNK == SVD_CHUNK - 1 or i == n - 1:
             first = i - i % SVD_CHUNK
-            sigma[first:i + 1] = _sigma_min_batch(A[:i + 1 - first], arm)
+            sigma[first:i + 1] = singular_values_batch(A[:i + 1 - first], arm)
     q = traj.x[:, :nq]
     out = {"tau": tau, "phi": phi, "wrench": wrench, "sigma_min_A_theta": sigma[:, 0],
            "sigma_min_A_psi": sigma[:, 1], "kinetic_energy": energy, "psi": q[:, arm.passive]}
     if system.law is not None:
         out["psi_hat"] = traj.x[:, nq + nv:]
     out["phi_norm"] = np.linalg.norm(phi[:, rows], axis=1)
-    return out
-
-
-# Samples per batched SVD in diagnose: large enough to amortize the call, small in memory.
-SVD_CHUNK = 4096
-
-
-def _sigma_min_batch(A: np.ndarray, arm: Arm) -> np.ndarray:
-    """(k, 2): sigma_min of A_theta and A_psi for a stack of k Jacobians (k, r, nv)."""
-    out = np.full((len(A), 2), np.inf)
-    out[:, 0] = np.linalg.svd(A[:, :, arm.active], compute_uv=False).min(axis=1)
-    if len(arm.passive):
-        out[:, 1] = np.linalg.svd(A[:, :, arm.passive], compute_uv=False).min(axis=1)
     return out
 
 

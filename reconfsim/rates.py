@@ -47,6 +47,27 @@ def free_rates(x, M, V, J, gamma, rows):
 
 
 @njit(cache=True)
+def control_rates(v, psi_hat, J_hat, phi_hat, g_hat, rows, active, passive, psi_d, kp, kd,
+                  K_omega, rcond):
+    """(tau (nv,), psi_hat' (k,)): the estimator (13) and the corrected law (12) at q_hat.
+
+    Args:
+        v: joint velocities; only theta' = v[active] is read (the sensed part).
+        psi_hat: the estimate (k,).
+        J_hat, phi_hat: the EE Jacobian (6 x nv) and log6 error (6,) at q_hat = (theta, psi_hat).
+        g_hat: G(q_hat) (nv,).
+        rows: the constrained directions (r,) into the 6-vectors.
+        active, passive: index arrays of theta and psi in v.
+        psi_d, kp, kd, K_omega, rcond: the law (see :class:`reconfsim.simulate.ControlLaw`).
+    """
+    A_hat = J_hat[rows]
+    psi_hat_dot = passive_rate_estimate(A_hat, phi_hat[rows], v, K_omega, active, passive)
+    tau = reconfiguration_torque(A_hat, psi_hat, psi_hat_dot, psi_d, kp, kd, g_hat, active,
+                                 passive, rcond)
+    return tau, psi_hat_dot
+
+
+@njit(cache=True)
 def closed_loop_rates(x, M, V, J, gamma, J_hat, phi_hat, g_hat, rows, active, passive, psi_d,
                       kp, kd, K_omega, rcond):
     """x' = [q', q'', psi_hat'] under the corrected reconfiguration law and estimator.
@@ -54,20 +75,15 @@ def closed_loop_rates(x, M, V, J, gamma, J_hat, phi_hat, g_hat, rows, active, pa
     Args:
         x: [q, q', psi_hat] (2 nv + k,).
         M, V, J, gamma, rows: as in :func:`free_rates`, at the true (q, q').
-        J_hat, phi_hat: the EE Jacobian (6 x nv) and log6 error (6,) at q_hat = (theta, psi_hat).
-        g_hat: G(q_hat) (nv,).
-        active, passive: index arrays of theta and psi in v.
-        psi_d, kp, kd, K_omega, rcond: the law (see :class:`reconfsim.simulate.ControlLaw`).
+        J_hat, phi_hat, g_hat, active, passive, psi_d, kp, kd, K_omega, rcond: as in
+            :func:`control_rates`.
     """
     check_finite(x)
     nv = M.shape[0]
     k = passive.shape[0]
     v = x[nv:2 * nv]
-    psi_hat = x[2 * nv:]
-    A_hat = J_hat[rows]
-    psi_hat_dot = passive_rate_estimate(A_hat, phi_hat[rows], v, K_omega, active, passive)
-    tau = reconfiguration_torque(A_hat, psi_hat, psi_hat_dot, psi_d, kp, kd, g_hat, active,
-                                 passive, rcond)
+    tau, psi_hat_dot = control_rates(v, x[2 * nv:], J_hat, phi_hat, g_hat, rows, active,
+                                     passive, psi_d, kp, kd, K_omega, rcond)
     qdd, _ = projected_acceleration(M, V, J[rows], gamma[rows], tau)
     out = np.empty(2 * nv + k)
     out[:nv] = v

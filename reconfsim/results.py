@@ -88,8 +88,8 @@ def trajectory_arrays(exp: Experiment, traj: Trajectory, diag: dict) -> dict[str
 
 def settling_time(t: np.ndarray, psi: np.ndarray, psi0: np.ndarray,
                   psi_d: np.ndarray) -> float | None:
-    """The first time after which every coordinate stays inside its band (1 % of its step, or
-    0.01 for still coordinates); 0 if always inside, None if still outside at the last sample. [s]"""
+    """The first time [s] after which every coordinate stays inside its band (1 % of its step,
+    or 0.01 for still coordinates); 0 if always inside, None if outside at the last sample."""
     step = np.abs(psi_d - psi0)
     band = np.where(step > 0, SETTLE_FRACTION * step, SETTLE_STILL)
     outside = np.any(np.abs(psi - psi_d) > band, axis=1)
@@ -104,7 +104,7 @@ def _tolerances(settings) -> dict[str, float | None]:
     that summary.json stays strict JSON."""
     out = {}
     for key in ("rtol", "atol", "max_step"):
-        value = settings.resolved(key) if settings.method != "rk4" else math.nan
+        value = settings.resolved(key)
         out[key if key != "max_step" else "max_step_s"] = value if math.isfinite(value) else None
     return out
 

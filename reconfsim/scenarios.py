@@ -315,9 +315,9 @@ def from_dict(raw: dict, src: str, default_name: str = "scenario") -> Scenario:
                                 f"{RTOL_RANGE[1]:g}), got {rtol:g}")
     max_step = numbers["max_step"]
     if max_step is not None and max_step < numbers["dt"] / MAX_STEPS_PER_SAMPLE:
+        floor = numbers["dt"] / MAX_STEPS_PER_SAMPLE
         raise ReconfsimError.at(src, "sim.max_step", f"must be >= sim.dt / "
-                                f"{MAX_STEPS_PER_SAMPLE} = {numbers['dt'] / MAX_STEPS_PER_SAMPLE:g} "
-                                f"s, got {max_step:g}")
+                                f"{MAX_STEPS_PER_SAMPLE} = {floor:g} s, got {max_step:g}")
     # reconfiguration is stiff (PHYSICS.md section 2): Radau; the free system is conservative, and
     # an L-stable method damps its fast modes: RK4, as in the paper's energy test
     integrator = sim.get("integrator", "radau" if mode == "reconfigure" else "rk4")

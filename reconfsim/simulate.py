@@ -18,12 +18,11 @@ from scipy.integrate import Radau
 
 from . import integrate
 from .constraint import LOCAL, DockConstraint, singular_values
-from .control import PINV_RCOND, reconfiguration_torque
+from .control import PINV_RCOND
 from .dynamics import ClosedChainDynamics
 from .errors import ReconfsimError, SingularConfigurationError
-from .estimator import passive_rate_estimate
 from .model import Arm
-from .rates import closed_loop_rates, free_rates
+from .rates import closed_loop_rates, control_rates, free_rates
 
 # Below this sigma_min(A_theta) or sigma_min(A_psi) the closed chain is treated as singular: the
 # canonical unfold stays above 0.5, and the controller's pinv and the estimator's normal
@@ -109,14 +108,8 @@ class ClosedLoop:
         if self.law is None:
             return self._zero_tau, np.zeros(0)
         _, v, psi_hat = self.split(x)
-        rows = self.constraint.rows
-        J_hat, phi_hat, g_hat = self._estimate_terms(x)
-        active, passive, psi_d, kp, kd, K_omega, rcond = self._law_args
-        A_hat = J_hat[rows]
-        psi_hat_dot = passive_rate_estimate(A_hat, phi_hat[rows], v, K_omega, active, passive)
-        tau = reconfiguration_torque(A_hat, psi_hat, psi_hat_dot, psi_d, kp, kd, g_hat, active,
-                                     passive, rcond)
-        return tau, psi_hat_dot
+        return control_rates(v, psi_hat, *self._estimate_terms(x), self.constraint.rows,
+                             *self._law_args)
 
     def rhs(self, x: np.ndarray) -> np.ndarray:
         """x' = [q', q'', psi_hat'] with q'' from Eq. (9): two Pinocchio passes (the plant at q,
@@ -185,9 +178,9 @@ class Trajectory:
 INTEGRATORS = ("rk4", "adaptive", "radau")
 # Per-method rtol, atol and max_step [s] of the error-controlled methods. Dormand-Prince's step
 # is bounded by stability (the closed loop's fast pole reaches -214 1/s as the arm unfolds: about
-# 3.3 / 214 s = 15 ms; RK4's bound is 2.8 / 214 s = 13 ms), so tight tolerances cost it little. Radau's step is bounded by accuracy only: at
-# rtol = 1e-5 the unfold takes 160 steps, its final state is 7e-9 from RK4 at 5 ms and every sample
-# is within 1.5e-6 of Dormand-Prince at 1e-9.
+# 3.3 / 214 s = 15 ms; RK4's bound is 2.8 / 214 s = 13 ms), so tight tolerances cost it little.
+# Radau's step is bounded by accuracy only: at rtol = 1e-5 the unfold takes 160 steps, its final
+# state is 7e-9 from RK4 at 5 ms and every sample is within 1.5e-6 of Dormand-Prince at 1e-9.
 METHOD_DEFAULTS = {"adaptive": {"rtol": 1e-9, "atol": 1e-11, "max_step": 0.1},
                    "radau": {"rtol": 1e-5, "atol": 1e-7, "max_step": math.inf}}
 
@@ -216,9 +209,12 @@ class IntegratorSettings:
     drift_compensation: bool = True
 
     def resolved(self, key: str) -> float:
-        """rtol, atol or max_step in effect (NaN for rk4, which has none)."""
+        """rtol, atol or max_step in effect; NaN for rk4, which has none (a value given is
+        ignored there)."""
+        if self.method not in METHOD_DEFAULTS:
+            return math.nan
         value = getattr(self, key)
-        return METHOD_DEFAULTS.get(self.method, {}).get(key, math.nan) if value is None else value
+        return METHOD_DEFAULTS[self.method][key] if value is None else value
 
 
 def simulate(system: ClosedLoop, x0: np.ndarray, duration: float,
@@ -344,8 +340,8 @@ def _radau_samples(system, x, t, settings, traj):
     steps, and ``solver.f`` is re-evaluated there. That is sound for Radau, a one-step method:
     the next step starts from (y, f) alone; the previous collocation polynomial only seeds
     Newton's iteration. (Keeping the f of the unprojected point corrupts the error estimate, which
-    uses f + Z E: at rtol = 1e-4, atol = 1e-6 the step size then collapses at t = 4.2 s.) Samples come from the
-    step's dense output, projected.
+    uses f + Z E: at rtol = 1e-4, atol = 1e-6 the step size then collapses at t = 4.2 s.)
+    Samples come from the step's dense output, projected.
     """
     project = system.project if settings.drift_compensation else _identity
     max_step = settings.resolved("max_step")
