@@ -34,6 +34,11 @@
   <xacro:arg name="tube_density" default="1.0"/>   <!-- linear density of the tubes [kg/m] -->
   <xacro:arg name="joint_mass" default="2.0"/>     <!-- each joint body and housing [kg] -->
   <xacro:arg name="joint_inertia" default="0.003"/><!-- isotropic, about its centre [kg m^2] -->
+  <!-- Motor torque limits, the URDF effort of the active joints [N m]: peak torques of harmonic-
+       drive joint actuators of a small (20 kg, 4 m reach) space arm. The unfold needs at most
+       15 N m (th1) and 10 N m (th5); the controller clips at these (scenario control.saturate). -->
+  <xacro:arg name="shoulder_effort" default="50.0"/> <!-- th1, th2, th3 (and ext pitches) -->
+  <xacro:arg name="wrist_effort" default="20.0"/>    <!-- th4, th5, th6 -->
   <!-- Satellite (visual only: the base is fixed) [m] -->
   <xacro:arg name="satellite_size" default="1.2"/>
   <!-- Model-size studies only (`python -m reconfsim bench`): this many extra modules, each a pitch
@@ -113,13 +118,13 @@
     </joint>
   </xacro:macro>
 
-  <xacro:macro name="revolute" params="name parent child xyz axis">
+  <xacro:macro name="revolute" params="name parent child xyz axis effort:=$(arg shoulder_effort)">
     <joint name="${name}" type="revolute">
       <parent link="${parent}"/>
       <child link="${child}"/>
       <origin xyz="${xyz}" rpy="0 0 0"/>
       <axis xyz="${axis}"/>
-      <limit lower="${-q_lim}" upper="${q_lim}" effort="200" velocity="5"/>
+      <limit lower="${-q_lim}" upper="${q_lim}" effort="${effort}" velocity="5"/>
     </joint>
   </xacro:macro>
 
@@ -198,11 +203,14 @@
   <xacro:extra_module k="${n_extra}" parent="link2_distal"/>
 
   <xacro:revolute name="th4" parent="${'ext1_distal' if n_extra > 0 else 'link2_distal'}"
-                  child="wrist_pitch" xyz="0 0 0" axis="0 1 0"/>
+                  child="wrist_pitch" xyz="0 0 0" axis="0 1 0"
+                  effort="$(arg wrist_effort)"/>
   <xacro:joint_body_link name="wrist_pitch" rpy="${rpy_y}" material="blue"/>
-  <xacro:revolute name="th5" parent="wrist_pitch" child="wrist_yaw" xyz="0 ${d4} 0" axis="0 0 1"/>
+  <xacro:revolute name="th5" parent="wrist_pitch" child="wrist_yaw" xyz="0 ${d4} 0" axis="0 0 1"
+                  effort="$(arg wrist_effort)"/>
   <xacro:joint_body_link name="wrist_yaw" rpy="${rpy_z}" material="blue"/>
-  <xacro:revolute name="th6" parent="wrist_yaw" child="wrist_roll" xyz="0 0 ${d5}" axis="1 0 0"/>
+  <xacro:revolute name="th6" parent="wrist_yaw" child="wrist_roll" xyz="0 0 ${d5}" axis="1 0 0"
+                  effort="$(arg wrist_effort)"/>
   <xacro:joint_body_link name="wrist_roll" rpy="${rpy_x}" material="blue"/>
 
   <!-- The docking frame EE, d6 along the th6 axis -->

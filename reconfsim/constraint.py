@@ -16,8 +16,7 @@ import numpy as np
 import pinocchio as pin
 from numba import njit
 
-from .dense import spd_solve_vector
-
+from .dense import spd_solve, spd_solve_vector
 from .errors import ReconfsimError, SingularConfigurationError
 from .model import Arm
 
@@ -29,7 +28,11 @@ PROJECTION_MAX_ITER = 20
 
 
 def direction_rows(directions: Sequence[str], source: str = "dock") -> np.ndarray:
-    """Row indices into the LOCAL 6-vector for the constrained directions, in canonical order."""
+    """Row indices into the LOCAL 6-vector for the constrained directions, in canonical order.
+
+    Only sets for which A = S J_ee_local is the exact tangent of {S log6(dMee) = 0} are accepted
+    (see :func:`is_lower_pair`); the others are refused with the list of what is allowed.
+    """
     for d in directions:
         if d not in DIRECTIONS:
             raise ReconfsimError.at(source, "dock.directions", f"unknown direction {d!r}; "
@@ -37,7 +40,39 @@ def direction_rows(directions: Sequence[str], source: str = "dock") -> np.ndarra
     if len(set(directions)) != len(directions) or not directions:
         raise ReconfsimError.at(source, "dock.directions",
                                 f"must be distinct and non-empty, got {list(directions)}")
-    return np.array(sorted(DIRECTIONS.index(d) for d in directions), dtype=np.intp)
+    rows = np.array(sorted(DIRECTIONS.index(d) for d in directions), dtype=np.intp)
+    if not is_lower_pair(rows):
+        held = " ".join(DIRECTIONS[i] for i in rows)
+        raise ReconfsimError.at(source, "dock.directions", f"[{held}] is not a lower pair (its "
+                                "free motions form no subgroup of SE(3), so A = S J_ee is not "
+                                "the tangent of S log6 = 0); allowed: " + ALLOWED_SETS)
+    return rows
+
+
+# The accepted direction sets, in words (every set that passes is_lower_pair, 21 in all).
+ALLOWED_SETS = ("rx ry rz with any of x y z; x y z alone or with two or three rotations; a "
+                "rotation pair with the translations on the same two axes (cylindrical, e.g. "
+                "x y rx ry); a rotation pair alone or with the translation along the third axis "
+                "(planar, e.g. x ry rz)")
+
+
+def is_lower_pair(rows: Sequence[int]) -> bool:
+    """True if the free (unconstrained) LOCAL directions span a Lie subalgebra of se(3).
+
+    Then {S log6(dMee) = 0} is that subgroup (a lower pair: rigid, prismatic, revolute,
+    cylindrical, spherical, planar, or translations/one rotation combined with translations)
+    and its tangent at every point is exactly null(S J_ee_local), so A = S J_local (Eq. 8) and
+    A' q' = S (EE bias acceleration) are exact. Otherwise null(S J_local) leaves {S log6 = 0} at second order, and a free run loses energy (x y z rx: 7.7 % in 10 s at K0 = 3.2 J).
+    """
+    free = [i for i in range(6) if i not in set(int(r) for r in rows)]
+    basis = np.eye(6)[free]
+    for i in free:
+        for j in free:
+            bracket = pin.Motion(np.eye(6)[i]).cross(pin.Motion(np.eye(6)[j])).vector
+            # every bracket of unit axes is 0 or +-1 on one axis: exact arithmetic
+            if np.abs(bracket - basis.T @ (basis @ bracket)).max() > 0.0:
+                return False
+    return True
 
 
 def check_counts(n_active: int, m_unlocked: int, r: int, source: str = "scenario") -> None:
@@ -66,24 +101,34 @@ class DockConstraint:
         self.r = len(self.rows)
         self.data = self.model.createData()
 
-    def residual_at(self, data: pin.Data) -> np.ndarray:
-        """Phi [m, rad] (r,), Eq. (5) with the SE(3) log (corrected, see PHYSICS.md), read from a
-        ``data`` whose ``oMf[ee]`` is current."""
-        return pin.log6(self.dockM_o * data.oMf[self.frame]).vector[self.rows]
+    def kinematics(self, data: pin.Data, q: np.ndarray | None = None
+                   ) -> tuple[np.ndarray, pin.SE3, np.ndarray]:
+        """(J_ee in LOCAL (6 x nv), dMee = oM_dock^-1 oM_ee, log6(dMee) (6,) [m, rad]): the one
+        place where the EE Jacobian, pose and SE(3) log are read (Eq. 5 with the log, corrected,
+        see PHYSICS.md).
+
+        Args:
+            data: a Data of this model. With ``q``, its joint Jacobians and placements are
+                computed at q first; without, they must be current (e.g. after computeAllTerms).
+        """
+        if q is not None:
+            # computeFrameJacobian(model, data, q, ...) would not leave data at q for the pose
+            pin.computeJointJacobians(self.model, data, q)
+        J = pin.getFrameJacobian(self.model, data, self.frame, LOCAL)
+        dMee = self.dockM_o * pin.updateFramePlacement(self.model, data, self.frame)
+        return J, dMee, pin.log6(dMee).vector
 
     def residual(self, q: np.ndarray) -> np.ndarray:
-        """Phi(q) [m, rad] (r,)."""
-        pin.framesForwardKinematics(self.model, self.data, q)
-        return self.residual_at(self.data)
+        """Phi(q) = S log6(dMee) [m, rad] (r,)."""
+        return self.kinematics(self.data, q)[2][self.rows]
 
     def velocity_jacobian(self, q: np.ndarray) -> np.ndarray:
         """A(q) (r x nv): the selected rows of the EE Jacobian in LOCAL, Eq. (8) on the manifold."""
-        return ee_jacobian(self.model, self.data, q, self.frame)[self.rows]
+        return self.kinematics(self.data, q)[0][self.rows]
 
     def residual_jacobian(self, q: np.ndarray) -> np.ndarray:
         """dPhi/dq (r x nv) = S Jlog6(dMee) J_ee_local: exact off the manifold too."""
-        J = ee_jacobian(self.model, self.data, q, self.frame)
-        dMee = self.dockM_o * pin.updateFramePlacement(self.model, self.data, self.frame)
+        J, dMee, _ = self.kinematics(self.data, q)
         return (pin.Jlog6(dMee) @ J)[self.rows]
 
     def project(self, q: np.ndarray, v: np.ndarray,
@@ -97,13 +142,11 @@ class DockConstraint:
         Raises:
             SingularConfigurationError: A lost rank or the iteration did not converge.
         """
-        model, data, frame, rows = self.model, self.data, self.frame, self.rows
+        rows = self.rows
         q = q.copy()
         try:
             for it in range(PROJECTION_MAX_ITER + 1):
-                J = ee_jacobian(model, data, q, frame)
-                dMee = self.dockM_o * pin.updateFramePlacement(model, data, frame)
-                err = pin.log6(dMee).vector
+                J, dMee, err = self.kinematics(self.data, q)
                 norm = selected_norm(err, rows)
                 if norm < tol:
                     break
@@ -141,20 +184,20 @@ def velocity_projection(J, rows, v):
     return v - A.T @ spd_solve_vector(A @ A.T, A @ v)
 
 
-def ee_jacobian(model: pin.Model, data: pin.Data, q: np.ndarray, frame: int) -> np.ndarray:
-    """J_ee in LOCAL (6 x nv) at q; also leaves ``data.oMi`` current, so that
-    ``pin.updateFramePlacement(model, data, frame)`` then gives the EE pose at q.
-
-    (``computeFrameJacobian(model, data, q, ...)`` would not leave ``data`` at q for the pose:
-    compute joint Jacobians, then read the frame's.)
-    """
-    pin.computeJointJacobians(model, data, q)
-    return pin.getFrameJacobian(model, data, frame, LOCAL)
+@njit(cache=True)
+def projector_parts(A):
+    """(X, P) with X = (A A^T)^-1 A, so that A^+ = X^T, and P = I - A^+ A, Eq. (7): the one
+    place the projector is built (A of full row rank; else LinAlgError from the Cholesky)."""
+    X = spd_solve(A @ A.T, A)
+    P = -(A.T @ X)
+    for i in range(P.shape[0]):
+        P[i, i] += 1.0
+    return X, P
 
 
 def projector(A: np.ndarray) -> np.ndarray:
     """P = I - A^+ A, Eq. (7), with A^+ = A^T (A A^T)^-1 (A of full row rank)."""
-    return np.eye(A.shape[1]) - A.T @ np.linalg.solve(A @ A.T, A)
+    return projector_parts(np.ascontiguousarray(A, dtype=float))[1]
 
 
 def singular_values(A: np.ndarray, arm: Arm) -> tuple[float, float]:

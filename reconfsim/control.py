@@ -1,9 +1,15 @@
-"""The reconfiguration law, Eqs. (11)-(12), in the corrected form of PHYSICS.md section 1.
+"""The reconfiguration law, Eqs. (11)-(12), in the corrected form of PHYSICS.md section 1, with the
+derivative on the measured kinematic rate and motor torque limits.
 
-u = -K_p (psi_hat - psi_d) - K_d psi_hat' + g_psi,   tau_theta = pinv(P_aa) P_ap u + g_theta,
-tau_psi = 0, with P (7) and g evaluated at the estimate q_hat = (theta, psi_hat): the passive
-joints have no sensors. Then P [tau_theta; 0] = P G + P [0; u_pd]: gravity compensation plus a
-PD force on the passive coordinates.
+u = -K_p (psi_hat - psi_d) - K_d Q(theta, psi_hat) theta' + g_psi,
+tau_theta = sat(pinv(P_aa) P_ap u + g_theta),   tau_psi = 0,
+
+with P (7), Q = -pinv(A_psi) A_theta and g evaluated at the estimate q_hat = (theta, psi_hat):
+the passive joints have no sensors. The derivative acts on Q theta', the passive rate the
+measured theta' implies through the closure; the estimator's correction -A_psi^T K_omega Phi
+(Eq. 13) stays in psi_hat' only (on the derivative it kicks th1 to ~80 N m at t = 0 when the
+estimate starts off). Unsaturated, P [tau_theta; 0] = P G + P [0; u_pd]: gravity compensation
+plus a PD force on the passive coordinates. sat clips each motor at its URDF ``effort``.
 """
 
 from __future__ import annotations
@@ -11,7 +17,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .dense import spd_solve, spd_solve_vector
+from .constraint import projector_parts
+from .dense import spd_solve_vector
 
 # pinv(P_aa) cut-off: P_aa has rank n + 2m - r (4 for the paper's case), its zero eigenvalues are
 # round-off (~1e-16) and its smallest true one is O(0.1) away from singularities.
@@ -19,27 +26,31 @@ PINV_RCOND = 1e-8
 
 
 @njit(cache=True)
-def reconfiguration_torque(A_hat, psi_hat, psi_hat_dot, psi_d, kp, kd, g_hat, active, passive,
-                           rcond):
+def reconfiguration_torque(A_hat, psi_hat, psi_rate, psi_d, kp, kd, g_hat, active, passive,
+                           rcond, effort):
     """Generalized forces of Eq. (12), corrected (see PHYSICS.md): passive entries exactly 0.
 
-    tau_theta = pinv(P_aa) P_ap u + g_theta. With r = n (A_theta square) this is computed as the
-    minimum-norm solution of Q^T tau = u, Q = -A_theta^-1 A_psi (PHYSICS.md section 1): the same
-    vector without P or an SVD. Otherwise (r < n) P_aa is formed and pseudo-inverted.
+    tau_theta = pinv(P_aa) P_ap u + g_theta, clipped to +-effort. With r = n (A_theta square)
+    this is computed as the minimum-norm solution of Q^T tau = u, Q = -A_theta^-1 A_psi
+    (PHYSICS.md section 1): the same vector without P or an SVD. Otherwise (r < n) P_aa is
+    formed and pseudo-inverted.
 
     Args:
         A_hat: constraint Jacobian at q_hat (r x nv).
-        psi_hat, psi_hat_dot: the estimated passive state (k,) [m, rad], [m/s, rad/s].
+        psi_hat: the estimated passive coordinates (k,) [m, rad].
+        psi_rate: the measured kinematic passive rate Q(theta, psi_hat) theta' (k,)
+            [m/s, rad/s], the derivative term's input.
         psi_d: target (k,) [m, rad].
         kp, kd: gains per passive coordinate (k,) [N/m or N m/rad], [N s/m or N m s/rad].
         g_hat: gravity torques G(q_hat) (nv,) [N, N m].
         active, passive: index arrays of theta and psi in v.
         rcond: relative cut-off of pinv(P_aa) (used when r < n).
+        effort: motor torque limits per active joint (6,) [N m]; inf: no saturation.
 
     Returns:
         tau (nv,) [N, N m].
     """
-    u = -kp * (psi_hat - psi_d) - kd * psi_hat_dot + g_hat[passive]
+    u = -kp * (psi_hat - psi_d) - kd * psi_rate + g_hat[passive]
     A_theta = A_hat[:, active]
     A_psi = A_hat[:, passive]
     if A_hat.shape[0] == active.shape[0]:
@@ -48,16 +59,16 @@ def reconfiguration_torque(A_hat, psi_hat, psi_hat_dot, psi_d, kp, kd, g_hat, ac
     else:
         tau_theta = _pinv_form(A_hat, u, active, passive, rcond)
     tau = np.zeros(A_hat.shape[1])
-    tau[active] = tau_theta + g_hat[active]
+    for i in range(active.shape[0]):
+        # motor saturation at the URDF effort
+        tau[active[i]] = min(effort[i], max(-effort[i], tau_theta[i] + g_hat[active[i]]))
     return tau
 
 
 @njit(cache=True)
 def _pinv_form(A_hat, u, active, passive, rcond):
     """pinv(P_aa) P_ap u with P = I - A^+ A, Eq. (7), at q_hat."""
-    P = -(A_hat.T @ spd_solve(A_hat @ A_hat.T, A_hat))
-    for i in range(P.shape[0]):
-        P[i, i] += 1.0
+    P = projector_parts(A_hat)[1]
     P_aa = P[active][:, active]
     P_ap = P[active][:, passive]
     return np.linalg.pinv(P_aa, rcond) @ (P_ap @ u)

@@ -11,8 +11,7 @@ import numpy as np
 import pinocchio as pin
 from numba import njit
 
-from .constraint import DockConstraint
-from .dense import spd_solve
+from .constraint import DockConstraint, projector_parts
 
 LOCAL = pin.ReferenceFrame.LOCAL
 
@@ -35,11 +34,7 @@ def projected_acceleration(M, V, A, gamma, tau):
         (qdd (nv,), lam (r,)): lam is the wrench the dock exerts on the EE in the EE frame,
         [N; N m], solving M q'' + V = tau + A^T lam.
     """
-    n = M.shape[0]
-    X = spd_solve(A @ A.T, A)  # (A A^T)^-1 A, so A^+ = X^T
-    P = -(A.T @ X)  # Eq. (7)
-    for i in range(n):
-        P[i, i] += 1.0
+    X, P = projector_parts(A)  # A^+ = X^T, P of Eq. (7)
     PM = P @ M
     M_C = M + PM - PM.T
     rhs = P @ (tau - V) - M @ (X.T @ gamma)

@@ -3,6 +3,8 @@ measured theta' and corrected by the closure error at the estimate (corrected, s
 the first line of (13) is the rate).
 
 Index arrays ``active``/``passive`` select theta and psi (psi order) from Pinocchio's v.
+Units: Phi mixes [m] and [rad] rows, so K_omega = gain I weighs 1 m of position error like
+1 rad of orientation error; the error decays at about gain * lambda_min(A_psi^T A_psi) [1/s].
 """
 
 from __future__ import annotations
@@ -20,8 +22,8 @@ def estimator_gain(gain: float, r: int, W: np.ndarray | None = None) -> np.ndarr
 
 
 @njit(cache=True)
-def passive_rate_estimate(A_hat, phi_hat, v, K_omega, active, passive):
-    """psi_hat' = Q(theta, psi_hat) theta' - A_psi^T K_omega Phi(theta, psi_hat), Eq. (13).
+def passive_rate_terms(A_hat, phi_hat, v, K_omega, active, passive):
+    """The two terms of Eq. (13): psi_hat' = Q(theta, psi_hat) theta' - A_psi^T K_omega Phi.
 
     Args:
         A_hat: constraint Jacobian at q_hat = (theta, psi_hat) (r x nv).
@@ -31,10 +33,11 @@ def passive_rate_estimate(A_hat, phi_hat, v, K_omega, active, passive):
         active, passive: index arrays of theta and psi in v.
 
     Returns:
-        psi_hat' (k,) [m/s, rad/s], with Q = -pinv(A_psi) A_theta.
+        (Q theta', -A_psi^T K_omega Phi), both (k,) [m/s, rad/s], with Q = -pinv(A_psi) A_theta:
+        the kinematic rate the measured theta' implies, and the closure correction.
     """
     A_theta = A_hat[:, active]
     A_psi = A_hat[:, passive]
     # pinv(A_psi) b by the normal equations: A_psi has full column rank away from singularities
-    closure_rate = spd_solve_vector(A_psi.T @ A_psi, A_psi.T @ (A_theta @ v[active]))
-    return -closure_rate - A_psi.T @ (K_omega @ phi_hat)
+    kinematic = -spd_solve_vector(A_psi.T @ A_psi, A_psi.T @ (A_theta @ v[active]))
+    return kinematic, -(A_psi.T @ (K_omega @ phi_hat))

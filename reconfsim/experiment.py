@@ -71,6 +71,8 @@ def prepare(sc: Scenario) -> Experiment:
     constraint = DockConstraint(arm, data.oMf[arm.ee_frame], sc.directions)
     A0 = constraint.velocity_jacobian(q0)
     s_theta, s_psi = singular_values(A0, arm)
+    if sc.mode == "free":  # no estimator, no controller: only the dock's rows must be regular
+        s_theta = s_psi = float(np.linalg.svd(A0, compute_uv=False).min())
     if min(s_theta, s_psi) < 10 * SINGULAR_SIGMA or np.linalg.matrix_rank(A0) < constraint.r:
         raise ReconfsimError.at(src, "initial", f"at or near a singular configuration: "
                                 f"sigma_min(A_theta) = {s_theta:.2e}, sigma_min(A_psi) = "
@@ -86,7 +88,8 @@ def prepare(sc: Scenario) -> Experiment:
             psi_d=np.array([sc.target[n] for n in names]),
             kp=np.array([sc.kp[n] for n in names]), kd=np.array([sc.kd[n] for n in names]),
             K_omega=estimator_gain(sc.estimator_gain, constraint.r),
-            printed_sign=sc.printed_sign)
+            printed_sign=sc.printed_sign,
+            effort=model.effortLimit[arm.active].copy() if sc.saturate else None)
         system = ClosedLoop(arm, constraint, law)
         psi_hat0 = np.array([sc.psi0[n] + sc.initial_error[n] for n in names])
         x0 = np.concatenate((q0, np.zeros(model.nv), psi_hat0))

@@ -66,7 +66,8 @@ def check_model_args(path: Path, args: Mapping[str, float]) -> None:
     """
     src = str(path)
     positive = ("outer_length", "inner_length", "tube_radius", "housing_length",
-                "tube_density", "joint_mass", "joint_inertia", "angle_limit", "satellite_size")
+                "tube_density", "joint_mass", "joint_inertia", "angle_limit", "satellite_size",
+                "shoulder_effort", "wrist_effort")
     for key in positive:
         if key in args and not args[key] > 0:
             raise ReconfsimError.at(src, key, f"must be > 0, got {args[key]!r}")

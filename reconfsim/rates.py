@@ -14,7 +14,7 @@ from numba import njit
 from .control import reconfiguration_torque
 from .dynamics import projected_acceleration
 from .errors import SingularConfigurationError
-from .estimator import passive_rate_estimate
+from .estimator import passive_rate_terms
 
 
 @njit(cache=True)
@@ -48,8 +48,11 @@ def free_rates(x, M, V, J, gamma, rows):
 
 @njit(cache=True)
 def control_rates(v, psi_hat, J_hat, phi_hat, g_hat, rows, active, passive, psi_d, kp, kd,
-                  K_omega, rcond):
+                  K_omega, rcond, effort):
     """(tau (nv,), psi_hat' (k,)): the estimator (13) and the corrected law (12) at q_hat.
+
+    The law's derivative acts on the kinematic rate Q theta'; the estimator adds its closure
+    correction to psi_hat' only (see :mod:`reconfsim.control`).
 
     Args:
         v: joint velocities; only theta' = v[active] is read (the sensed part).
@@ -58,24 +61,26 @@ def control_rates(v, psi_hat, J_hat, phi_hat, g_hat, rows, active, passive, psi_
         g_hat: G(q_hat) (nv,).
         rows: the constrained directions (r,) into the 6-vectors.
         active, passive: index arrays of theta and psi in v.
-        psi_d, kp, kd, K_omega, rcond: the law (see :class:`reconfsim.simulate.ControlLaw`).
+        psi_d, kp, kd, K_omega, rcond, effort: the law (see
+            :class:`reconfsim.simulate.ControlLaw`); effort (6,) [N m], inf for no limit.
     """
     A_hat = J_hat[rows]
-    psi_hat_dot = passive_rate_estimate(A_hat, phi_hat[rows], v, K_omega, active, passive)
-    tau = reconfiguration_torque(A_hat, psi_hat, psi_hat_dot, psi_d, kp, kd, g_hat, active,
-                                 passive, rcond)
-    return tau, psi_hat_dot
+    kinematic, correction = passive_rate_terms(A_hat, phi_hat[rows], v, K_omega, active,
+                                               passive)
+    tau = reconfiguration_torque(A_hat, psi_hat, kinematic, psi_d, kp, kd, g_hat, active,
+                                 passive, rcond, effort)
+    return tau, kinematic + correction
 
 
 @njit(cache=True)
 def closed_loop_rates(x, M, V, J, gamma, J_hat, phi_hat, g_hat, rows, active, passive, psi_d,
-                      kp, kd, K_omega, rcond):
+                      kp, kd, K_omega, rcond, effort):
     """x' = [q', q'', psi_hat'] under the corrected reconfiguration law and estimator.
 
     Args:
         x: [q, q', psi_hat] (2 nv + k,).
         M, V, J, gamma, rows: as in :func:`free_rates`, at the true (q, q').
-        J_hat, phi_hat, g_hat, active, passive, psi_d, kp, kd, K_omega, rcond: as in
+        J_hat, phi_hat, g_hat, active, passive, psi_d, kp, kd, K_omega, rcond, effort: as in
             :func:`control_rates`.
     """
     check_finite(x)
@@ -83,7 +88,7 @@ def closed_loop_rates(x, M, V, J, gamma, J_hat, phi_hat, g_hat, rows, active, pa
     k = passive.shape[0]
     v = x[nv:2 * nv]
     tau, psi_hat_dot = control_rates(v, x[2 * nv:], J_hat, phi_hat, g_hat, rows, active,
-                                     passive, psi_d, kp, kd, K_omega, rcond)
+                                     passive, psi_d, kp, kd, K_omega, rcond, effort)
     qdd, _ = projected_acceleration(M, V, J[rows], gamma[rows], tau)
     out = np.empty(2 * nv + k)
     out[:nv] = v

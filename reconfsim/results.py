@@ -126,6 +126,8 @@ def summarize(exp: Experiment, traj: Trajectory, diag: dict) -> dict[str, Any]:
         "min_sigma_A_theta": float(diag["sigma_min_A_theta"].min()),
         "min_sigma_A_psi": float(diag["sigma_min_A_psi"].min()),
         "limit_excursions": limit_excursions(exp, traj),
+        "end_stop": traj.extra.get("end_stop"),
+        "step_size_limit": traj.extra.get("step_size"),
     }
     K = diag["kinetic_energy"]
     if sc.mode == "free":
@@ -152,6 +154,7 @@ def summarize(exp: Experiment, traj: Trajectory, diag: dict) -> dict[str, Any]:
             "peak_passive_speed": dict(zip(names, np.abs(v[:, arm.passive]).max(0).tolist())),
             "peak_dock_force_N": float(np.linalg.norm(diag["wrench"][:, :3], axis=1).max()),
             "peak_dock_moment_Nm": float(np.linalg.norm(diag["wrench"][:, 3:], axis=1).max()),
+            "saturation": saturation(exp, t, diag["tau"]),
             "estimator": {
                 "initial_error": float(est[0]), "final_error": float(est[-1]),
                 "time_below_1e-6_s": float(t[below[0]]) if len(below) else None,
@@ -162,9 +165,29 @@ def summarize(exp: Experiment, traj: Trajectory, diag: dict) -> dict[str, Any]:
     return out
 
 
+def saturation(exp: Experiment, t: np.ndarray, tau: np.ndarray) -> dict[str, Any]:
+    """Whether the motor torque limits (URDF ``effort``, scenario ``control.saturate``) were
+    reached: when first and last [s], on which joints, and the limits [N m]."""
+    law, arm = exp.system.law, exp.arm
+    if law is None or law.effort is None:
+        return {"enabled": False, "active": False}
+    effort = np.asarray(law.effort, dtype=float)
+    # a clipped torque equals its limit exactly (min/max in the kernel)
+    at_limit = np.abs(tau[:, arm.active]) >= effort
+    hit = np.flatnonzero(at_limit.any(axis=1))
+    names = [arm.joint_names[j] for j in arm.active]
+    return {"enabled": True, "active": bool(len(hit)),
+            "first_s": float(t[hit[0]]) if len(hit) else None,
+            "last_s": float(t[hit[-1]]) if len(hit) else None,
+            "samples": int(len(hit)),
+            "joints": [n for n, a in zip(names, at_limit.any(axis=0)) if a],
+            "effort_Nm": dict(zip(names, effort.tolist()))}
+
+
 def limit_excursions(exp: Experiment, traj: Trajectory) -> dict[str, float]:
-    """How far [m or rad] each joint went beyond its URDF range, for those that did. The
-    simulator has no end stops (the paper models none), so a run can pass them: say so."""
+    """How far [m or rad] each joint went beyond its URDF range, for those that did. The active
+    joints have no end stops (the paper models none), so a run can pass their +-2 pi: say so; a
+    passive joint stops the run at its range (the sample past it is the last one kept)."""
     model = exp.arm.model
     q = traj.x[:, :model.nq]
     over = np.maximum(q - model.upperPositionLimit, model.lowerPositionLimit - q).max(axis=0)
@@ -184,6 +207,16 @@ def _decay_rate(t: np.ndarray, e: np.ndarray) -> float | None:
         return None
     window = slice(start[0], end + 1)
     return float(-np.polyfit(t[window], np.log(e[window]), 1)[0])
+
+
+def _saturation_text(sat: dict[str, Any]) -> str:
+    if not sat["enabled"]:
+        return "off (control.saturate = false)"
+    if not sat["active"]:
+        return "never reached (limits " + ", ".join(
+            f"{k} {v:g}" for k, v in sat["effort_Nm"].items()) + " N m)"
+    return (f"ACTIVE {sat['first_s']:g}-{sat['last_s']:g} s on {', '.join(sat['joints'])} "
+            f"({sat['samples']} samples)")
 
 
 def write_run(out: Path, arrays: dict[str, np.ndarray], summary: dict[str, Any]) -> None:
@@ -212,12 +245,13 @@ def format_summary(s: dict[str, Any]) -> str:
                  ("settling (1 %)", "not settled" if settle is None else f"{settle:.2f} s"),
                  ("peak torque", f"{s['peak_torque_Nm']:.2f} N m ({s['peak_torque_joint']}); "
                   f"passive {s['max_abs_passive_torque']:g}"),
+                 ("saturation", _saturation_text(s["saturation"])),
                  ("peak speed", f"{s['peak_active_speed_rad_s']:.3f} rad/s (active)"),
                  ("estimator |e|", f"{est['initial_error']:.2e} -> {est['final_error']:.2e}"),
                  ("min sigma", f"A_theta {s['min_sigma_A_theta']:.3f}, "
                   f"A_psi {s['min_sigma_A_psi']:.3f}")]
     if s.get("limit_excursions"):
-        rows.append(("JOINT LIMITS", "passed (no end stops are modelled): " + ", ".join(
+        rows.append(("JOINT LIMITS", "passed (active joints have no end stops): " + ", ".join(
             f"{k} by {v:.3g}" for k, v in s["limit_excursions"].items())))
     if s["partial"]:
         rows.append(("PARTIAL", s["message"]))

@@ -8,7 +8,8 @@ Schema (see README.md for the full example)::
     [model]      xacro argument overrides, e.g. tube_density = 2.0
     [initial]    theta = [6 x rad], psi = {L1, alpha1, L2, alpha2}
     [target]     psi = {...}  (reconfigure: required, the unlocked coordinates only)
-    [control]    kp, kd: a number or a table per coordinate; printed_sign = false
+    [control]    kp, kd: a number or a table per coordinate; printed_sign = false;
+                 saturate = true (clip each motor at its URDF effort)
     [estimator]  gain [1/s] (K_omega = gain I_r), initial_error = {...}
     [free]       kinetic_energy [J], psi_rate = {...} (the direction of the initial rates)
     [sim]        duration [s], integrator = "rk4" | "adaptive" | "radau", dt [s], rtol, atol,
@@ -39,7 +40,8 @@ SCHEMA: dict[str, Any] = {
     "model": dict,
     "initial": {"theta": list, "psi": dict},
     "target": {"psi": dict},
-    "control": {"kp": (float, dict), "kd": (float, dict), "printed_sign": bool},
+    "control": {"kp": (float, dict), "kd": (float, dict), "printed_sign": bool,
+                "saturate": bool},
     "estimator": {"gain": float, "initial_error": dict},
     "free": {"kinetic_energy": float, "psi_rate": dict},
     "sim": {"duration": float, "integrator": str, "dt": float, "rtol": float, "atol": float,
@@ -58,6 +60,7 @@ class Scenario:
         psi0: initial passive coordinates, all four [m, rad] (locked ones stay there).
         target: targets of the unlocked coordinates [m, rad].
         kp, kd: PD gains per unlocked coordinate [N/m, N m/rad], [N s/m, N m s/rad].
+        saturate: clip each motor torque at its URDF ``effort`` [N m].
         estimator_gain: K_omega = gain * I_r [1/s].
         initial_error: psi_hat(0) - psi(0) per unlocked coordinate [m, rad].
         kinetic_energy: free mode: K0 [J]; psi_rate: the direction of psi'(0) (scaled to K0).
@@ -78,6 +81,7 @@ class Scenario:
     kp: dict = field(default_factory=dict)
     kd: dict = field(default_factory=dict)
     printed_sign: bool = False
+    saturate: bool = True
     estimator_gain: float = 10.0
     initial_error: dict = field(default_factory=dict)
     kinetic_energy: float = 0.032
@@ -305,6 +309,13 @@ def from_dict(raw: dict, src: str, default_name: str = "scenario") -> Scenario:
     if numbers["dt"] > numbers["duration"]:
         raise ReconfsimError.at(src, "sim.dt", f"must be <= sim.duration = "
                                 f"{numbers['duration']:g} s, got {numbers['dt']:g}")
+    steps = numbers["duration"] / numbers["dt"]
+    if abs(steps - round(steps)) > 1e-9 * max(1.0, steps):
+        # samples fall on t = k dt: a duration between two of them would be silently rounded
+        below, above = math.floor(steps) * numbers["dt"], math.ceil(steps) * numbers["dt"]
+        raise ReconfsimError.at(src, "sim.duration", f"{numbers['duration']:g} s is not a "
+                                f"multiple of sim.dt = {numbers['dt']:g} s; nearest allowed: "
+                                f"{below:.12g} s or {above:.12g} s")
     if numbers["duration"] / numbers["dt"] > MAX_SAMPLES:
         raise ReconfsimError.at(src, "sim.dt", f"gives {numbers['duration'] / numbers['dt']:.3g} "
                                 f"samples; allowed: at most {MAX_SAMPLES:.0e}, i.e. dt >= "
@@ -341,7 +352,8 @@ def from_dict(raw: dict, src: str, default_name: str = "scenario") -> Scenario:
         name=raw.get("name", default_name), source=src, description=raw.get("description", ""),
         mode=mode, unlock=tuple(c for c in CYLINDERS if c in unlock), model_args=model_args,
         theta0=theta0, psi0=psi0, target=target, kp=kp, kd=kd,
-        printed_sign=bool(control.get("printed_sign", False)), estimator_gain=gain,
+        printed_sign=bool(control.get("printed_sign", False)),
+        saturate=bool(control.get("saturate", True)), estimator_gain=gain,
         initial_error=initial_error, kinetic_energy=kinetic_energy, psi_rate=psi_rate,
         integrator=integrator, gravity=gravity,
         drift_compensation=bool(sim.get("drift_compensation", True)),

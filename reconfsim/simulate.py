@@ -14,6 +14,7 @@ from typing import Callable
 
 import numpy as np
 import pinocchio as pin
+from numba import njit
 from scipy.integrate import Radau
 
 from . import integrate
@@ -23,6 +24,7 @@ from .dynamics import ClosedChainDynamics
 from .errors import ReconfsimError, SingularConfigurationError
 from .model import Arm
 from .rates import closed_loop_rates, control_rates, free_rates
+from .stability import StepSizeError, StepSizeMonitor
 
 # Below this sigma_min(A_theta) or sigma_min(A_psi) the closed chain is treated as singular: the
 # canonical unfold stays above 0.5, and the controller's pinv and the estimator's normal
@@ -42,6 +44,7 @@ class ControlLaw:
         kd: derivative gains (k,) [N s/m, N m s/rad].
         K_omega: estimator gain (r x r) [1/s], Eq. (14).
         printed_sign: use Eq. (12) as printed (positive feedback; diverges) instead of the fix.
+        effort: motor torque limits of th1..th6 [N m] (the URDF ``effort``); None: unlimited.
     """
 
     psi_d: np.ndarray
@@ -49,6 +52,7 @@ class ControlLaw:
     kd: np.ndarray
     K_omega: np.ndarray
     printed_sign: bool = False
+    effort: np.ndarray | None = None
 
 
 class ClosedLoop:
@@ -74,8 +78,10 @@ class ClosedLoop:
         if law is not None:
             # Eq. (12) as printed is the corrected law with the PD gains' sign flipped
             sign = -1.0 if law.printed_sign else 1.0
+            effort = (np.full(len(arm.active), np.inf) if law.effort is None
+                      else np.asarray(law.effort, dtype=float))
             self._law_args = (arm.active, arm.passive, law.psi_d, sign * law.kp, sign * law.kd,
-                              law.K_omega, PINV_RCOND)
+                              law.K_omega, PINV_RCOND, effort)
         self.evaluations = 0
 
     # --- views into x -------------------------------------------------------------------------
@@ -94,11 +100,9 @@ class ClosedLoop:
     # --- controller and estimator -------------------------------------------------------------
     def _estimate_terms(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(J_ee (6 x nv), log6 error (6,), G) at q_hat: what the controller can compute."""
-        c, model, data = self.constraint, self.arm.model, self._data_hat
+        model, data = self.arm.model, self._data_hat
         q_hat = self.q_hat(x)
-        pin.computeJointJacobians(model, data, q_hat)
-        J_hat = pin.getFrameJacobian(model, data, c.frame, LOCAL)
-        phi_hat = pin.log6(c.dockM_o * pin.updateFramePlacement(model, data, c.frame)).vector
+        J_hat, _, phi_hat = self.constraint.kinematics(data, q_hat)
         g_hat = (pin.computeGeneralizedGravity(model, data, q_hat) if self._has_gravity
                  else self._zero_tau)
         return J_hat, phi_hat, g_hat
@@ -147,9 +151,34 @@ class ClosedLoop:
         self.sigma_min(x)
         self.evaluations = 0
 
+    def end_stops(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(indices into x, lower, upper) of the passive joints' URDF ranges [m, rad]: the
+        telescoping tubes' length limits and the twists' angle limits."""
+        model, passive = self.arm.model, self.arm.passive
+        return (passive.copy(), model.lowerPositionLimit[passive].copy(),
+                model.upperPositionLimit[passive].copy())
+
+    def end_stop(self, x: np.ndarray, t: float) -> "EndStopError":
+        """The error naming the passive joint of x that is past its range, its value and limit."""
+        index, lower, upper = self.end_stops()
+        k = int(outside_range(x, index, lower, upper))
+        name, value = self.arm.passive_joints[k], float(x[index[k]])
+        unit = "m" if name.endswith("length") else "rad"
+        side, limit = ("upper", upper[k]) if value > upper[k] else ("lower", lower[k])
+        return EndStopError(
+            f"end stop: {name} reached its {side} limit {limit:g} {unit} at t = {t:g} s "
+            f"({name} = {value:.6g} {unit}); end-stop impacts are not modelled, so the run "
+            "stops here", {"joint": name, "value": value, "limit": float(limit), "t_s": t})
+
     def sigma_min(self, x: np.ndarray) -> tuple[float, float]:
-        """(sigma_min(A_theta), sigma_min(A_psi)) at the true configuration."""
-        return singular_values(self.constraint.velocity_jacobian(self.split(x)[0]), self.arm)
+        """(sigma_min(A_theta), sigma_min(A_psi)) at the true configuration; in free mode (no
+        estimator or controller, whose solves need those blocks) sigma_min(A) twice: only the
+        dock's rows must stay independent."""
+        A = self.constraint.velocity_jacobian(self.split(x)[0])
+        if self.law is None:
+            s = float(np.linalg.svd(A, compute_uv=False).min())
+            return s, s
+        return singular_values(A, self.arm)
 
 
 @dataclass
@@ -217,15 +246,32 @@ class IntegratorSettings:
         return METHOD_DEFAULTS[self.method][key] if value is None else value
 
 
+class EndStopError(ReconfsimError):
+    """A passive joint reached the end of its range: the simulator models no end-stop impact.
+
+    Attributes:
+        details: {"joint", "value", "limit", "t_s"} [m or rad, s] for the summary.
+    """
+
+    def __init__(self, message: str, details: dict | None = None):
+        super().__init__(message)
+        self.details = details or {}
+
+
 def simulate(system: ClosedLoop, x0: np.ndarray, duration: float,
              settings: IntegratorSettings = IntegratorSettings(),
              progress: Callable[[float, np.ndarray], None] | None = None) -> Trajectory:
     """Integrate from x0 (on the manifold) for ``duration`` [s], sampling every ``settings.dt``.
 
     Stops early, keeping what it computed and marking the trajectory partial, on Ctrl-C, a
-    non-finite state, or a singular configuration (sigma_min below :data:`SINGULAR_SIGMA`).
+    non-finite state, a singular configuration (sigma_min below :data:`SINGULAR_SIGMA`), a
+    passive joint at the end of its range (:class:`EndStopError`; the sample past the stop is
+    kept), or, for RK4, a step outside RK4's stability region for the closed loop's fastest pole
+    (:class:`reconfsim.stability.StepSizeError`, checked at t = 0 and along the run; a
+    divergence of an RK4 run at such a step is reported as a step-size problem too).
 
     Args:
+        duration: a multiple of ``settings.dt`` [s] (the scenario loader checks it).
         progress: called with (simulated time [s], state x) about every 0.5 % of the run.
     """
     if settings.method not in INTEGRATORS:
@@ -239,23 +285,37 @@ def simulate(system: ClosedLoop, x0: np.ndarray, duration: float,
     traj = Trajectory(t=t, x=X)
     check_every = max(1, int(round(SINGULAR_CHECK_PERIOD / dt)))
     report_every = max(1, n // 200)
+    monitor = StepSizeMonitor(system.rhs, dt) if settings.method == "rk4" else None
+    stops = system.end_stops()
     start = time.perf_counter()
     filled = 1
     try:
         system.warm_up(x0)
         start = time.perf_counter()
+        if monitor is not None:
+            monitor.check(x0, 0.0)
         stepper = _STEPPERS[settings.method]
         for i, x in stepper(system, x0, t, settings, traj):
             if not math.isfinite(x @ x):  # NaN, inf or overflow anywhere in x
                 raise SingularConfigurationError(f"the state became non-finite at t = {t[i]:g} s")
             X[i] = x
             filled = i + 1
+            if outside_range(x, *stops) >= 0:
+                raise system.end_stop(x, t[i])
             if i % check_every == 0:
                 check_regular(system, x, t[i])
+            if monitor is not None and t[i] >= monitor.next_t:
+                monitor.check(x, t[i])
             if progress is not None and i % report_every == 0:
                 progress(t[i], x)
     except KeyboardInterrupt:
         traj.partial, traj.message = True, f"interrupted at t = {t[filled - 1]:g} s"
+    except EndStopError as exc:
+        traj.partial, traj.message = True, str(exc)
+        traj.extra["end_stop"] = exc.details
+    except StepSizeError as exc:
+        traj.partial, traj.message = True, str(exc)
+        traj.extra["step_size"] = exc.details
     except SingularConfigurationError as exc:
         traj.partial, traj.message = True, str(exc)
         if " t = " not in traj.message:
@@ -264,10 +324,34 @@ def simulate(system: ClosedLoop, x0: np.ndarray, duration: float,
         traj.partial = True
         traj.message = (f"a linear solve failed after t = {t[filled - 1]:g} s ({exc}): the "
                         "closed chain became singular or the state diverged")
+    if traj.partial and monitor is not None and _failed(traj.message):
+        # an RK4 run that blew up at an unstable step: say so, not "singular"
+        explained = monitor.explain(X[filled - 1], float(t[filled - 1]))
+        if explained is not None:
+            traj.message, traj.extra["step_size"] = str(explained), explained.details
+            traj.extra.pop("end_stop", None)
     traj.wall_s = time.perf_counter() - start
     traj.evaluations = system.evaluations
+    traj.extra["stability_checks"] = 0 if monitor is None else monitor.checks
     traj.t, traj.x = t[:filled], X[:filled]
     return traj
+
+
+def _failed(message: str) -> bool:
+    """True for a stop that an unstable RK4 step can cause (a numerical failure or an end stop
+    reached by a spurious oscillation), not Ctrl-C or the step check itself."""
+    return not message.startswith(("interrupted", "step size"))
+
+
+@njit(cache=True)
+def outside_range(x, index, lower, upper):
+    """The first k with x[index[k]] outside [lower[k], upper[k]], or -1 (one compiled call per
+    sample: the end-stop check costs ~0.3 us)."""
+    for k in range(index.shape[0]):
+        value = x[index[k]]
+        if value < lower[k] or value > upper[k]:
+            return k
+    return -1
 
 
 def check_regular(system: ClosedLoop, x: np.ndarray, t: float) -> None:

@@ -1,5 +1,7 @@
 """Phi, A, the projector and drift compensation, Eqs. (5)-(8), (15)-(19)."""
 
+import itertools
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -56,22 +58,68 @@ def test_projection_reaches_the_manifold_and_null_space(constraint, q0):
     assert 1 <= iterations <= 6  # Gauss-Newton converges quadratically from 5 cm
 
 
-@pytest.mark.parametrize("directions", [["x", "y", "z"], ["x", "y", "z", "rx", "ry"],
-                                        ["x", "y", "rx", "ry", "rz"]])
-def test_direction_subsets_are_holonomic(arm, q0, directions):
-    """For a joint-like subset, null(S J_local) is the tangent space of {S log6 = 0}."""
-    data = arm.model.createData()
-    pin.framesForwardKinematics(arm.model, data, q0)
-    c = rs.DockConstraint(arm, data.oMf[arm.ee_frame], directions)
-    for q, v, _ in consistent_states(c, q0, 5, seed=4):
-        A, dPhi = c.velocity_jacobian(q), c.residual_jacobian(q)
-        assert A.shape == (len(directions), 10)
-        # same row space: projecting one on the other's null space leaves nothing
-        assert np.abs(dPhi @ rs.projector(A)).max() < 1e-10
+# The accepted sets, written out by class (the reference for is_lower_pair): every set whose free
+# directions form a subgroup of SE(3). Rigid; rotations held with any translations (prismatic,
+# planar-translation, spatial translation); spherical; revolute; cylindrical; planar; one free
+# rotation with all translations.
+ROT = ("rx", "ry", "rz")
+LOWER_PAIRS = sorted({tuple(sorted(s, key=rs.DIRECTIONS.index)) for s in (
+    [ROT + t for n in range(4) for t in itertools.combinations(("x", "y", "z"), n)]
+    + [("x", "y", "z")] + [("x", "y", "z") + p for p in itertools.combinations(ROT, 2)]
+    + [("x", "y", "rx", "ry"), ("x", "z", "rx", "rz"), ("y", "z", "ry", "rz")]
+    + [("x", "ry", "rz"), ("y", "rx", "rz"), ("z", "rx", "ry")]
+    + [("ry", "rz"), ("rx", "rz"), ("rx", "ry")])})
+ALL_SETS = [tuple(rs.DIRECTIONS[i] for i in c) for n in range(1, 7)
+            for c in itertools.combinations(range(6), n)]
+
+
+def _on_manifold(model, frame, dockM_o, rows, q, iterations=30):
+    """q moved onto {S log6(dMee) = 0} by Gauss-Newton with Jlog6, written independently of
+    DockConstraint (which refuses the sets that are not lower pairs)."""
+    data = model.createData()
+    for _ in range(iterations):
+        pin.framesForwardKinematics(model, data, q)
+        J = pin.computeFrameJacobian(model, data, q, frame, pin.LOCAL)
+        dMee = dockM_o * data.oMf[frame]
+        err = pin.log6(dMee).vector[rows]
+        if np.linalg.norm(err) < 1e-13:
+            return q
+        q = q - np.linalg.pinv((pin.Jlog6(dMee) @ J)[rows]) @ err
+    raise AssertionError("did not converge")
+
+
+def test_lower_pairs_are_the_sets_where_S_J_local_is_the_exact_tangent(constraint, q0):
+    """For every one of the 63 direction sets: null(S J_local) equals the tangent space of
+    {S log6 = 0} (the row space of S Jlog6 J) at random points of that manifold exactly for the
+    21 lower pairs; the others are refused at load with the list of what is allowed."""
+    assert len(LOWER_PAIRS) == 21
+    model, frame = constraint.model, constraint.frame
+    rng = np.random.default_rng(8)
+    data = model.createData()
+    for directions in ALL_SETS:
+        rows = np.array([rs.DIRECTIONS.index(d) for d in directions])
+        worst = 0.0
+        for _ in range(3):
+            q = _on_manifold(model, frame, constraint.dockM_o, rows,
+                             q0 + 0.3 * rng.normal(size=model.nv))
+            pin.framesForwardKinematics(model, data, q)
+            J = pin.computeFrameJacobian(model, data, q, frame, pin.LOCAL)
+            dMee = constraint.dockM_o * data.oMf[frame]
+            A, dPhi = J[rows], (pin.Jlog6(dMee) @ J)[rows]
+            # same row space: dPhi has nothing outside the row space of A
+            worst = max(worst, np.abs(dPhi @ (np.eye(model.nv) - np.linalg.pinv(A) @ A)).max())
+        exact = worst < 1e-10  # round-off of log6 and its Jacobian ~1e-14; refused sets: O(0.1)
+        assert exact == (directions in LOWER_PAIRS), (directions, worst)
+        if exact:
+            assert [rs.DIRECTIONS[i] for i in direction_rows(directions)] == list(directions)
+        else:
+            assert worst > 1e-3
+            with pytest.raises(rs.ReconfsimError, match="not a lower pair.*allowed: rx ry rz"):
+                direction_rows(directions)
 
 
 def test_direction_names_and_eq3_are_checked():
-    assert list(direction_rows(["rz", "x"])) == [0, 5]
+    assert list(direction_rows(["rz", "x", "ry"])) == [0, 4, 5]
     with pytest.raises(rs.ReconfsimError, match="unknown direction"):
         direction_rows(["x", "yaw"])
     with pytest.raises(rs.ReconfsimError, match="Eq. \\(3\\)"):

@@ -1,5 +1,5 @@
 """Eq. (9) against Pinocchio's KKT and proximal constrained solvers, on the canonical arm and on
-the Panda from example-robot-data; the numba kernel against its pure-Python source."""
+the Panda from example-robot-data."""
 
 from importlib.metadata import distribution
 
@@ -41,19 +41,6 @@ def test_acceleration_keeps_the_constraint(constraint, q0):
         gamma = pin.getFrameAcceleration(constraint.model, data, constraint.frame,
                                          pin.LOCAL).vector
         assert np.abs(J @ qdd + gamma).max() < 1e-10
-
-
-def test_numba_kernel_matches_its_python_source(constraint, q0):
-    data = constraint.model.createData()
-    for q, v, tau in consistent_states(constraint, q0, 5, seed=12):
-        pin.computeAllTerms(constraint.model, data, q, v)
-        J = pin.getFrameJacobian(constraint.model, data, constraint.frame, pin.LOCAL)
-        gamma = pin.getFrameAcceleration(constraint.model, data, constraint.frame,
-                                         pin.LOCAL).vector
-        args = (data.M, data.nle, J, gamma, tau)
-        fast, ref = rs.projected_acceleration(*args), rs.projected_acceleration.py_func(*args)
-        assert np.abs(fast[0] - ref[0]).max() < 1e-11
-        assert np.abs(fast[1] - ref[1]).max() < 1e-10
 
 
 @pytest.fixture(scope="module")

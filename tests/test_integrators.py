@@ -6,6 +6,8 @@ import pytest
 
 import reconfsim as rs
 from reconfsim.simulate import INTEGRATORS, METHOD_DEFAULTS, IntegratorSettings
+from reconfsim.stability import (StepSizeMonitor, rhs_eigenvalues, rk4_amplification,
+                                 stable_step, step_bound)
 
 # The issue's criterion: final state within 1e-6 of RK4 at 5 ms. The final state is the
 # equilibrium the controller converges to, so integration errors made early decay with it.
@@ -89,6 +91,82 @@ def test_radau_at_loose_tolerances_completes(rtol, atol):
     assert np.abs(traj.x[-1][exp.arm.passive] - exp.psi_target).max() <= 1e-4
 
 
-def test_unbounded_max_step_is_accepted_from_a_scenario():
-    sc = rs.load_scenario("unfold", ["sim.max_step=inf", "sim.duration=1"])
-    assert sc.max_step == float("inf")
+def test_unbounded_max_step_runs():
+    r = rs.run_scenario("unfold", ["sim.max_step=inf", "sim.duration=1"])
+    assert r.experiment.settings.resolved("max_step") == float("inf")
+    assert not r.trajectory.partial and r.summary["max_phi"] <= PHI_TOL
+
+
+def test_rk4_stability_region_matches_the_published_bounds():
+    """|R(z)| = 1 at z = -2.7853 on the real axis and at z = +-2 sqrt(2) i on the imaginary axis
+    (Hairer and Wanner, Solving ODEs II, Sec. IV.2); eigenvalues of a linear rhs are found."""
+    assert stable_step(-1.0 + 0j) == pytest.approx(2.785293563, rel=1e-9)
+    assert stable_step(-1e-12 + 1j) == pytest.approx(2 * np.sqrt(2), rel=1e-6)
+    assert stable_step(0.5 + 0j) == float("inf")  # a growing mode is not a step-size matter
+    assert rk4_amplification(-2.0) < 1 < rk4_amplification(-2.8)
+    A = np.array([[0.0, 1.0], [-400.0, -50.0]])  # poles -10 and -40 [1/s]
+    eig = np.sort(rhs_eigenvalues(lambda x: A @ x, np.array([0.3, -1.0])).real)
+    assert eig == pytest.approx([-40.0, -10.0], rel=1e-6)
+    assert step_bound(eig)[0] == pytest.approx(2.785293563 / 40.0, rel=1e-6)
+
+
+def test_the_fast_pole_is_the_published_one():
+    """PHYSICS.md section 2: the closed loop's fastest pole is about -90 1/s at the canonical
+    start (README: -89 1/s); the unfolded arm (refold's start) about -214 1/s."""
+    for name, pole in (("unfold", -89.0), ("refold", -214.0)):
+        exp = rs.prepare(rs.load_scenario(name))
+        h_max, lam = step_bound(rhs_eigenvalues(exp.system.rhs, exp.x0))
+        assert lam.real == pytest.approx(pole, rel=0.03) and abs(lam.imag) < 1e-6
+        assert h_max == pytest.approx(2.785293563 / abs(lam), rel=1e-9)
+
+
+def test_rk4_beyond_its_stability_limit_stops_with_a_step_size_message():
+    """dt = 20 ms is stable at the start (bound 31 ms) but not once the fast pole passes
+    -139 1/s (about 2 s into the unfold): the run stops there and says why, not 'singular'."""
+    exp = rs.prepare(rs.load_scenario("unfold"))
+    traj = rs.simulate(exp.system, exp.x0, 80.0, IntegratorSettings(method="rk4", dt=0.02))
+    assert traj.partial and traj.message.startswith("step size:")
+    assert "sim.dt = 0.02 s" in traj.message and "singular" not in traj.message
+    info = traj.extra["step_size"]
+    assert info["stable_bound_s"] < 0.02 and info["pole_re_1_s"] * 0.02 < -2.7853
+    assert 0.5 < traj.t[-1] < 10.0 and np.all(np.isfinite(traj.x))
+    # the stop came before the state went bad: the closure still holds at the last sample
+    assert np.abs(exp.constraint.residual(traj.x[-1, :exp.system.nq])).max() <= PHI_TOL
+
+
+@pytest.mark.parametrize("failure", [np.linalg.LinAlgError, rs.SingularConfigurationError])
+def test_a_failing_rk4_run_at_an_unstable_step_is_reported_as_a_step_size_problem(failure):
+    """With the periodic check pushed past the end, a failure at 10 s (injected: the 2000th
+    evaluation raises, as for a diverged state) at dt = 20 ms is explained by the step, not
+    blamed on a singularity: the fast pole is past -139 1/s there."""
+    exp = rs.prepare(rs.load_scenario("unfold", ["sim.duration=20"]))
+    system, rhs = exp.system, exp.system.rhs
+    calls = {"n": 0}
+
+    def failing(x):
+        calls["n"] += 1
+        if calls["n"] == 2000:  # once: the post-mortem check may evaluate at the last state
+            raise failure("injected")
+        return rhs(x)
+
+    system.rhs = failing
+    original = StepSizeMonitor.check
+
+    def check_once(self, x, t):
+        original(self, x, t)
+        self.next_t = float("inf")
+
+    StepSizeMonitor.check = check_once
+    try:
+        traj = rs.simulate(system, exp.x0, 20.0, IntegratorSettings(method="rk4", dt=0.02))
+    finally:
+        StepSizeMonitor.check = original
+    assert traj.partial and traj.message.startswith("step size: the state diverged"), traj.message
+    assert traj.extra["step_size"]["stable_bound_s"] < 0.02
+
+
+def test_duration_must_be_a_multiple_of_dt():
+    with pytest.raises(rs.ReconfsimError, match="sim.duration: 10.003 s is not a multiple of "
+                       "sim.dt = 0.005 s; nearest allowed: 10 s or 10.005 s"):
+        rs.load_scenario("unfold", ["sim.duration=10.003"])
+    assert rs.load_scenario("unfold", ["sim.duration=0.3", "sim.dt=0.1"]).duration == 0.3
