@@ -59,6 +59,35 @@ def energy_figures(run: dict, folder: Path) -> list[Path]:
     return paths
 
 
+# Fig. 7's first panel: the transient after the step in psi_d [s]; the second panel's torque axis is
+# scaled to the rest of the run, so the slow phase is not one flat line under the t = 0 peak.
+TRANSIENT_S = 2.0
+
+
+def _torque_figure(t, tau, active, joints, path: Path) -> None:
+    """Fig. 7 in two panels: the first TRANSIENT_S seconds, and the whole run scaled to t > that."""
+    import matplotlib
+
+    matplotlib.use("Agg")  # files only; never open a window
+    import matplotlib.pyplot as plt
+
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(7.0, 5.8))  # own time axes, not shared
+    early = t <= min(TRANSIENT_S, t[-1])
+    _lines(ax1, t[early], [tau[early, i] for i in active], [joints[i] for i in active],
+           "tau [N m]", f"Fig. 7: active joint torques, first {t[early][-1]:g} s")
+    ax1.set_xlabel("t [s]")
+    for i in active:  # same colours as the first panel, no second legend
+        ax2.plot(t, tau[:, i])
+    _lines(ax2, t, [], [], "tau [N m]", f"whole run, torque axis scaled to t > {TRANSIENT_S:g} s")
+    late = tau[~early][:, active]
+    if late.size:
+        lo, hi = late.min(), late.max()
+        pad = 0.1 * max(hi - lo, 1e-6)
+        ax2.set_ylim(lo - pad, hi + pad)
+    ax2.set_xlabel("t [s]")
+    _save(fig, path)
+
+
 def reconfiguration_figures(run: dict, folder: Path) -> list[Path]:
     """Figs. 4-8 of the paper plus estimator error, constraint residual and docking wrench."""
     folder.mkdir(parents=True, exist_ok=True)
@@ -87,13 +116,14 @@ def reconfiguration_figures(run: dict, folder: Path) -> list[Path]:
                  "targets)", "alpha [rad]")
     for fname, key, title, unit in (
             ("fig6_active_angles.png", "q", "Fig. 6: active joint angles", "theta [rad]"),
-            ("fig7_torques.png", "tau", "Fig. 7: active joint torques", "tau [N m]"),
             ("fig8_velocities.png", "v", "Fig. 8: active joint velocities", "theta' [rad/s]")):
         fig, (ax,) = _figure(1)
         _lines(ax, t, [run[key][:, i] for i in active], [joints[i] for i in active], unit, title)
         ax.set_xlabel("t [s]")
         paths.append(folder / fname)
         _save(fig, paths[-1])
+    paths.append(folder / "fig7_torques.png")
+    _torque_figure(t, run["tau"], active, joints, paths[-1])
 
     fig, (ax,) = _figure(1)
     for i, n in enumerate(names):

@@ -22,14 +22,18 @@ def test_notebooks_exist():
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])
-def test_notebook_runs(path: Path, monkeypatch: pytest.MonkeyPatch):
+def test_notebook_runs(path: Path, monkeypatch: pytest.MonkeyPatch, tmp_path: Path):
+    """Executed with its working folder in tmp_path: what a notebook writes (e.g. 01's runs/)
+    lands there, never in the source tree."""
     nb = nbformat.read(path, as_version=4)
+    before = sorted(p.name for p in path.parent.iterdir())
     # the kernel inherits this process's environment
     monkeypatch.setenv("RECONFSIM_NOTEBOOK_SHORT", "1")
     monkeypatch.setenv("MPLBACKEND", "Agg")
     client = NotebookClient(nb, timeout=CELL_TIMEOUT, kernel_name="python3",
-                            resources={"metadata": {"path": str(path.parent)}})
+                            resources={"metadata": {"path": str(tmp_path)}})
     client.execute()  # raises CellExecutionError, naming the cell, if any cell raises
+    assert sorted(p.name for p in path.parent.iterdir()) == before
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])

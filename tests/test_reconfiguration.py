@@ -1,7 +1,11 @@
-"""The corrected reconfiguration law (12), the estimator (13)-(14) and the paper's unfold (Sec. 3.2)."""
+"""The corrected reconfiguration law (12), the estimator (13)-(14) and the paper's unfold
+(Sec. 3.2), against analytic predictions: the slow pole, the linearized tail, the estimator's
+decay rate, Lyapunov's V; gravity compensation, torque limits and the passive end stops."""
 
 import numpy as np
+import pinocchio as pin
 import pytest
+import scipy.linalg
 
 import reconfsim as rs
 from reconfsim.results import format_summary
@@ -27,15 +31,116 @@ def unfold():
 
 
 def test_unfold_reaches_the_papers_targets(unfold):
-    check_converged(unfold)
+    check_converged(unfold, tol_final=1e-5)
     s = unfold.summary
-    assert s["targets"] == pytest.approx({"L1": 1.9, "alpha1": np.pi, "L2": 1.9, "alpha2": 0.0})
-    # slow pole Kp/Kd = 1/6 1/s: 1 % band after about 27 s (PHYSICS.md section 5)
-    assert 20.0 <= s["settling_time_s"] <= 40.0
-    # the estimator starts off by (0.05, 0.1, -0.05, -0.1) and converges
-    assert s["estimator"]["initial_error"] == pytest.approx(np.linalg.norm([0.05, 0.1, 0.05, 0.1]))
-    assert s["min_sigma_A_theta"] >= 0.5  # no singularity crossed
-    assert s["limit_excursions"] == {}  # L stays in [0.9, 2.0] m, angles in [-2 pi, 2 pi]
+    assert s["min_sigma_A_theta"] >= 0.5  # no singularity crossed (PHYSICS.md section 2)
+    assert s["limit_excursions"] == {} and s["end_stop"] is None
+
+
+def test_settling_time_matches_the_slow_pole(unfold):
+    """Overdamped, slow pole p = Kp/Kd = 1/6 1/s (PHYSICS.md section 5): the error is within
+    1 % of the step after ln(100) / p = 27.6 s. The pole is Kp/Kd only to first order in
+    m Kp / Kd^2 (a few % for the arm's effective inertia m ~ 10 kg), hence 5 %."""
+    law = unfold.experiment.system.law
+    predicted = np.log(100.0) * law.kd[0] / law.kp[0]
+    assert unfold.summary["settling_time_s"] == pytest.approx(predicted, rel=0.05)
+
+
+def _reduced_inertia(exp, q):
+    """M_psi = N^T M N [kg, kg m^2]: the inertia the passive coordinates see through the closed
+    chain, N = d q' / d psi' = [T; I] with T = -A_theta^-1 A_psi (crba and the LOCAL frame
+    Jacobian from Pinocchio, not the simulator's kernels)."""
+    model, arm = exp.arm.model, exp.arm
+    data = model.createData()
+    M = pin.crba(model, data, q)
+    M = np.triu(M) + np.triu(M, 1).T
+    pin.framesForwardKinematics(model, data, q)
+    A = pin.computeFrameJacobian(model, data, q, exp.constraint.frame, pin.LOCAL)
+    N = np.zeros((model.nv, len(arm.passive)))
+    N[arm.passive] = np.eye(len(arm.passive))
+    N[arm.active] = -np.linalg.solve(A[:, arm.active], A[:, arm.passive])
+    return N.T @ M @ N
+
+
+def test_final_error_follows_the_linearized_tail(unfold):
+    """Near the target the passive coordinates obey M_psi e'' + Kd e' + Kp e = 0 (the projected
+    law is N^T tau = u; Coriolis terms are second order). Propagating the simulated (e, e') at
+    40 s with expm of that linear system predicts the error at 80 s. Nonlinear remainder
+    O(|e(40)|) ~ 1e-3 relative, Radau's error 7e-9 on ~4e-6: 1 %."""
+    exp, traj = unfold.experiment, unfold.trajectory
+    law, arm, nq = exp.system.law, exp.arm, exp.system.nq
+    M_psi = _reduced_inertia(exp, traj.x[-1, :nq])
+    k = len(arm.passive)
+    Minv = np.linalg.inv(M_psi)
+    linear = np.block([[np.zeros((k, k)), np.eye(k)],
+                       [-Minv @ np.diag(law.kp), -Minv @ np.diag(law.kd)]])
+    i40 = int(np.searchsorted(traj.t, 40.0))
+    z40 = np.concatenate((traj.x[i40, arm.passive] - law.psi_d, traj.x[i40, nq + arm.passive]))
+    predicted = (scipy.linalg.expm(linear * (traj.t[-1] - traj.t[i40])) @ z40)[:k]
+    final = traj.x[-1, arm.passive] - law.psi_d
+    assert np.abs(final).max() > 1e-6  # the tail is far above the integrator's error
+    assert np.abs(final - predicted).max() <= 0.01 * np.abs(final).max()
+
+
+def test_estimator_decay_rate_is_gain_times_lambda_min():
+    """With Kp = Kd = 0 and G = 0 the motors apply nothing and the arm stays at rest; the
+    estimate then obeys e' = -A_psi^T K_omega Phi(theta, psi_hat) ~ -gain A_psi^T A_psi e, whose
+    slowest mode decays at gain * lambda_min(A_psi^T A_psi) (7.8 1/s here). Fitted where that
+    mode dominates (|e| from 1e-5 to 1e-9; O(|e|) nonlinearity, RK4 error 1e-12): 0.2 %."""
+    r = rs.run_scenario("unfold", ["control.kp=0.0", "control.kd=0.0", "sim.duration=3",
+                                   'sim.integrator="rk4"', "estimator.initial_error="
+                                   "{L1 = 1e-3, alpha1 = 1e-3, L2 = -1e-3, alpha2 = -1e-3}"])
+    exp, traj = r.experiment, r.trajectory
+    assert not traj.partial, traj.message
+    assert np.abs(traj.x[:, exp.system.nq:exp.system.nq + exp.system.nv]).max() == 0.0
+    q0 = exp.x0[:exp.system.nq]
+    model = exp.arm.model
+    data = model.createData()
+    pin.framesForwardKinematics(model, data, q0)
+    A_psi = pin.computeFrameJacobian(model, data, q0, exp.constraint.frame,
+                                     pin.LOCAL)[:, exp.arm.passive]
+    predicted = exp.scenario.estimator_gain * np.linalg.eigvalsh(A_psi.T @ A_psi).min()
+    e = np.linalg.norm(r.diagnostics["psi_hat"] - r.diagnostics["psi"], axis=1)
+    window = (e < 1e-5) & (e > 1e-9)
+    rate = -np.polyfit(traj.t[window], np.log(e[window]), 1)[0]
+    assert rate == pytest.approx(predicted, rel=2e-3)  # measured 1e-5
+
+
+def test_estimator_converges_during_the_unfold(unfold):
+    est = unfold.summary["estimator"]
+    assert est["time_below_1e-6_s"] <= 2.5  # 0.16 -> 1e-6 at ~8 1/s: about 1.5 s
+    assert est["final_error"] <= 1e-9
+
+
+def test_peak_torque_is_not_set_by_the_estimator_offset(unfold):
+    """The derivative acts on the measured Q theta', not on psi_hat' (which holds the
+    estimator's correction): the 5 cm / 0.1 rad start error no longer kicks th1 (80 N m before)."""
+    exact = rs.run_scenario("unfold", ["estimator.initial_error={}", "sim.duration=40"])
+    peak, peak_exact = unfold.summary["peak_torque_Nm"], exact.summary["peak_torque_Nm"]
+    assert peak <= 2.0 * peak_exact
+    # PHYSICS.md section 5: about 15 N m (th1) and 0.5 rad/s without the offset
+    assert exact.summary["peak_torque_joint"] == "th1" and 10.0 <= peak_exact <= 20.0
+    assert 0.3 <= exact.summary["peak_active_speed_rad_s"] <= 0.7
+    sat = unfold.summary["saturation"]
+    assert sat["enabled"] and not sat["active"]
+    assert "never reached" in format_summary(unfold.summary)
+
+
+def test_saturation_clips_at_the_urdf_effort_and_is_reported():
+    """Kp = 20 would ask 56 N m of th1 at t = 0; th1..th3 are limited to 50 N m, th4..th6 to
+    20 N m (models/reconf6.urdf.xacro). Clipped for 10 ms, the unfold still converges."""
+    gains = ["control.kp=20.0", "control.kd=60.0"]
+    free = rs.run_scenario("unfold", gains + ["control.saturate=false", "sim.duration=1"])
+    assert free.summary["peak_torque_Nm"] > 50.0 and not free.summary["saturation"]["enabled"]
+    r = rs.run_scenario("unfold", gains)
+    check_converged(r)
+    sat = r.summary["saturation"]
+    effort = np.array(list(sat["effort_Nm"].values()))
+    assert list(effort) == [50.0, 50.0, 50.0, 20.0, 20.0, 20.0]
+    tau = np.abs(r.diagnostics["tau"][:, r.experiment.arm.active])
+    assert np.all(tau <= effort) and tau[:, 0].max() == 50.0
+    assert sat["active"] and sat["first_s"] == 0.0 and "th1" in sat["joints"]
+    assert "ACTIVE" in format_summary(r.summary)
 
 
 def test_a_run_that_has_not_settled_says_so():
@@ -44,27 +149,36 @@ def test_a_run_that_has_not_settled_says_so():
     assert "not settled" in format_summary(s)
 
 
-def test_passing_a_joint_limit_is_reported():
-    """No end stops are modelled: stiff, underdamped gains drive L past 2.0 m, and the summary
-    names the joints and by how much."""
+def test_a_length_driven_into_its_stop_stops_the_run():
+    """Stiff, underdamped gains overshoot a 2.0 m target: the run stops at the first sample
+    past L = 2.0 m, names the joint, value, limit and time, and keeps what it computed."""
     r = rs.run_scenario("unfold", ["target.psi={L1 = 2.0, alpha1 = 0.0, L2 = 2.0, alpha2 = 0.0}",
                                    "control.kp=50", "control.kd=2", "sim.duration=10"])
-    over = r.summary["limit_excursions"]
-    assert over["cyl1_length"] == pytest.approx(r.diagnostics["psi"][:, 0].max() - 2.0)
-    assert over["cyl1_length"] > 0.1
-    assert "JOINT LIMITS" in format_summary(r.summary)
+    traj, s = r.trajectory, r.summary
+    assert traj.partial and s["partial"]
+    L = r.diagnostics["psi"][:, r.experiment.arm.passive_names.index("L1")]
+    assert L[-1] > 2.0 and np.all(L[:-1] <= 2.0)  # nothing run on through the stop
+    assert s["end_stop"] == {"joint": "cyl1_length", "value": pytest.approx(L[-1]),
+                             "limit": 2.0, "t_s": pytest.approx(traj.t[-1])}
+    assert s["message"].startswith(f"end stop: cyl1_length reached its upper limit 2 m at "
+                                   f"t = {traj.t[-1]:g} s")
+    assert "PARTIAL" in format_summary(s)
 
 
-def test_unfold_with_a_perfect_estimate_matches_the_reference_figures():
-    """PHYSICS.md section 5: peak torque about 15 N m on th1, peak joint speed about 0.5 rad/s,
-    alpha2 moves by a few mrad."""
-    r = rs.run_scenario("unfold", ["estimator.initial_error={}", "sim.duration=40"])
-    s = r.summary
-    assert s["peak_torque_joint"] == "th1"
-    assert 10.0 <= s["peak_torque_Nm"] <= 20.0
-    assert 0.3 <= s["peak_active_speed_rad_s"] <= 0.7
-    alpha2 = r.diagnostics["psi"][:, r.experiment.arm.passive_names.index("alpha2")]
-    assert 1e-4 < np.abs(alpha2).max() < 2e-2
+def test_the_free_run_meets_the_length_stop_too():
+    """energy-high run for 10 s instead of 1 s: L2 reaches 2.0 m after about 1.1 s."""
+    r = rs.run_scenario("energy-high", ["sim.duration=10"])
+    assert r.trajectory.partial and 1.0 < r.trajectory.t[-1] < 1.2
+    assert r.summary["end_stop"]["joint"] == "cyl2_length"
+
+
+def test_twist_stops_are_named_in_radians():
+    exp = rs.prepare(rs.load_scenario("unfold"))
+    x = exp.x0.copy()
+    x[exp.arm.passive[exp.arm.passive_names.index("alpha2")]] = -6.3
+    err = exp.system.end_stop(x, 1.5)
+    assert str(err).startswith("end stop: cyl2_twist reached its lower limit -6.28319 rad at "
+                               "t = 1.5 s (cyl2_twist = -6.3 rad)")
 
 
 def lyapunov(result: rs.RunResult) -> np.ndarray:
@@ -75,6 +189,8 @@ def lyapunov(result: rs.RunResult) -> np.ndarray:
 
 
 def test_printed_sign_diverges_and_corrected_law_converges():
+    """With an exact estimate, V' = -psi'^T Kd psi' <= 0 for the corrected law (PHYSICS.md
+    section 1); the printed sign is positive feedback."""
     exact = ["estimator.initial_error={}", "sim.duration=5"]
     printed = rs.run_scenario("unfold", exact + ["control.printed_sign=true"])
     corrected = rs.run_scenario("unfold", exact)
@@ -100,17 +216,13 @@ def test_other_reconfigurations_converge(name, overrides):
     check_converged(rs.run_scenario(name, overrides))
 
 
-def test_estimator_error_decays_exponentially(unfold):
-    est = unfold.summary["estimator"]
-    # K_omega = 10 I: about 8 1/s (PHYSICS.md section 5); below 1e-6 within ~1.5 s
-    assert 5.0 <= est["decay_rate_1_s"] <= 12.0
-    assert est["time_below_1e-6_s"] <= 2.5
-
-
-def test_passive_torques_are_exactly_zero_under_gravity():
-    r = rs.run_scenario("unfold", ["sim.gravity=[0.0, 0.0, -1.0]", "sim.duration=5"])
-    assert np.all(r.diagnostics["tau"][:, r.experiment.arm.passive] == 0.0)
-    assert not r.trajectory.partial
+def test_target_is_reached_under_gravity():
+    """G = 1 m/s^2 along -z (the arm's weight needs ~14 N m of th2): with the compensation g_theta,
+    g_psi of Eq. (12) the steady state is the target; without it the P term alone would hold
+    the weight with an offset G_psi / Kp of order 1 m or rad."""
+    r = rs.run_scenario("unfold", ["sim.gravity=[0.0, 0.0, -1.0]"])
+    check_converged(r, tol_final=1e-4)
+    assert r.summary["peak_torque_Nm"] > 10.0 and not r.summary["saturation"]["active"]
 
 
 @pytest.mark.parametrize("method", ["rk4", "adaptive", "radau"])
