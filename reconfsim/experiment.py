@@ -18,6 +18,7 @@ from .estimator import estimator_gain
 from .model import Arm, load_arm
 from .scenarios import Scenario
 from .simulate import SINGULAR_SIGMA, ClosedLoop, ControlLaw, IntegratorSettings, Trajectory
+from .stability import check_initial_step
 
 
 @dataclass
@@ -96,6 +97,8 @@ def prepare(sc: Scenario) -> Experiment:
     settings = IntegratorSettings(method=sc.integrator, dt=sc.dt, rtol=sc.rtol, atol=sc.atol,
                                   max_step=sc.max_step,
                                   drift_compensation=sc.drift_compensation)
+    if sc.integrator == "rk4":  # a step unstable from the start is bad input, not a run
+        check_initial_step(src, system, x0, sc.dt)
     return Experiment(sc, arm, constraint, system, x0, settings)
 
 

@@ -28,7 +28,9 @@ from .stability import StepSizeError, StepSizeMonitor
 
 # Below this sigma_min(A_theta) or sigma_min(A_psi) the closed chain is treated as singular: the
 # canonical unfold stays above 0.5, and the controller's pinv and the estimator's normal
-# equations lose ~8 digits at 1e-4.
+# equations lose ~8 digits at 1e-4. A's rows are [m] and [rad] (Phi's translation and rotation)
+# and its columns per [rad] or per [m], so sigma_min is in mixed units: 1 m counts as 1 rad,
+# as in the estimator's K_omega = gain I (the arm's lengths are ~1 m, so the two are comparable).
 SINGULAR_SIGMA = 1e-3
 # How often [s of simulated time] the loop checks sigma_min while running.
 SINGULAR_CHECK_PERIOD = 0.1

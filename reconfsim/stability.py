@@ -84,6 +84,21 @@ def step_bound(eigenvalues: np.ndarray) -> tuple[float, complex]:
     return best, limiting
 
 
+def check_initial_step(source: str, system, x0: np.ndarray, dt: float) -> None:
+    """Raise a one-line ReconfsimError on ``sim.dt`` if RK4 at dt is unstable already at x0.
+
+    Args:
+        system: the closed loop (its ``rhs`` is evaluated nx + 1 times; its count is restored).
+    """
+    evaluations = system.evaluations
+    h_max, pole = step_bound(rhs_eigenvalues(system.rhs, x0))
+    system.evaluations = evaluations
+    if dt > h_max:
+        raise ReconfsimError.at(source, "sim.dt", f"{dt:g} s is outside RK4's stability region "
+                                f"at the start (fastest closed-loop pole {_pole(pole)}); "
+                                f"allowed: dt <= {h_max:.4g} s, or sim.integrator = \"radau\"")
+
+
 def _pole(lam: complex) -> str:
     if abs(lam.imag) <= 1e-6 * abs(lam):
         return f"{lam.real:.1f} 1/s"

@@ -52,3 +52,16 @@ def test_a_length_at_its_stop_exits_3(tmp_path):
     assert "end stop: cyl2_length reached its upper limit 2 m at t = " in line
     assert summary["end_stop"]["joint"] == "cyl2_length"
     assert npz["q"][-1, 6] > 2.0 and np.all(npz["q"][:-1, 6] <= 2.0)  # q[6] = cyl2_length
+
+
+def test_a_step_unstable_from_the_start_is_bad_input(tmp_path):
+    """dt = 40 ms is past the bound already at the canonical start (2.785 / 88.6 1/s = 31 ms):
+    refused at load, exit 2, nothing written."""
+    out = tmp_path / "dt40"
+    r = reconfsim("run", "--scenario", "unfold", "--set", "sim.dt=0.04", "--set",
+                  'sim.integrator="rk4"', "--out", str(out))
+    assert r.returncode == 2, (r.stdout, r.stderr)
+    assert r.stderr.strip() == ("error: unfold.toml: sim.dt: 0.04 s is outside RK4's stability "
+                                "region at the start (fastest closed-loop pole -88.6 1/s); "
+                                "allowed: dt <= 0.03144 s, or sim.integrator = \"radau\"")
+    assert not out.exists()

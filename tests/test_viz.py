@@ -14,7 +14,6 @@ import signal
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
@@ -193,7 +192,7 @@ def _listening(pid: int) -> list[tuple[str, int]]:
             if c.status == psutil.CONN_LISTEN]
 
 
-def test_live_view_listens_on_localhost_only(capsys):
+def test_live_view_listens_on_localhost_only(capsys, monkeypatch):
     from reconfsim import viz
 
     arm = rs.load_arm()
@@ -206,10 +205,17 @@ def test_live_view_listens_on_localhost_only(capsys):
         assert len(socks) >= 2 and all(ip == "127.0.0.1" for ip, _ in socks), socks
         q = arm.q_from(rs.canonical_theta0(), [1.0, 0.0, 1.0, 0.0])
         x = np.concatenate([q, np.zeros(arm.model.nv)])
-        t0 = time.monotonic()
+        # throttled by a clock we drive: 200 calls 1 ms apart span 0.2 s, so at most
+        # 0.2 s * max_fps + 1 of them reach the scene (no wall-clock assertion)
+        clock = {"t": 1000.0}
+        monkeypatch.setattr(viz.time, "monotonic", lambda: clock["t"])
+        shown = []
+        monkeypatch.setattr(live.scene, "show", lambda q: shown.append(q.copy()))
         for i in range(200):
             live.show(0.01 * i, x)
-        assert time.monotonic() - t0 < 2.0  # throttled: most calls are dropped
+            clock["t"] += 1e-3
+        assert 1 <= len(shown) <= int(0.2 / live.period) + 1
+        assert np.array_equal(shown[0], q)
     finally:
         live.close()
     assert live.server.proc.poll() is not None
