@@ -77,6 +77,9 @@ class ClosedLoop:
         self._data_hat = model.createData()
         self._has_gravity = bool(np.any(model.gravity.linear != 0.0))
         self._zero_tau = np.zeros(self.nv)
+        # x indices of q_hat = (theta, psi_hat): q's own entries, the passive ones from psi_hat
+        self._q_hat_index = np.arange(self.nq)
+        self._q_hat_index[arm.passive] = self.nq + self.nv + np.arange(len(arm.passive))
         if law is not None:
             # Eq. (12) as printed is the corrected law with the PD gains' sign flipped
             sign = -1.0 if law.printed_sign else 1.0
@@ -94,10 +97,7 @@ class ClosedLoop:
 
     def q_hat(self, x: np.ndarray) -> np.ndarray:
         """The estimated configuration (theta, psi_hat) the controller sees."""
-        q, _, psi_hat = self.split(x)
-        q_hat = q.copy()
-        q_hat[self.arm.passive] = psi_hat
-        return q_hat
+        return x[self._q_hat_index]  # one gather: theta from q, psi from psi_hat
 
     # --- controller and estimator -------------------------------------------------------------
     def _estimate_terms(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -151,6 +151,7 @@ class ClosedLoop:
         off[:self.nq] += 1e-9  # off the manifold, so the Gauss-Newton step runs too
         self.project(off)
         self.sigma_min(x)
+        outside_range(x, *self.end_stops())
         self.evaluations = 0
 
     def end_stops(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
