@@ -102,7 +102,7 @@ def check_initial_step(source: str, system, x0: np.ndarray, dt: float) -> None:
 def _pole(lam: complex) -> str:
     if abs(lam.imag) <= 1e-6 * abs(lam):
         return f"{lam.real:.1f} 1/s"
-    return f"{lam.real:.1f} {'+-'} {abs(lam.imag):.1f}i 1/s"
+    return f"{lam.real:.1f} +- {abs(lam.imag):.1f}i 1/s"
 
 
 class StepSizeMonitor:
