@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -41,3 +43,16 @@ def consistent_states(constraint: rs.DockConstraint, q0: np.ndarray, n: int, see
             continue
         out.append((q, v, rng.normal(size=model.nv)))
     return out
+
+
+# The accepted sets, written out by class (the reference for is_lower_pair): every set whose free
+# directions form a subgroup of SE(3). Rigid; rotations held with any translations (prismatic,
+# planar-translation, spatial translation); spherical; revolute; cylindrical; planar; one free
+# rotation with all translations.
+ROT = ("rx", "ry", "rz")
+LOWER_PAIRS = sorted({tuple(sorted(s, key=rs.DIRECTIONS.index)) for s in (
+    [ROT + t for n in range(4) for t in itertools.combinations(("x", "y", "z"), n)]
+    + [("x", "y", "z")] + [("x", "y", "z") + p for p in itertools.combinations(ROT, 2)]
+    + [("x", "y", "rx", "ry"), ("x", "z", "rx", "rz"), ("y", "z", "ry", "rz")]
+    + [("x", "ry", "rz"), ("y", "rx", "rz"), ("z", "rx", "ry")]
+    + [("ry", "rz"), ("rx", "rz"), ("rx", "ry")])})

@@ -8,7 +8,7 @@ import pytest
 
 import reconfsim as rs
 from reconfsim.constraint import check_counts, direction_rows
-from conftest import consistent_states
+from conftest import LOWER_PAIRS, consistent_states
 
 
 def test_phi_vanishes_at_docking(constraint, q0):
@@ -58,17 +58,6 @@ def test_projection_reaches_the_manifold_and_null_space(constraint, q0):
     assert 1 <= iterations <= 6  # Gauss-Newton converges quadratically from 5 cm
 
 
-# The accepted sets, written out by class (the reference for is_lower_pair): every set whose free
-# directions form a subgroup of SE(3). Rigid; rotations held with any translations (prismatic,
-# planar-translation, spatial translation); spherical; revolute; cylindrical; planar; one free
-# rotation with all translations.
-ROT = ("rx", "ry", "rz")
-LOWER_PAIRS = sorted({tuple(sorted(s, key=rs.DIRECTIONS.index)) for s in (
-    [ROT + t for n in range(4) for t in itertools.combinations(("x", "y", "z"), n)]
-    + [("x", "y", "z")] + [("x", "y", "z") + p for p in itertools.combinations(ROT, 2)]
-    + [("x", "y", "rx", "ry"), ("x", "z", "rx", "rz"), ("y", "z", "ry", "rz")]
-    + [("x", "ry", "rz"), ("y", "rx", "rz"), ("z", "rx", "ry")]
-    + [("ry", "rz"), ("rx", "rz"), ("rx", "ry")])})
 ALL_SETS = [tuple(rs.DIRECTIONS[i] for i in c) for n in range(1, 7)
             for c in itertools.combinations(range(6), n)]
 

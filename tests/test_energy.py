@@ -7,8 +7,7 @@ import pytest
 
 import reconfsim as rs
 from reconfsim.simulate import ClosedLoop
-from conftest import consistent_states
-from test_constraint import LOWER_PAIRS
+from conftest import LOWER_PAIRS, consistent_states
 
 # RK4 at 5 ms on this loop: round-off plus O(h^4), measured 1e-15 (K0 = 3.2e-2 J) to 4e-11
 # (K0 = 3.2 J) relative; the acceptance bound is 1e-10.
