@@ -47,3 +47,50 @@ class ProximalWeld:
     def acceleration(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
         return pin.constraintDynamics(self.model, self.data, q, v, tau, self.models, self.datas,
                                       self.settings).copy()
+
+
+class ProximalClosures:
+    """``pin.constraintDynamics`` with one ``RigidConstraintModel`` per closure of a
+    :class:`reconfsim.closures.ClosureSet`: a 6-D weld as ``CONTACT_6D`` (LOCAL), a 3-D point
+    closure as ``CONTACT_3D`` (LOCAL_WORLD_ALIGNED), to the world (joint 0 at the fixed pose) or
+    between two joints.
+
+    Args:
+        model: the model the closures are bound to (with any frames they added).
+        closures: the closure set; 2-D point closures have no Pinocchio counterpart.
+        mu: proximal damping; 0 with one iteration is the plain constrained solve. With redundant
+            closures take mu > 0 and more iterations (the proximal iteration converges to the
+            least-squares multipliers).
+    """
+
+    def __init__(self, model: pin.Model, closures, mu: float = 0.0, iterations: int = 1):
+        self.model, self.data = model, model.createData()
+        self.models = pin.StdVec_RigidConstraintModel()
+        self.datas = pin.StdVec_RigidConstraintData()
+        for k, c in enumerate(closures.closures):
+            full = len(closures.rows[k]) == (6 if c.kind == "weld" else 3)
+            if not full:
+                raise ValueError(f"closure {c.name or k}: only full 3-D points and 6-D welds "
+                                 "have a Pinocchio counterpart")
+            fa = model.frames[closures.frames[k]]
+            t = closures.targets[k]
+            if t is None:
+                joint2, placement2 = 0, closures.oM_fixed[k]
+            else:
+                ft = model.frames[t]
+                joint2, placement2 = ft.parentJoint, ft.placement
+            kind, frame = ((pin.ContactType.CONTACT_6D, LOCAL) if c.kind == "weld" else
+                           (pin.ContactType.CONTACT_3D, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED))
+            cm = pin.RigidConstraintModel(kind, model, fa.parentJoint, fa.placement, joint2,
+                                          placement2, frame)
+            self.models.append(cm)
+            self.datas.append(cm.createData())
+        pin.initConstraintDynamics(model, self.data, self.models, self.datas)
+        self.settings = pin.ProximalSettings(1e-14, mu, iterations)
+
+    def acceleration(self, q: np.ndarray, v: np.ndarray,
+                     tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(q'', the stacked multipliers ``data.lambda_c``)."""
+        qdd = pin.constraintDynamics(self.model, self.data, q, v, tau, self.models, self.datas,
+                                     self.settings)
+        return qdd.copy(), self.data.lambda_c.copy()

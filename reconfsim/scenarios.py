@@ -116,7 +116,8 @@ def resolve(name_or_path: str) -> Path:
 
 
 def load(name_or_path: str, overrides: list[str] | None = None) -> Scenario:
-    """Read and validate a scenario; ``overrides`` are ``"table.key=TOML value"`` strings."""
+    """Read and validate a scenario; ``overrides`` are ``"table.key=TOML value"`` strings.
+    A ``mode = "mechanism"`` file gives a :class:`reconfsim.mechanism_scenarios.MechanismScenario`."""
     path = resolve(name_or_path)
     src = path.name
     try:
@@ -125,12 +126,16 @@ def load(name_or_path: str, overrides: list[str] | None = None) -> Scenario:
         raise ReconfsimError.at(src, "toml", f"malformed TOML: {exc}") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise ReconfsimError.at(src, "file", f"cannot read: {exc}") from None
+    if raw.get("mode") == "mechanism":  # a closed-chain mechanism: its own schema and loader
+        from . import mechanism_scenarios
+
+        return mechanism_scenarios.load_raw(raw, path, overrides)
     for item in overrides or []:
         _apply_override(raw, item, src)
     return from_dict(raw, src, default_name=path.stem)
 
 
-def _apply_override(raw: dict, item: str, src: str) -> None:
+def _apply_override(raw: dict, item: str, src: str, schema: dict | None = None) -> None:
     key, sep, value = item.partition("=")
     if not sep or not key.strip():
         raise ReconfsimError.at(src, f"--set {item}", "expected TABLE.KEY=VALUE, e.g. "
@@ -141,7 +146,7 @@ def _apply_override(raw: dict, item: str, src: str) -> None:
         parsed = value.strip()  # a bare word: take it as a string
     node = raw
     *tables, last = key.strip().split(".")
-    schema: Any = SCHEMA
+    schema: Any = SCHEMA if schema is None else schema
     for i, part in enumerate(tables + [last]):
         # a typo on the command line is named there, not blamed on the file
         if isinstance(schema, dict) and schema is not dict:

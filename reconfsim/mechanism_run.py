@@ -1,0 +1,214 @@
+"""Running a mechanism scenario: simulate, diagnose per sample, compare with a published
+reference, write ``trajectory.npz``, ``summary.json`` and the figures.
+
+Energy balance: E = K + U - W - D must stay at E(0), with K = 1/2 q'^T M q' (20), U the
+springs' and gravity's potential, W the torques' work (exact for their constant parts,
+value (q_j - q_j(0)); the trapezoidal rule on the samples for the sinusoidal parts) and D the
+dampers' dissipated energy (trapezoidal rule). Its error is reported relative to the largest
+of max K, max |U - U(0)| and max |W| over the run.
+The Test Set's "mixed error significant digits" at the reference time:
+scd = -log10 max_i |q_i - q_ref,i| / (1 + |q_ref,i|).
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import ReconfsimError
+from .mechanism_scenarios import MechanismExperiment, MechanismScenario, prepare
+from .results import package_versions, write_run
+from .simulate import Trajectory, simulate
+
+
+def diagnose(exp: MechanismExperiment, traj: Trajectory) -> dict[str, np.ndarray]:
+    """Per sample: q'', multipliers, rank and singular values of A, residual g, tau of the
+    force elements, K, U, W, D and the energy balance E - E(0)."""
+    system = exp.system
+    nv, m, n = system.nv, system.m, len(traj.t)
+    out = {k: np.zeros((n, nv)) for k in ("qdd", "tau")}
+    out.update({"multipliers": np.zeros((n, m)), "residual": np.zeros((n, m)),
+                "sigma": np.zeros((n, min(m, nv))), "rank": np.zeros(n, dtype=np.intp)})
+    for k in ("kinetic_energy", "potential_energy", "torque_power", "damper_power",
+              "constant_work"):
+        out[k] = np.zeros(n)
+    q0 = traj.x[0, :nv]
+    forces = system.forces
+    for i, (t, x) in enumerate(zip(traj.t, traj.x)):
+        q, v = x[:nv], x[nv:2 * nv]
+        qdd, lam, rank, tau = system.evaluate(t, q, v)  # data now at (q, v), frames placed
+        out["qdd"][i], out["multipliers"][i], out["rank"][i], out["tau"][i] = qdd, lam, rank, tau
+        out["residual"][i] = system.closures.residual_at(system.data)
+        if m:
+            out["sigma"][i] = np.linalg.svd(system._A, compute_uv=False)
+        out["damper_power"][i] = forces.damper_power(system.data, v)
+        out["torque_power"][i] = forces.torque_power(t, v)
+        out["constant_work"][i] = forces.constant_torque_work(q, q0)
+        out["kinetic_energy"][i] = system.kinetic_energy(q, v)
+        out["potential_energy"][i] = system.potential_energy(q)
+    t = traj.t
+    # the sinusoidal torques' power and the dampers' loss, by the trapezoidal rule
+    varying = out["torque_power"] - np.array([sum(tq.value * v[j] for j, tq in zip(
+        forces.torque_index, forces.torques)) for v in traj.x[:, nv:2 * nv]])
+    out["work"] = out["constant_work"] + _cumulative(t, varying)
+    out["dissipated"] = _cumulative(t, out["damper_power"])
+    E = out["kinetic_energy"] + out["potential_energy"] - out["work"] - out["dissipated"]
+    out["energy_balance"] = E - E[0]
+    out["residual_norm"] = np.linalg.norm(out["residual"], axis=1)
+    if exp.testset_index is not None:
+        out["testset_q"] = exp.to_testset(traj.x[:, :nv])
+    return out
+
+
+def _cumulative(t: np.ndarray, y: np.ndarray) -> np.ndarray:
+    out = np.zeros_like(y)
+    out[1:] = np.cumsum(0.5 * (y[1:] + y[:-1]) * np.diff(t))
+    return out
+
+
+def energy_scale(diag: dict) -> float:
+    """The energy the balance error is measured against [J] (see the module docstring)."""
+    U = diag["potential_energy"]
+    return float(max(diag["kinetic_energy"].max(), np.abs(U - U[0]).max(),
+                     np.abs(diag["work"]).max(), np.abs(diag["dissipated"]).max()))
+
+
+def testset_figures(exp: MechanismExperiment, traj: Trajectory, diag: dict) -> dict[str, Any]:
+    """Agreement with the published reference: digits at its time, q''(0) and lambda(0)."""
+    ts = exp.scenario.testset
+    out: dict[str, Any] = {"source": ts.source}
+    if ts.q is not None:
+        i = int(np.argmin(np.abs(traj.t - ts.t)))
+        if abs(traj.t[i] - ts.t) <= 1e-9 * ts.t:
+            q, ref = diag["testset_q"][i], np.asarray(ts.q)
+            err = np.abs(q - ref) / (1.0 + np.abs(ref))
+            out.update({"t_s": float(traj.t[i]), "q": dict(zip(ts.names, q.tolist())),
+                        "mixed_error": dict(zip(ts.names, err.tolist())),
+                        "digits": float(-math.log10(max(err.max(), 1e-300)))})
+        else:
+            out["digits"] = None  # the run stopped before the reference time
+    if ts.qdd0 is not None:
+        qdd = diag["qdd"][0][exp.testset_index]
+        ref = np.asarray(ts.qdd0)
+        out["qdd0_rel_error"] = float(np.abs(qdd - ref).max() / np.abs(ref).max())
+    if ts.lambda0 is not None:
+        lam = ts.lambda_sign * diag["multipliers"][0]
+        ref = np.asarray(ts.lambda0)
+        if len(lam) == len(ref):
+            out["lambda0_rel_error"] = float(np.abs(lam - ref).max() / np.abs(ref).max())
+    return out
+
+
+def summarize(exp: MechanismExperiment, traj: Trajectory, diag: dict) -> dict[str, Any]:
+    """The figures a mechanism run reports (SI units), for summary.json and the printed table."""
+    sc, system = exp.scenario, exp.system
+    rank = diag["rank"]
+    scale = energy_scale(diag)
+    tol = {}
+    for key in ("rtol", "atol", "max_step"):
+        value = exp.settings.resolved(key)
+        tol[key if key != "max_step" else "max_step_s"] = value if math.isfinite(value) else None
+    out: dict[str, Any] = {
+        "scenario": sc.name, "description": sc.description, "mode": sc.mode,
+        "source": sc.source, "model": sc.model_file, "partial": traj.partial,
+        "message": traj.message, "duration_s": float(traj.t[-1]), "samples": len(traj.t),
+        "integrator": sc.integrator, "dt_s": sc.dt, **tol, "steps": traj.steps,
+        "rejected_steps": traj.rejected, "rhs_evaluations": traj.evaluations,
+        "wall_s": traj.wall_s,
+        "realtime_factor": float(traj.t[-1] / traj.wall_s) if traj.wall_s > 0 else None,
+        "nv": system.nv, "closure_rows": system.m,
+        "rank_min": int(rank.min()), "rank_max": int(rank.max()),
+        "dof_min": int(system.nv - rank.max()), "dof_max": int(system.nv - rank.min()),
+        "max_residual": float(diag["residual_norm"].max()),
+        "energy_scale_J": scale,
+        "energy_balance_rel": float(np.abs(diag["energy_balance"]).max() / scale)
+        if scale > 0 else 0.0,
+    }
+    if sc.testset is not None:
+        out["testset"] = testset_figures(exp, traj, diag)
+    out["versions"] = package_versions()
+    return out
+
+
+def trajectory_arrays(exp: MechanismExperiment, traj: Trajectory,
+                      diag: dict) -> dict[str, np.ndarray]:
+    """The arrays of a mechanism's ``trajectory.npz`` (README.md, Result files)."""
+    system = exp.system
+    nv = system.nv
+    arrays = {"t": traj.t, "q": traj.x[:, :nv], "v": traj.x[:, nv:2 * nv],
+              "joint_names": np.array(list(system.model.names)[1:]),
+              "closure_rows": np.array(system.closures.labels()),
+              "gravity": np.array(exp.scenario.sim.gravity, dtype=float),
+              "model_urdf": np.array(exp.scenario.urdf)}
+    for key in ("qdd", "tau", "multipliers", "residual", "sigma", "rank", "kinetic_energy",
+                "potential_energy", "work", "dissipated", "energy_balance"):
+        arrays[key] = diag[key]
+    if "testset_q" in diag:
+        arrays["testset_q"] = diag["testset_q"]
+        arrays["testset_names"] = np.array(exp.scenario.testset.names)
+    return arrays
+
+
+def format_summary(s: dict[str, Any]) -> str:
+    """A short plain-text table of a mechanism summary."""
+    rows = [("scenario", s["scenario"]),
+            ("simulated", f"{s['duration_s']:g} s, {s['samples']} samples, {s['integrator']}"
+             + (f" (rtol {s['rtol']:g}, atol {s['atol']:g})" if s["rtol"] is not None else "")),
+            ("wall time", f"{s['wall_s']:.2f} s, {s['steps']} steps, "
+             f"{s['rhs_evaluations']} evaluations"),
+            ("closures", f"{s['closure_rows']} rows, rank {s['rank_min']}"
+             + (f"-{s['rank_max']}" if s["rank_max"] != s["rank_min"] else "")
+             + f", {s['dof_min']} DOF" + (f"-{s['dof_max']}" if s["dof_max"] != s["dof_min"]
+                                          else "")),
+            ("max |g|", f"{s['max_residual']:.2e}"),
+            ("energy balance", f"max |E - E0| / {s['energy_scale_J']:.3g} J = "
+             f"{s['energy_balance_rel']:.2e}")]
+    ts = s.get("testset")
+    if ts:
+        if "digits" in ts:
+            rows.append(("reference digits", "not reached" if ts["digits"] is None else
+                         f"{ts['digits']:.2f} (mixed error at t = {ts['t_s']:g} s)"))
+        for key, label in (("qdd0_rel_error", "q''(0) vs ref"),
+                           ("lambda0_rel_error", "lambda(0) vs ref")):
+            if key in ts:
+                rows.append((label, f"{ts[key]:.1e} relative"))
+    if s["partial"]:
+        rows.append(("PARTIAL", s["message"]))
+    width = max(len(k) for k, _ in rows)
+    return "\n".join(f"  {k:<{width}}  {v}" for k, v in rows)
+
+
+def run_command(sc: MechanismScenario, args, progress_factory) -> int:
+    """``run`` for a mechanism scenario (called by :mod:`reconfsim.cli`); returns the exit code."""
+    from .cli import EXIT_PARTIAL
+
+    if args.viz or args.html is not None:
+        raise ReconfsimError.at(sc.source, "--viz/--html", "not available for mechanism "
+                                "scenarios (the meshcat replay knows the arm only)")
+    exp = prepare(sc)  # every input check before anything is written
+    out = args.out if args.out is not None else Path("runs") / sc.name
+    if out.exists() and not out.is_dir():
+        raise ReconfsimError.at(str(out), "--out", "exists and is not a folder")
+    print(f"reconfsim: {sc.name} ({sc.source}): {sc.duration:g} s, {sc.integrator}, "
+          f"dt = {sc.dt:g} s", flush=True)
+    with progress_factory(sc.duration) as progress:
+        traj = simulate(exp.system, exp.x0, sc.duration, exp.settings, progress)
+    diag = diagnose(exp, traj)
+    summary = summarize(exp, traj, diag)
+    arrays = trajectory_arrays(exp, traj, diag)
+    write_run(out, arrays, summary)
+    if not args.no_plots:
+        from .mechanism_plots import mechanism_figures
+
+        mechanism_figures(arrays, out / "figures")
+    print(format_summary(summary))
+    print(f"results: {out}/")
+    if traj.partial:
+        print(f"error: {sc.source}: run stopped early: {traj.message}; the computed part is "
+              f"in {out}/ (partial)", file=sys.stderr)
+        return EXIT_PARTIAL
+    return 0

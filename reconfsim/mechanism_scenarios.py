@@ -1,0 +1,320 @@
+"""Mechanism scenarios (``mode = "mechanism"``): any URDF/xacro model, loop closures, force
+elements and an initial state, in TOML; validated once at load, built by :func:`prepare`.
+
+Schema (every key optional unless noted; unknown keys are errors; SI units, radians)::
+
+    name, description, mode = "mechanism" (required)
+    [model]      file (required): a model shipped in reconfsim/models or a path relative to the
+                 scenario file (.urdf or .xacro); args = {xacro argument overrides}
+    [[closure]]  frame (required), to (a frame; omit for the world), kind = "point" | "weld",
+                 directions (point: subset of x y z, world axes; weld: all six or rx ry rz),
+                 position = [3 x m], rpy = [3 x rad]: the reference pose in `to`'s frame or,
+                 for the world, in B (default: coincident with `to`'s frame; for the world,
+                 `frame`'s pose at the initial configuration), name
+    [[spring]]   a, b (frames, required), stiffness [N/m], rest_length [m], damping [N s/m]
+    [[torque]]   joint (required), value [N m], amplitude [N m], frequency [Hz], phase [rad]:
+                 tau(t) = value + amplitude sin(2 pi frequency t + phase)
+    [initial]    q = {joint = value}, v = {joint = value} (joints left out: 0); or
+                 testset_q = [...] in the [testset] coordinates (then q is not allowed)
+    [testset]    a published reference in its own coordinates: names, joints (one per name),
+                 offsets [rad or m]: joint coordinate = reference coordinate + offset;
+                 t [s] and q at t (required together), qdd0 and lambda0 (at t = 0),
+                 lambda_sign: lambda_reference = lambda_sign * lambda (default 1), source
+    [sim]        as the arm's: duration, integrator (default "radau"), dt, rtol, atol,
+                 max_step, gravity, drift_compensation
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+
+from . import scenarios
+from .closures import Closure
+from .errors import ReconfsimError
+from .forces import JointTorque, Spring
+from .mechanisms import Mechanism, MechanismSystem, initial_state
+from .model import check_urdf, expand_urdf
+from .simulate import IntegratorSettings
+
+CLOSURE_KEYS = {"name": str, "frame": str, "to": str, "kind": str, "directions": list,
+                "position": list, "rpy": list}
+SPRING_KEYS = {"a": str, "b": str, "stiffness": float, "rest_length": float, "damping": float}
+TORQUE_KEYS = {"joint": str, "value": float, "amplitude": float, "frequency": float,
+               "phase": float}
+SCHEMA: dict[str, Any] = {
+    "name": str, "description": str, "mode": str,
+    "model": {"file": str, "args": dict},
+    "closure": list, "spring": list, "torque": list,
+    "initial": {"q": dict, "v": dict, "testset_q": list},
+    "testset": {"names": list, "joints": list, "offsets": list, "t": float, "q": list,
+                "qdd0": list, "lambda0": list, "lambda_sign": float, "source": str},
+    "sim": dict(scenarios.SCHEMA["sim"]),
+}
+
+
+@dataclass(frozen=True)
+class TestSet:
+    """A published reference solution and the map to it: joint = reference + offset.
+
+    Attributes:
+        names: the reference's coordinate names; joints: the joint behind each; offsets [rad, m].
+        t: the reference time [s]; q: the coordinates there (or None); qdd0, lambda0: q'' and the
+        multipliers at t = 0 (or None); lambda_sign: lambda_reference = sign * lambda; source.
+    """
+
+    __test__ = False  # not a pytest class
+
+    names: tuple[str, ...]
+    joints: tuple[str, ...]
+    offsets: tuple[float, ...]
+    t: float | None = None
+    q: tuple[float, ...] | None = None
+    qdd0: tuple[float, ...] | None = None
+    lambda0: tuple[float, ...] | None = None
+    lambda_sign: float = 1.0
+    source: str = ""
+
+
+@dataclass(frozen=True)
+class MechanismScenario:
+    """A validated mechanism scenario (see the module docstring)."""
+
+    name: str
+    source: str
+    description: str
+    urdf: str
+    closures: tuple[dict, ...]
+    springs: tuple[Spring, ...]
+    torques: tuple[JointTorque, ...]
+    q0: dict
+    v0: dict
+    testset_q0: tuple[float, ...] | None
+    testset: TestSet | None
+    sim: scenarios.Scenario  # only its integration fields are used
+    mode: str = "mechanism"
+    model_file: str = ""
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def duration(self) -> float:
+        return self.sim.duration
+
+    @property
+    def dt(self) -> float:
+        return self.sim.dt
+
+    @property
+    def integrator(self) -> str:
+        return self.sim.integrator
+
+
+def load_raw(raw: dict, path: Path, overrides: list[str] | None) -> MechanismScenario:
+    """Validate a parsed mechanism scenario read from ``path``; apply ``--set`` overrides."""
+    for item in overrides or []:
+        scenarios._apply_override(raw, item, path.name, SCHEMA)
+    return from_dict(raw, path.name, path.parent, default_name=path.stem)
+
+
+def _numbers(src: str, key: str, value: Any, n: int | None = None) -> tuple[float, ...]:
+    if not isinstance(value, list) or (n is not None and len(value) != n):
+        raise ReconfsimError.at(src, key, f"must be an array of {n or 'some'} numbers, got "
+                                f"{value!r}")
+    return tuple(scenarios._finite(src, f"{key}[{i}]", x) for i, x in enumerate(value))
+
+
+def _table_list(raw: dict, key: str, keys: dict, src: str) -> list[dict]:
+    items = raw.get(key, [])
+    if not isinstance(items, list) or not all(isinstance(x, dict) for x in items):
+        raise ReconfsimError.at(src, key, f"must be an array of tables ([[{key}]])")
+    for i, item in enumerate(items):
+        scenarios._check_keys(item, keys, src, f"{key}[{i}].")
+    return items
+
+
+def _model_urdf(src: str, folder: Path, table: dict) -> tuple[str, str]:
+    if "file" not in table:
+        raise ReconfsimError.at(src, "model.file", "required: a .urdf or .xacro file")
+    name = table["file"]
+    shipped = Path(str(resources.files("reconfsim.models") / name))
+    path = shipped if shipped.is_file() and "/" not in name else folder / name
+    if not path.is_file():
+        raise ReconfsimError.at(src, "model.file", f"no such file {name!r} (neither in "
+                                "reconfsim/models nor next to the scenario)")
+    args = table.get("args", {})
+    if path.name.endswith(".xacro"):
+        return expand_urdf(args, path), name
+    if args:
+        raise ReconfsimError.at(src, "model.args", "only a .xacro model takes arguments")
+    try:
+        urdf = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ReconfsimError.at(src, "model.file", f"cannot read: {exc}") from None
+    check_urdf(urdf, src)
+    return urdf, name
+
+
+def _testset(src: str, table: dict) -> TestSet | None:
+    if not table:
+        return None
+    for key in ("names", "joints", "offsets"):
+        if key not in table:
+            raise ReconfsimError.at(src, f"testset.{key}", "required with [testset]")
+    names = table["names"]
+    n = len(names)
+    joints = table["joints"]
+    if not all(isinstance(x, str) for x in names + joints) or len(joints) != n:
+        raise ReconfsimError.at(src, "testset.joints", f"must name one joint per reference "
+                                f"coordinate ({n})")
+    offsets = _numbers(src, "testset.offsets", table["offsets"], n)
+    if ("t" in table) != ("q" in table):
+        raise ReconfsimError.at(src, "testset.t", "testset.t and testset.q go together")
+    t = scenarios._finite(src, "testset.t", table["t"]) if "t" in table else None
+    vectors = {k: _numbers(src, f"testset.{k}", table[k], n if k != "lambda0" else None)
+               if k in table else None for k in ("q", "qdd0", "lambda0")}
+    sign = scenarios._finite(src, "testset.lambda_sign", table.get("lambda_sign", 1.0))
+    if sign not in (1.0, -1.0):
+        raise ReconfsimError.at(src, "testset.lambda_sign", f"must be 1 or -1, got {sign:g}")
+    return TestSet(tuple(names), tuple(joints), offsets, t, vectors["q"], vectors["qdd0"],
+                   vectors["lambda0"], sign, str(table.get("source", "")))
+
+
+def from_dict(raw: dict, src: str, folder: Path = Path("."),
+              default_name: str = "scenario") -> MechanismScenario:
+    """Validate a parsed mechanism scenario (see the module docstring)."""
+    scenarios._check_keys(raw, SCHEMA, src, "")
+    urdf, model_file = _model_urdf(src, folder, raw.get("model", {}))
+    model = pin.buildModelFromXML(urdf)
+    joint_names = list(model.names)[1:]
+
+    closures = []
+    for i, c in enumerate(_table_list(raw, "closure", CLOSURE_KEYS, src)):
+        if "frame" not in c:
+            raise ReconfsimError.at(src, f"closure[{i}].frame", "required")
+        spec = {"name": c.get("name", f"closure{i}"), "frame": c["frame"], "to": c.get("to"),
+                "kind": c.get("kind", "point"),
+                "directions": tuple(c.get("directions", ["x", "y", "z"])),
+                "position": _numbers(src, f"closure[{i}].position", c["position"], 3)
+                if "position" in c else None,
+                "rpy": _numbers(src, f"closure[{i}].rpy", c["rpy"], 3) if "rpy" in c else None}
+        closures.append(spec)
+    springs = []
+    for i, s in enumerate(_table_list(raw, "spring", SPRING_KEYS, src)):
+        for key in ("a", "b"):
+            if key not in s:
+                raise ReconfsimError.at(src, f"spring[{i}].{key}", "required: a frame name")
+        values = {k: scenarios._finite(src, f"spring[{i}].{k}", s.get(k, 0.0))
+                  for k in ("stiffness", "rest_length", "damping")}
+        for k, x in values.items():
+            if x < 0:
+                raise ReconfsimError.at(src, f"spring[{i}].{k}", f"must be >= 0, got {x:g}")
+        springs.append(Spring(s["a"], s["b"], **values))
+    torques = []
+    for i, tq in enumerate(_table_list(raw, "torque", TORQUE_KEYS, src)):
+        if tq.get("joint") not in joint_names:
+            raise ReconfsimError.at(src, f"torque[{i}].joint", "required, one of "
+                                    + ", ".join(joint_names))
+        values = {k: scenarios._finite(src, f"torque[{i}].{k}", tq.get(k, 0.0))
+                  for k in ("value", "amplitude", "frequency", "phase")}
+        torques.append(JointTorque(tq["joint"], **values))
+
+    testset = _testset(src, raw.get("testset", {}))
+    if testset is not None:
+        for i, j in enumerate(testset.joints):
+            if j not in joint_names:
+                raise ReconfsimError.at(src, f"testset.joints[{i}]", f"no joint {j!r}; "
+                                        "allowed: " + ", ".join(joint_names))
+    initial = raw.get("initial", {})
+    q0, v0 = {}, {}
+    for key, out in (("q", q0), ("v", v0)):
+        for j, x in initial.get(key, {}).items():
+            if j not in joint_names:
+                raise ReconfsimError.at(src, f"initial.{key}.{j}", "unknown joint; allowed: "
+                                        + ", ".join(joint_names))
+            out[j] = scenarios._finite(src, f"initial.{key}.{j}", x)
+    testset_q0 = None
+    if "testset_q" in initial:
+        if testset is None or q0:
+            raise ReconfsimError.at(src, "initial.testset_q", "needs [testset] and excludes "
+                                    "initial.q")
+        testset_q0 = _numbers(src, "initial.testset_q", initial["testset_q"],
+                              len(testset.names))
+
+    sim = dict(raw.get("sim", {}))
+    sim.setdefault("integrator", "radau")  # closed chains are stiff in general
+    settings = scenarios.from_dict({"mode": "free", "sim": sim}, src)
+    if testset is not None and testset.t is not None:
+        k = round(testset.t / settings.dt)
+        if not (abs(k * settings.dt - testset.t) <= 1e-9 * testset.t
+                and testset.t <= settings.duration * (1 + 1e-12)):
+            raise ReconfsimError.at(src, "testset.t", f"{testset.t:g} s must be a sample time "
+                                    f"(a multiple of sim.dt) within sim.duration")
+    return MechanismScenario(
+        name=raw.get("name", default_name), source=src, description=raw.get("description", ""),
+        urdf=urdf, closures=tuple(closures), springs=tuple(springs), torques=tuple(torques),
+        q0=q0, v0=v0, testset_q0=testset_q0, testset=testset, sim=settings,
+        model_file=model_file)
+
+
+@dataclass
+class MechanismExperiment:
+    """A mechanism scenario made concrete: the system, x0 and the integrator settings."""
+
+    scenario: MechanismScenario
+    system: MechanismSystem
+    x0: np.ndarray
+    settings: IntegratorSettings
+    testset_index: np.ndarray | None  # indices into q of the reference's coordinates
+
+    def to_testset(self, q: np.ndarray) -> np.ndarray:
+        """Reference coordinates (..., n) of joint coordinates q (..., nv)."""
+        ts = self.scenario.testset
+        return q[..., self.testset_index] - np.asarray(ts.offsets)
+
+
+def prepare(sc: MechanismScenario) -> MechanismExperiment:
+    """Build the model, the closures (fixed references at the initial pose) and x0 on the
+    manifold; every check happens here, before anything is written."""
+    src = sc.source
+    model = pin.buildModelFromXML(sc.urdf)
+    model.gravity = pin.Motion(np.asarray(sc.sim.gravity, dtype=float), np.zeros(3))
+    index = None
+    q0 = np.zeros(model.nq)
+    if sc.testset is not None:
+        index = np.array([model.joints[model.getJointId(j)].idx_q for j in sc.testset.joints])
+    if sc.testset_q0 is not None:
+        q0[index] = np.asarray(sc.testset_q0) + np.asarray(sc.testset.offsets)
+    for j, x in sc.q0.items():
+        q0[model.joints[model.getJointId(j)].idx_q] = x
+    v0 = np.zeros(model.nv)
+    for j, x in sc.v0.items():
+        v0[model.joints[model.getJointId(j)].idx_v] = x
+
+    data = model.createData()
+    pin.framesForwardKinematics(model, data, q0)
+    closures = []
+    for i, c in enumerate(sc.closures):
+        if c["to"] is None and c["position"] is None and c["rpy"] is None:
+            if not model.existFrame(c["frame"]):
+                raise ReconfsimError.at(src, f"closure[{i}].frame", f"no frame {c['frame']!r} "
+                                        "in the model")
+            placement = data.oMf[model.getFrameId(c["frame"])]  # closed where it starts
+        else:
+            placement = pin.SE3(pin.rpy.rpyToMatrix(np.array(c["rpy"] or (0.0, 0.0, 0.0))),
+                                np.array(c["position"] or (0.0, 0.0, 0.0)))
+        closures.append(Closure(c["frame"], c["to"], c["kind"], c["directions"],
+                                pin.SE3(placement), c["name"]))
+    system = MechanismSystem(Mechanism(model, tuple(closures), sc.springs, sc.torques, src))
+    x0 = initial_state(system, q0, v0, src)
+    s = sc.sim
+    settings = IntegratorSettings(method=s.integrator, dt=s.dt, rtol=s.rtol, atol=s.atol,
+                                  max_step=s.max_step, drift_compensation=s.drift_compensation)
+    if not math.isfinite(x0 @ x0):
+        raise ReconfsimError.at(src, "initial", "the initial state is not finite")
+    return MechanismExperiment(sc, system, x0, settings, index)

@@ -1,0 +1,238 @@
+"""A closed-chain mechanism: any 1-DOF-joint model + loop closures + force elements, as a system
+for :func:`reconfsim.simulate.simulate` (the ``ClosedLoop`` duck interface).
+
+State x = [q (nv), q' (nv)] in Pinocchio's joint order, plus the time t [s] as a last component
+when a force element depends on time (``simulate`` calls ``rhs(x)`` without t; the clock state
+has t' = 1 and is left alone by the projection).
+
+The dynamics are the projection method, Eqs. (7), (9), (10), with the closures stacked:
+M_C q'' = P (tau - V) - M A^+ (A' q'), M_C = M + P M - (P M)^T, P = I - A^+ A, where A^+ and P
+come from a rank-revealing SVD of A (m x nv): singular values at or below
+``RANK_RTOL * sigma_max`` count as zero. So redundant closures (a parallelogram closed twice,
+Bricard's linkage, a four-bar at its singular position) are handled, not refused; the numerical
+rank is reported per sample. The multipliers are the minimum-norm ones,
+lambda = (A^+)^T (M q'' + V - tau): M q'' + V = tau + A^T lambda, lambda the generalized
+constraint force along the closure rows [N, N m] (unique when A has full row rank).
+Drift compensation (Eqs. 15-19): Gauss-Newton with the same truncated pseudo-inverse of the exact
+residual Jacobian, then q' <- P q'.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+import pinocchio as pin
+from numba import njit
+
+from .closures import Closure, ClosureSet
+from .constraint import PROJECTION_MAX_ITER, PROJECTION_TOL
+from .errors import ReconfsimError, SingularConfigurationError
+from .forces import ForceSet, JointTorque, Spring
+
+# Rank-revealing threshold, relative to the largest singular value of A. A redundant closure's
+# extra singular values sit at round-off (measured <= 1e-15 sigma_max on the double
+# parallelogram of tests/test_mechanisms.py); the same 1e-8 as the controller's pinv rcond keeps
+# A^+ within 1e8 of sigma_max^-1 where a closure is merely close to singular.
+RANK_RTOL = 1e-8
+
+
+@njit(cache=True)
+def rank_revealing(A, rtol):
+    """(A^+ (nv x m), N (nv x (nv - rank)), rank, singular values (min(m, nv),)) of A by SVD.
+
+    N is an orthonormal basis of null(A), so P = N N^T = I - A^+ A (Eq. 7) for any rank.
+    """
+    nv = A.shape[1]
+    if A.shape[0] == 0:
+        return np.zeros((nv, 0)), np.eye(nv), 0, np.zeros(0)
+    U, s, Vt = np.linalg.svd(A)
+    rank = 0
+    if s[0] > 0:
+        for sigma in s:
+            if sigma > rtol * s[0]:
+                rank += 1
+    pinv = (Vt[:rank].T / s[:rank]) @ U[:, :rank].T
+    return pinv, np.ascontiguousarray(Vt[rank:].T), rank, s
+
+
+@njit(cache=True)
+def projected_dynamics(M, V, tau, A, gamma, rtol):
+    """(q'', lambda, rank) of Eqs. (9)-(10) with a rank-revealing A^+ (see the module docstring).
+
+    Args:
+        M: inertia (nv x nv); V: C(q, q') q' + G(q) (nv,); tau: generalized forces (nv,).
+        A: stacked closure Jacobian (m x nv); gamma: A' q' (m,).
+        rtol: the rank threshold relative to sigma_max (:data:`RANK_RTOL`).
+    """
+    pinv, N, rank, _ = rank_revealing(A, rtol)
+    P = N @ N.T
+    PM = P @ M
+    M_C = M + PM - PM.T
+    qdd = np.linalg.solve(M_C, P @ (tau - V) - M @ (pinv @ gamma))
+    lam = pinv.T @ (M @ qdd + V - tau)
+    return qdd, lam, rank
+
+
+@dataclass(frozen=True)
+class Mechanism:
+    """What a mechanism is made of (names, not ids).
+
+    Attributes:
+        model: its Pinocchio model (gravity set); every joint 1-DOF (nq = nv).
+        closures, springs, torques: the declared elements.
+        source: named in error messages.
+    """
+
+    model: pin.Model
+    closures: tuple[Closure, ...] = ()
+    springs: tuple[Spring, ...] = ()
+    torques: tuple[JointTorque, ...] = ()
+    source: str = "mechanism"
+
+
+class MechanismSystem:
+    """x' = f(x) of a mechanism; ``rhs``, ``project``, ``warm_up``, ``sigma_min``,
+    ``evaluations`` and ``nx`` as :class:`reconfsim.simulate.ClosedLoop`.
+
+    Args:
+        mechanism: the model and its elements. Its model is copied (closures may add frames).
+    """
+
+    def __init__(self, mechanism: Mechanism):
+        model = pin.Model(mechanism.model)
+        if model.nq != model.nv:
+            raise ReconfsimError.at(mechanism.source, "model", "every joint must be 1-DOF "
+                                    "(revolute or prismatic, not continuous or floating)")
+        self.mechanism = mechanism
+        self.closures = ClosureSet(model, mechanism.closures, mechanism.source)
+        self.forces = ForceSet(model, mechanism.springs, mechanism.torques, mechanism.source)
+        self.model = model
+        self.data = model.createData()
+        self.nq = self.nv = model.nv
+        self.m = self.closures.m
+        self.clock = self.forces.time_dependent
+        self.nx = 2 * self.nv + (1 if self.clock else 0)
+        self._A = np.zeros((self.m, self.nv))
+        self._gamma = np.zeros(self.m)
+        self._tau = np.zeros(self.nv)
+        self.evaluations = 0
+
+    # --- dynamics -----------------------------------------------------------------------------
+    def time(self, x: np.ndarray) -> float:
+        """t [s] carried in x (0 without a time-dependent force)."""
+        return float(x[-1]) if self.clock else 0.0
+
+    def evaluate(self, t: float, q: np.ndarray, v: np.ndarray):
+        """(q'' (nv,), lambda (m,), rank, tau (nv,)) at (t, q, q'): one Pinocchio pass, then
+        :func:`projected_dynamics`. Leaves ``data`` at (q, q') with M and the frame poses."""
+        model, data, cs = self.model, self.data, self.closures
+        pin.computeAllTerms(model, data, q, v)
+        cs.update_placements(data)
+        cs.velocity_terms(data, v, self._A, self._gamma)
+        tau = self.forces.generalized(data, t, v, self._tau)
+        qdd, lam, rank = projected_dynamics(data.M, data.nle, tau, self._A, self._gamma,
+                                            RANK_RTOL)
+        return qdd, lam, rank, tau
+
+    def rhs(self, x: np.ndarray) -> np.ndarray:
+        """x' = [q', q'' (Eq. 9), (1)]."""
+        self.evaluations += 1
+        nv = self.nv
+        v = x[nv:2 * nv]
+        qdd = self.evaluate(self.time(x), x[:nv], v)[0]
+        out = np.empty(self.nx)
+        out[:nv] = v
+        out[nv:2 * nv] = qdd
+        if self.clock:
+            out[-1] = 1.0
+        return out
+
+    # --- the manifold -------------------------------------------------------------------------
+    def residual(self, q: np.ndarray) -> np.ndarray:
+        """g(q) (m,) [m, rad]."""
+        pin.forwardKinematics(self.model, self.data, q)
+        self.closures.update_placements(self.data)
+        return self.closures.residual_at(self.data)
+
+    def jacobian(self, q: np.ndarray) -> np.ndarray:
+        """A(q) (m x nv) (= dg/dq on the manifold)."""
+        pin.computeJointJacobians(self.model, self.data, q)
+        self.closures.update_placements(self.data)
+        A = np.zeros((self.m, self.nv))
+        self.closures.velocity_terms(self.data, np.zeros(self.nv), A, np.zeros(self.m))
+        return A
+
+    def project_qv(self, q: np.ndarray, v: np.ndarray,
+                   tol: float = PROJECTION_TOL) -> tuple[np.ndarray, np.ndarray, int]:
+        """Drift compensation, Eqs. (15)-(19), rank-revealing: Gauss-Newton dq = -A^+ g on the
+        exact residual Jacobian until |g| < tol [m, rad], then v <- P v. Returns (q, v, rank)."""
+        model, data, cs = self.model, self.data, self.closures
+        q = q.copy()
+        G = np.zeros((self.m, self.nv))
+        for it in range(PROJECTION_MAX_ITER + 1):
+            pin.computeJointJacobians(model, data, q)
+            cs.update_placements(data)
+            g = cs.residual_at(data)
+            cs.residual_jacobian(data, G)
+            pinv, N, rank, _ = rank_revealing(G, RANK_RTOL)
+            norm = math.sqrt(g @ g)
+            if norm < tol:
+                break
+            if it == PROJECTION_MAX_ITER:
+                raise SingularConfigurationError(
+                    f"drift compensation did not converge: |g| = {norm:.3e}")
+            q -= pinv @ g  # 1-DOF joints: q + dq is pin.integrate
+        # on the manifold G = A, so N spans null(A): P v = N N^T v
+        return q, N @ (N.T @ v), rank
+
+    def project(self, x: np.ndarray) -> np.ndarray:
+        """x with (q, q') moved onto the constraint manifold; the clock untouched."""
+        if not math.isfinite(x @ x):
+            raise SingularConfigurationError("the state became non-finite (NaN or inf)")
+        nv = self.nv
+        q, v, _ = self.project_qv(x[:nv], x[nv:2 * nv])
+        out = x.copy()
+        out[:nv], out[nv:2 * nv] = q, v
+        return out
+
+    def warm_up(self, x: np.ndarray) -> None:
+        """Evaluate once (nothing to compile); resets ``evaluations``."""
+        self.rhs(x)
+        self.project(x)
+        self.evaluations = 0
+
+    def sigma_min(self, x: np.ndarray) -> tuple[float, float]:
+        """(inf, inf): a mechanism has no active/passive split, and its rank drops are handled
+        by the rank-revealing projector (reported per sample), so the loop's singularity check
+        (:func:`reconfsim.simulate.check_regular`) never stops it."""
+        return math.inf, math.inf
+
+    # --- energy ---------------------------------------------------------------------------
+    def kinetic_energy(self, q: np.ndarray, v: np.ndarray) -> float:
+        """K = 1/2 q'^T M q' [J], Eq. (20)."""
+        return float(pin.computeKineticEnergy(self.model, self.data, q, v))
+
+    def potential_energy(self, q: np.ndarray) -> float:
+        """Gravity's and the springs' potential energy [J] at q."""
+        U = float(pin.computePotentialEnergy(self.model, self.data, q))
+        pin.forwardKinematics(self.model, self.data, q)
+        return U + self.forces.spring_energy(self.data)
+
+
+def initial_state(system: MechanismSystem, q0: Sequence[float], v0: Sequence[float],
+                  source: str = "initial") -> np.ndarray:
+    """x0 on the manifold: q0 projected by Gauss-Newton, v0 by P; t = 0 when clocked.
+
+    Raises:
+        ReconfsimError: q0 is too far from the manifold for Gauss-Newton.
+    """
+    try:
+        q, v, _ = system.project_qv(np.asarray(q0, float), np.asarray(v0, float))
+    except SingularConfigurationError as exc:
+        raise ReconfsimError.at(source, "initial.q", f"cannot close the loops from here ({exc})"
+                                ) from None
+    x0 = np.concatenate((q, v, [0.0] if system.clock else []))
+    return x0
