@@ -1,0 +1,195 @@
+"""General loop closures and force elements: several closures at once against Pinocchio's
+constraintDynamics (Talos from example-robot-data), the arm's dock as one closure against Eq. (9),
+exact Jacobians and bias accelerations against finite differences, a closure Jacobian that is
+rank-deficient everywhere (a double parallelogram), springs, dampers, time-dependent torques,
+and mechanism scenarios from a user's files."""
+
+from importlib.metadata import distribution
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import reconfsim as rs
+from reconfsim import cli
+from reconfsim.closures import Closure
+from reconfsim.forces import JointTorque, Spring
+from reconfsim.mechanism_run import diagnose, summarize
+from reconfsim.mechanism_scenarios import MechanismExperiment, prepare
+from reconfsim.mechanisms import Mechanism, MechanismSystem, initial_state
+from reconfsim.oracles import ProximalClosures, ProximalWeld
+from reconfsim.simulate import IntegratorSettings, simulate
+from conftest import consistent_states
+
+SIX = ("x", "y", "z", "rx", "ry", "rz")
+
+
+def forced(system, q, v, tau):
+    """(q'', lambda, rank) of the system at (q, v) with an extra generalized force tau."""
+    torques = [JointTorque(n, float(t)) for n, t in zip(list(system.model.names)[1:], tau)]
+    mech = system.mechanism
+    other = MechanismSystem(Mechanism(system.model, mech.closures, mech.springs,
+                                      tuple(torques)))
+    return other.evaluate(0.0, q, v)[:3]
+
+
+# --- several closures at once: Talos (32 joints, a tree), nobody here wrote it ---------------
+@pytest.fixture(scope="module")
+def talos():
+    share = distribution("example-robot-data").locate_file(
+        "cmeel.prefix/share/example-robot-data/robots/talos_data/robots/talos_reduced.urdf")
+    model = pin.buildModelFromUrdf(str(share))  # fixed base, every joint 1-DOF
+    rng = np.random.default_rng(3)
+    q0 = pin.neutral(model) + 0.3 * rng.normal(size=model.nq)
+    data = model.createData()
+    pin.framesForwardKinematics(model, data, q0)
+    pose = {f.name: data.oMf[i] for i, f in enumerate(model.frames)}
+
+    def rel(a, b):  # b_M_a at q0: a closure between two moving frames, closed at q0
+        return pose[b].actInv(pose[a])
+
+    closures = (
+        Closure("leg_left_6_link", None, "weld", SIX, pin.SE3(pose["leg_left_6_link"]), "lfoot"),
+        Closure("arm_left_7_link", "arm_right_7_link", "weld", SIX,
+                rel("arm_left_7_link", "arm_right_7_link"), "hands"),
+        Closure("leg_right_6_link", None, "point", ("x", "y", "z"),
+                pin.SE3(pose["leg_right_6_link"]), "rfoot"),
+        Closure("arm_left_4_link", "torso_2_link", "point", ("x", "y", "z"),
+                rel("arm_left_4_link", "torso_2_link"), "elbow"))
+    return MechanismSystem(Mechanism(model, closures)), q0
+
+
+def talos_states(system, q0, n, seed):
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
+        q = q0 + 0.05 * rng.normal(size=system.nv)
+        q, v, _ = system.project_qv(q, rng.normal(size=system.nv))
+        out.append((q, v, rng.normal(size=system.nv)))
+    return out
+
+
+def test_several_closures_match_constraint_dynamics(talos):
+    """6-D to the world, 6-D between the two hands, 3-D to the world, 3-D between the elbow and
+    the torso (18 rows on 32 joints): q'' and the multipliers equal pin.constraintDynamics with
+    four RigidConstraintModels on random consistent states. Tolerance: two exact solvers in
+    double precision (measured 7e-14 on q'', 3e-13 on lambda, relative)."""
+    system, q0 = talos
+    oracle = ProximalClosures(system.model, system.closures)
+    for q, v, tau in talos_states(system, q0, 10, seed=4):
+        assert np.abs(system.residual(q)).max() < 1e-12
+        qdd, lam, rank = forced(system, q, v, tau)
+        qdd_pin, lam_pin = oracle.acceleration(q, v, tau)
+        assert rank == 18
+        assert np.abs(qdd - qdd_pin).max() < 1e-9 * np.abs(qdd_pin).max()
+        assert np.abs(lam - lam_pin).max() < 1e-9 * np.abs(lam_pin).max()
+
+
+def test_jacobians_and_bias_against_finite_differences(talos):
+    """dg/dq (exact off the manifold, Gauss-Newton's) against central differences of g, and
+    A' q' against central differences of A(q) q' along q' (q'' = 0). FD truncation O(h^2) with
+    h = 1e-6: ~1e-9 relative."""
+    system, q0 = talos
+    rng = np.random.default_rng(5)
+    h = 1e-6
+    for _ in range(3):
+        q = q0 + 0.2 * rng.normal(size=system.nv)  # off the manifold
+        v = rng.normal(size=system.nv)
+        pin.computeJointJacobians(system.model, system.data, q)
+        system.closures.update_placements(system.data)
+        G = system.closures.residual_jacobian(system.data, np.zeros((system.m, system.nv)))
+        G_fd = np.array([(system.residual(q + h * dq) - system.residual(q - h * dq)) / (2 * h)
+                         for dq in np.eye(system.nv)]).T
+        assert np.abs(G - G_fd).max() < 1e-7 * np.abs(G).max()
+        q, v, _ = system.project_qv(q0 + 0.05 * rng.normal(size=system.nv), v)
+        pin.computeAllTerms(system.model, system.data, q, v)
+        system.closures.update_placements(system.data)
+        A, gamma = np.zeros((system.m, system.nv)), np.zeros(system.m)
+        system.closures.velocity_terms(system.data, v, A, gamma)
+        gamma_fd = (system.jacobian(q + h * v) @ v - system.jacobian(q - h * v) @ v) / (2 * h)
+        assert np.abs(gamma - gamma_fd).max() < 1e-6 * max(1.0, np.abs(gamma).max())
+
+
+# --- the arm's dock as one closure ------------------------------------------------------------
+def test_arm_dock_as_one_closure_is_eq9(constraint, q0):
+    """The canonical arm's 6-D dock as a weld closure: q'' and the dock wrench equal the arm's
+    own Eq. (9) path (ClosedChainDynamics) and pin.constraintDynamics, on random consistent
+    states. Tolerance: two exact solvers, cond(KKT) ~1e3 times eps on |q''| ~ 10."""
+    model = constraint.model
+    mech = Mechanism(model, (Closure("ee", None, "weld", SIX, constraint.oM_dock, "dock"),))
+    system = MechanismSystem(mech)
+    arm_dyn = rs.ClosedChainDynamics(constraint)
+    prox = ProximalWeld(model, constraint.frame, constraint.oM_dock)
+    for q, v, tau in consistent_states(constraint, q0, 20, seed=6):
+        qdd, lam, rank = forced(system, q, v, tau)
+        qdd_arm, lam_arm = arm_dyn.evaluate(q, v, tau)
+        assert rank == 6
+        assert np.abs(qdd - qdd_arm).max() < 1e-9
+        assert np.abs(qdd - prox.acceleration(q, v, tau)).max() < 1e-9
+        assert np.abs(lam - lam_arm).max() < 1e-8
+
+
+# --- rank-deficient everywhere: a double parallelogram ---------------------------------------
+def parallelogram_urdf(crank=1.0, span=1.5):
+    """Three equal cranks from ground pivots at x = 0, span/2, span, and a coupler pinned to
+    the first: closed at the other two cranks' tips by 2-D point closures, 4 rows on 4 joints,
+    rank 3 at every configuration (the middle crank is redundant), 1 DOF."""
+    def link(name, mass, length):
+        izz = mass * length**2 / 12
+        return (f'<link name="{name}"><inertial><origin xyz="{length / 2} 0 0"/><mass '
+                f'value="{mass}"/><inertia ixx="{izz}" iyy="{izz}" izz="{izz}" ixy="0" '
+                f'ixz="0" iyz="0"/></inertial></link>')
+
+    def joint(name, parent, child, x):
+        return (f'<joint name="{name}" type="revolute"><parent link="{parent}"/><child '
+                f'link="{child}"/><origin xyz="{x} 0 0"/><axis xyz="0 0 1"/><limit '
+                f'lower="-100" upper="100" effort="1" velocity="1"/></joint>')
+
+    def point(name, parent, x):
+        return (f'<link name="{name}"/><joint name="{name}_fixed" type="fixed"><parent '
+                f'link="{parent}"/><child link="{name}"/><origin xyz="{x} 0 0"/></joint>')
+
+    parts = ['<robot name="parallelogram"><link name="ground"/>']
+    for i, x in enumerate((0.0, span / 2, span)):
+        parts += [link(f"crank{i}", 1.0 + 0.5 * i, crank), joint(f"c{i}", "ground",
+                                                                 f"crank{i}", x),
+                  point(f"tip{i}", f"crank{i}", crank)]
+    parts += [link("coupler", 2.0, span), joint("cp", "crank0", "coupler", crank),
+              point("mid", "coupler", span / 2), point("end", "coupler", span), "</robot>"]
+    return "".join(parts)
+
+
+def parallelogram_closures():
+    return (Closure("end", "tip2", "point", ("x", "y"), name="outer"),
+            Closure("mid", "tip1", "point", ("x", "y"), name="middle"))
+
+
+def parallelogram_q(model, a):
+    q = np.zeros(model.nq)
+    for name, value in (("c0", a), ("c1", a), ("c2", a), ("cp", -a)):
+        q[model.joints[model.getJointId(name)].idx_q] = value
+    return q
+
+
+def test_redundant_closure_conserves_energy_over_10_s():
+    """The double parallelogram swinging under gravity for 10 s (RK4, 2 ms, projection after
+    every step): the closure Jacobian has rank 3 of 4 rows at every sample, and K + U_gravity
+    stays constant to 1e-10 of its swing (measured 7e-12; RK4's O(h^4) error and the
+    projection's O(h^5) per step)."""
+    model = pin.buildModelFromXML(parallelogram_urdf())
+    model.gravity = pin.Motion(np.array([0.0, -9.81, 0.0]), np.zeros(3))
+    system = MechanismSystem(Mechanism(model, parallelogram_closures()))
+    q = parallelogram_q(model, -1.2)
+    v = parallelogram_q(model, 2.0)  # every crank at 2 rad/s, the coupler translating
+    x0 = initial_state(system, q, v)
+    assert system.project_qv(q, v)[2] == 3
+    traj = simulate(system, x0, 10.0, IntegratorSettings(method="rk4", dt=0.002))
+    assert not traj.partial
+    nv = system.nv
+    E = np.array([system.kinetic_energy(x[:nv], x[nv:]) + system.potential_energy(x[:nv])
+                  for x in traj.x])
+    K = np.array([system.kinetic_energy(x[:nv], x[nv:]) for x in traj.x])
+    assert K.max() - K.min() > 1.0  # it swings: energy moves between K and U
+    assert np.abs(E - E[0]).max() < 1e-10 * (K.max() - K.min())
+    ranks = [system.project_qv(x[:nv], x[nv:])[2] for x in traj.x[::50]]
+    assert set(ranks) == {3}
