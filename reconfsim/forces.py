@@ -2,7 +2,7 @@
 
 Each element adds a generalized force (nv,) [N, N m] to tau of the equations of motion
 M q'' + V = tau + A^T lambda, and says how much energy it stores (springs) or has done (torques),
-so that an energy balance K + U - W = const can be checked (dampers dissipate; their loss is
+so that an energy balance K + U + D - W = const can be checked (D: what the dampers dissipated,
 integrated from the sampled power by the caller).
 """
 

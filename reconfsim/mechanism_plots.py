@@ -30,7 +30,7 @@ def mechanism_figures(run: dict, folder: Path) -> list[Path]:
     U = run["potential_energy"]
     _lines(ax1, t, [run["kinetic_energy"], U - U[0], run["work"], run["dissipated"]],
            ["K", "U - U(0)", "W (torques)", "D (dampers)"], "energy [J]",
-           "Energy: K + U - W - D is conserved")
+           "Energy: K + U + D - W is conserved")
     ax2.plot(t, run["energy_balance"])
     ax2.set_ylabel("E - E(0) [J]")
     ax2.set_xlabel("t [s]")

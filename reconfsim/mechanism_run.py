@@ -1,7 +1,7 @@
 """Running a mechanism scenario: simulate, diagnose per sample, compare with a published
 reference, write ``trajectory.npz``, ``summary.json`` and the figures.
 
-Energy balance: E = K + U - W - D must stay at E(0), with K = 1/2 q'^T M q' (20), U the
+Energy balance: E = K + U + D - W must stay at E(0), with K = 1/2 q'^T M q' (20), U the
 springs' and gravity's potential, W the torques' work (exact for their constant parts,
 value (q_j - q_j(0)); the trapezoidal rule on the samples for the sinusoidal parts) and D the
 dampers' dissipated energy (trapezoidal rule). Its error is reported relative to the largest
@@ -56,7 +56,7 @@ def diagnose(exp: MechanismExperiment, traj: Trajectory) -> dict[str, np.ndarray
         forces.torque_index, forces.torques)) for v in traj.x[:, nv:2 * nv]])
     out["work"] = out["constant_work"] + _cumulative(t, varying)
     out["dissipated"] = _cumulative(t, out["damper_power"])
-    E = out["kinetic_energy"] + out["potential_energy"] - out["work"] - out["dissipated"]
+    E = out["kinetic_energy"] + out["potential_energy"] + out["dissipated"] - out["work"]
     out["energy_balance"] = E - E[0]
     out["residual_norm"] = np.linalg.norm(out["residual"], axis=1)
     if exp.testset_index is not None:
