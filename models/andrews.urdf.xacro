@@ -9,6 +9,8 @@
     gamma   (ground B)          -> k3, the triangle carrying the spring point D
     delta   (ground A)          -> k5;              phi   (k5, at zt) -> k4
     epsilon (ground A)          -> k7;              omega (k7, at u)  -> k6
+  Pinocchio's joint order (nq = nv = 7, depth first as the URDF parser lists the children):
+    beta, theta, delta, phi, epsilon, omega, gamma; read coordinates by joint name.
   Loop closures (declared in the scenario, not here): rod_E coincides with k3_E, k4_E and k6_E
   (three 2-D point closures, x and y); the spring joins k3_D and the ground point C.
 

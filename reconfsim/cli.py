@@ -121,10 +121,15 @@ def _run(args: argparse.Namespace) -> int:
 
         viz.write_replay_html(out, args.html)
         print(f"replay: {args.html}")
-    print(format_summary(summary))
+    return _finish(format_summary(summary), out, traj, sc.source)
+
+
+def _finish(summary_text: str, out: Path, traj, source: str) -> int:
+    """Print a run's summary and where it went; exit code 3 if it stopped early."""
+    print(summary_text)
     print(f"results: {out}/")
     if traj.partial:
-        print(f"error: {sc.source}: run stopped early: {traj.message}; the computed part is "
+        print(f"error: {source}: run stopped early: {traj.message}; the computed part is "
               f"in {out}/ (partial)", file=sys.stderr)
         return EXIT_PARTIAL
     return 0

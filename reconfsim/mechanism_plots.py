@@ -22,6 +22,10 @@ def mechanism_figures(run: dict, folder: Path) -> list[Path]:
         q, names, what = run["q"], run["joint_names"], "joint coordinates"
     fig, (ax,) = _figure(1)
     _lines(ax, t, q.T, [str(n) for n in names], "q [rad, m]", f"Coordinates ({what})")
+    if "testset_reference_q" in run:  # the published values, where the reference gives them
+        ax.plot(np.full(len(names), run["testset_reference_t"]), run["testset_reference_q"],
+                "k+", ms=9, label="reference")
+        ax.legend(loc="best", fontsize=8)
     ax.set_xlabel("t [s]")
     paths.append(folder / "coordinates.png")
     _save(fig, paths[-1])

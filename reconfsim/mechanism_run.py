@@ -13,7 +13,6 @@ scd = -log10 max_i |q_i - q_ref,i| / (1 + |q_ref,i|).
 from __future__ import annotations
 
 import math
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -149,7 +148,11 @@ def trajectory_arrays(exp: MechanismExperiment, traj: Trajectory,
         arrays[key] = diag[key]
     if "testset_q" in diag:
         arrays["testset_q"] = diag["testset_q"]
-        arrays["testset_names"] = np.array(exp.scenario.testset.names)
+        ts = exp.scenario.testset
+        arrays["testset_names"] = np.array(ts.names)
+        if ts.q is not None:
+            arrays["testset_reference_t"] = np.array(ts.t)
+            arrays["testset_reference_q"] = np.array(ts.q)
     return arrays
 
 
@@ -184,7 +187,7 @@ def format_summary(s: dict[str, Any]) -> str:
 
 def run_command(sc: MechanismScenario, args, progress_factory) -> int:
     """``run`` for a mechanism scenario (called by :mod:`reconfsim.cli`); returns the exit code."""
-    from .cli import EXIT_PARTIAL
+    from .cli import _finish
 
     if args.viz or args.html is not None:
         raise ReconfsimError.at(sc.source, "--viz/--html", "not available for mechanism "
@@ -205,10 +208,4 @@ def run_command(sc: MechanismScenario, args, progress_factory) -> int:
         from .mechanism_plots import mechanism_figures
 
         mechanism_figures(arrays, out / "figures")
-    print(format_summary(summary))
-    print(f"results: {out}/")
-    if traj.partial:
-        print(f"error: {sc.source}: run stopped early: {traj.message}; the computed part is "
-              f"in {out}/ (partial)", file=sys.stderr)
-        return EXIT_PARTIAL
-    return 0
+    return _finish(format_summary(summary), out, traj, sc.source)

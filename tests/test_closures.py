@@ -193,3 +193,27 @@ def test_redundant_closure_conserves_energy_over_10_s():
     assert np.abs(E - E[0]).max() < 1e-10 * (K.max() - K.min())
     ranks = [system.project_qv(x[:nv], x[nv:])[2] for x in traj.x[::50]]
     assert set(ranks) == {3}
+
+
+def test_redundant_closures_match_proximal_constraint_dynamics():
+    """The double parallelogram closed by two 3-D point closures (6 rows: the z rows vanish and
+    one planar row is redundant, rank 3): q'' and the minimum-norm multipliers equal Pinocchio's
+    proximal constraintDynamics (mu = 1e-4, 200 iterations, which converges to the
+    least-squares multipliers) at random consistent states. Measured 1e-15 on q'', 3e-11 on
+    lambda (relative); the proximal iteration's own convergence sets the lambda tolerance."""
+    model = pin.buildModelFromXML(parallelogram_urdf())
+    model.gravity = pin.Motion(np.array([0.0, -9.81, 0.0]), np.zeros(3))
+    closures = tuple(Closure(c.frame, c.to, "point", ("x", "y", "z"), name=c.name)
+                     for c in parallelogram_closures())
+    system = MechanismSystem(Mechanism(model, closures))
+    oracle = ProximalClosures(system.model, system.closures, mu=1e-4, iterations=200)
+    rng = np.random.default_rng(8)
+    for _ in range(5):
+        q = parallelogram_q(model, rng.uniform(-3, 3)) + 0.01 * rng.normal(size=4)
+        q, v, _ = system.project_qv(q, rng.normal(size=4))
+        tau = rng.normal(size=4)
+        qdd, lam, rank = forced(system, q, v, tau)
+        qdd_pin, lam_pin = oracle.acceleration(q, v, tau)
+        assert rank == 3
+        assert np.abs(qdd - qdd_pin).max() < 1e-10 * np.abs(qdd).max()
+        assert np.abs(lam - lam_pin).max() < 1e-8 * np.abs(lam).max()
