@@ -124,7 +124,7 @@ class ClosureSet:
         if c.placement.isIdentity():
             return fid
         f = self.model.frames[fid]
-        name = f"{c.name or 'closure' + str(i)}_ref"
+        name = f"{c.name or 'closure'}_{i}_ref"  # unique: closure names need not be
         frame = pin.Frame(name, f.parentJoint, fid, f.placement * c.placement,
                           pin.FrameType.OP_FRAME)
         return self.model.addFrame(frame, False)

@@ -43,7 +43,7 @@ def diagnose(exp: MechanismExperiment, traj: Trajectory) -> dict[str, np.ndarray
         out["qdd"][i], out["multipliers"][i], out["rank"][i], out["tau"][i] = qdd, lam, rank, tau
         out["residual"][i] = system.closures.residual_at(system.data)
         if m:
-            out["sigma"][i] = np.linalg.svd(system._A, compute_uv=False)
+            out["sigma"][i] = np.linalg.svd(system.A, compute_uv=False)
         out["damper_power"][i] = forces.damper_power(system.data, v)
         out["torque_power"][i] = forces.torque_power(t, v)
         out["constant_work"][i] = forces.constant_torque_work(q, q0)

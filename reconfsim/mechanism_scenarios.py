@@ -7,7 +7,8 @@ Schema (every key optional unless noted; unknown keys are errors; SI units, radi
     [model]      file (required): a model shipped in reconfsim/models or a path relative to the
                  scenario file (.urdf or .xacro); args = {xacro argument overrides}
     [[closure]]  frame (required), to (a frame; omit for the world), kind = "point" | "weld",
-                 directions (point: subset of x y z, world axes; weld: all six or rx ry rz),
+                 directions (point: subset of x y z, world axes, default all three; weld: all
+                 six, the default, or rx ry rz),
                  position = [3 x m], rpy = [3 x rad]: the reference pose in `to`'s frame or,
                  for the world, in B (default: coincident with `to`'s frame; for the world,
                  `frame`'s pose at the initial configuration), name
@@ -27,7 +28,7 @@ Schema (every key optional unless noted; unknown keys are errors; SI units, radi
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -36,7 +37,7 @@ import numpy as np
 import pinocchio as pin
 
 from . import scenarios
-from .closures import Closure
+from .closures import POINT_DIRECTIONS, WELD_DIRECTIONS, Closure
 from .errors import ReconfsimError
 from .forces import JointTorque, Spring
 from .mechanisms import Mechanism, MechanismSystem, initial_state
@@ -100,7 +101,6 @@ class MechanismScenario:
     sim: scenarios.Scenario  # only its integration fields are used
     mode: str = "mechanism"
     model_file: str = ""
-    extra: dict = field(default_factory=dict)
 
     @property
     def duration(self) -> float:
@@ -197,9 +197,10 @@ def from_dict(raw: dict, src: str, folder: Path = Path("."),
     for i, c in enumerate(_table_list(raw, "closure", CLOSURE_KEYS, src)):
         if "frame" not in c:
             raise ReconfsimError.at(src, f"closure[{i}].frame", "required")
+        kind = c.get("kind", "point")
         spec = {"name": c.get("name", f"closure{i}"), "frame": c["frame"], "to": c.get("to"),
-                "kind": c.get("kind", "point"),
-                "directions": tuple(c.get("directions", ["x", "y", "z"])),
+                "kind": kind, "directions": tuple(c.get("directions", WELD_DIRECTIONS if kind
+                                                          == "weld" else POINT_DIRECTIONS)),
                 "position": _numbers(src, f"closure[{i}].position", c["position"], 3)
                 if "position" in c else None,
                 "rpy": _numbers(src, f"closure[{i}].rpy", c["rpy"], 3) if "rpy" in c else None}

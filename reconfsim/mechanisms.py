@@ -115,7 +115,7 @@ class MechanismSystem:
         self.m = self.closures.m
         self.clock = self.forces.time_dependent
         self.nx = 2 * self.nv + (1 if self.clock else 0)
-        self._A = np.zeros((self.m, self.nv))
+        self.A = np.zeros((self.m, self.nv))  # the stacked A of the last evaluate
         self._gamma = np.zeros(self.m)
         self._tau = np.zeros(self.nv)
         self.evaluations = 0
@@ -131,9 +131,9 @@ class MechanismSystem:
         model, data, cs = self.model, self.data, self.closures
         pin.computeAllTerms(model, data, q, v)
         cs.update_placements(data)
-        cs.velocity_terms(data, v, self._A, self._gamma)
+        cs.velocity_terms(data, v, self.A, self._gamma)
         tau = self.forces.generalized(data, t, v, self._tau)
-        qdd, lam, rank = projected_dynamics(data.M, data.nle, tau, self._A, self._gamma,
+        qdd, lam, rank = projected_dynamics(data.M, data.nle, tau, self.A, self._gamma,
                                             RANK_RTOL)
         return qdd, lam, rank, tau
 

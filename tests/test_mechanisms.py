@@ -149,6 +149,9 @@ def test_run_at_default_tolerances(tmp_path, capsys):
     summary = json.loads((out / "summary.json").read_text())
     digits = summary["testset"]["digits"]
     assert digits >= 6 and f"{digits:.2f}" in line
+    # the summary's own comparison at t = 0, through lambda_sign (measured 5e-14, 1e-15)
+    assert summary["testset"]["qdd0_rel_error"] < 1e-8
+    assert summary["testset"]["lambda0_rel_error"] < 1e-8
     run = np.load(out / "trajectory.npz")
     assert run["testset_q"].shape == (301, 7)
     ref = np.array(load("andrews").testset.q)
