@@ -87,8 +87,8 @@ def test_several_closures_match_constraint_dynamics(talos):
 
 def test_jacobians_and_bias_against_finite_differences(talos):
     """dg/dq (exact off the manifold, Gauss-Newton's) against central differences of g, and
-    A' q' against central differences of A(q) q' along q' (q'' = 0). FD truncation O(h^2) with
-    h = 1e-6: ~1e-9 relative."""
+    A' q' against central differences of A(q) q' along any q' (q'' = 0). FD truncation O(h^2)
+    with h = 1e-6: ~1e-9 relative."""
     system, q0 = talos
     rng = np.random.default_rng(5)
     h = 1e-6
@@ -101,7 +101,9 @@ def test_jacobians_and_bias_against_finite_differences(talos):
         G_fd = np.array([(system.residual(q + h * dq) - system.residual(q - h * dq)) / (2 * h)
                          for dq in np.eye(system.nv)]).T
         assert np.abs(G - G_fd).max() < 1e-7 * np.abs(G).max()
-        q, v, _ = system.project_qv(q0 + 0.05 * rng.normal(size=system.nv), v)
+        # v off null(A) too: A' q' is kinematics, and the weld's v_rel x (X v_t) term (zero on
+        # consistent states) then counts
+        q = system.project_qv(q0 + 0.05 * rng.normal(size=system.nv), v)[0]
         pin.computeAllTerms(system.model, system.data, q, v)
         system.closures.update_placements(system.data)
         A, gamma = np.zeros((system.m, system.nv)), np.zeros(system.m)
