@@ -94,3 +94,12 @@ class ProximalClosures:
         qdd = pin.constraintDynamics(self.model, self.data, q, v, tau, self.models, self.datas,
                                      self.settings)
         return qdd.copy(), self.data.lambda_c.copy()
+
+
+def kkt_with(model: pin.Model, data: pin.Data, q: np.ndarray, v: np.ndarray, tau: np.ndarray,
+             A: np.ndarray, gamma: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """q'' and the multipliers of the KKT system ``pin.forwardDynamics(.., A, gamma)`` for any
+    full-row-rank constraint Jacobian A (m x nv) and bias A' q' (m,)."""
+    pin.computeAllTerms(model, data, q, v)
+    qdd = pin.forwardDynamics(model, data, tau, A, gamma, 0.0)
+    return qdd.copy(), data.lambda_c.copy()

@@ -17,7 +17,7 @@ from reconfsim.forces import JointTorque, Spring
 from reconfsim.mechanism_run import diagnose, summarize
 from reconfsim.mechanism_scenarios import MechanismExperiment, prepare
 from reconfsim.mechanisms import Mechanism, MechanismSystem, initial_state
-from reconfsim.oracles import ProximalClosures, ProximalWeld
+from reconfsim.oracles import ProximalClosures, ProximalWeld, kkt_with
 from reconfsim.simulate import IntegratorSettings, simulate
 from conftest import consistent_states
 
@@ -111,6 +111,48 @@ def test_jacobians_and_bias_against_finite_differences(talos):
         gamma_fd = (system.jacobian(q + h * v) @ v - system.jacobian(q - h * v) @ v) / (2 * h)
         assert np.abs(gamma - gamma_fd).max() < 1e-6 * max(1.0, np.abs(gamma).max())
 
+
+
+def test_partial_closures_kinematics_and_kkt(talos):
+    """Closures Pinocchio's RigidConstraintModel cannot express: an orientation-only weld
+    (rx ry rz) between the left hand and the torso and a 2-D point (x, z) of the right hand to the
+    world. g, dg/dq and A' q' against finite differences (FD truncation O(h^2), h = 1e-6), and
+    q'' against pin.forwardDynamics' KKT solve with the same A and A' q' (two exact solvers)."""
+    system0, q0 = talos
+    model = system0.mechanism.model
+    data = model.createData()
+    pin.framesForwardKinematics(model, data, q0)
+    pose = {f.name: data.oMf[i] for i, f in enumerate(model.frames)}
+    closures = (Closure("arm_left_7_link", "torso_2_link", "weld", ("rx", "ry", "rz"),
+                        pose["torso_2_link"].actInv(pose["arm_left_7_link"]), "wrist"),
+                Closure("arm_right_7_link", None, "point", ("x", "z"),
+                        pin.SE3(pose["arm_right_7_link"]), "hand"))
+    system = MechanismSystem(Mechanism(model, closures))
+    assert system.m == 5 and np.abs(system.residual(q0)).max() < 1e-15
+    rng = np.random.default_rng(9)
+    h = 1e-6
+    kkt_data = system.model.createData()
+    for _ in range(3):
+        q = system.project_qv(q0 + 0.05 * rng.normal(size=system.nv), np.zeros(system.nv))[0]
+        v, tau = rng.normal(size=system.nv), rng.normal(size=system.nv)
+        G_fd = np.array([(system.residual(q + h * dq) - system.residual(q - h * dq)) / (2 * h)
+                         for dq in np.eye(system.nv)]).T
+        pin.computeAllTerms(system.model, system.data, q, v)
+        system.closures.update_placements(system.data)
+        A, gamma = np.zeros((5, system.nv)), np.zeros(5)
+        system.closures.velocity_terms(system.data, v, A, gamma)
+        gamma_fd = (system.jacobian(q + h * v) @ v - system.jacobian(q - h * v) @ v) / (2 * h)
+        assert np.abs(A - G_fd).max() < 1e-7 * np.abs(A).max()
+        assert np.abs(gamma - gamma_fd).max() < 1e-6 * max(1.0, np.abs(gamma).max())
+        v = system.project_qv(q, v)[1]
+        qdd, lam, rank = forced(system, q, v, tau)
+        pin.computeAllTerms(system.model, system.data, q, v)
+        system.closures.update_placements(system.data)
+        system.closures.velocity_terms(system.data, v, A, gamma)
+        qdd_kkt, lam_kkt = kkt_with(system.model, kkt_data, q, v, tau, A, gamma)
+        assert rank == 5
+        assert np.abs(qdd - qdd_kkt).max() < 1e-9 * np.abs(qdd_kkt).max()
+        assert np.abs(lam - lam_kkt).max() < 1e-9 * np.abs(lam_kkt).max()
 
 # --- the arm's dock as one closure ------------------------------------------------------------
 def test_arm_dock_as_one_closure_is_eq9(constraint, q0):
