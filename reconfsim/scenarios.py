@@ -233,7 +233,8 @@ def from_dict(raw: dict, src: str, default_name: str = "scenario") -> Scenario:
     _check_keys(raw, SCHEMA, src, "")
     mode = raw.get("mode", "reconfigure")
     if mode not in MODES:
-        raise ReconfsimError.at(src, "mode", f"must be one of {', '.join(MODES)}, got {mode!r}")
+        raise ReconfsimError.at(src, "mode", f"must be one of {', '.join(MODES)}, mechanism; "
+                                f"got {mode!r}")
     unlock = raw.get("unlock", ["cyl1", "cyl2"])
     for c in unlock:
         if c not in CYLINDERS:
