@@ -1,0 +1,233 @@
+"""Motion-control mode (Fig. 2, PHYSICS.md section 6): the undocked arm with both cylinders
+locked, a 6-DOF open chain.
+
+* :func:`locked_arm` builds the reduced model (``pin.buildReducedModel``) at given psi: the plant
+  at the true psi, the controller's model at its estimate psi_hat.
+* :func:`solve_ik`: damped least squares on the SE(3) log error in the EE (LOCAL) frame, with
+  Sugihara's error-dependent damping; failure says how far the goal is from what the arm reaches.
+* :class:`QuinticPath`: a minimum-jerk joint path (zero rate and acceleration at both ends).
+* :class:`ComputedTorque`: ``tau = M_hat(q) (q''_d + K_d (q'_d - q') + K_p (q_d - q)) + h_hat(q, q')``
+  on the controller's model (Spong, Hutchinson, Vidyasagar, *Robot Modeling and Control*, 2006,
+  Sec. 8.3), computed in one RNEA pass.
+* :func:`simulate_motion`: the plant's forward dynamics (``pin.aba``) under that law, classical
+  RK4 with a fixed step, sampled every step.
+
+Joint order: the locked arm's q = theta = [th1 .. th6] (rad); frames: B = universe, EE = ``ee``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Mapping, Sequence
+
+import numpy as np
+import pinocchio as pin
+
+from .errors import ReconfsimError, SingularConfigurationError
+from .model import CYLINDERS, Arm, load_arm
+
+LOCAL = pin.ReferenceFrame.LOCAL
+# IK stops when |S log6(goal^-1 oM_ee)| is below this [m, rad]: log6 round-off is ~1e-15.
+IK_TOL = 1e-10
+IK_MAX_ITER = 300
+# Sugihara's damping lambda = |e|^2 + IK_DAMPING_FLOOR: large far from the goal (robust at the
+# workspace boundary), vanishing near it (quadratic convergence); the floor keeps singular J
+# invertible.
+IK_DAMPING_FLOOR = 1e-8
+IK_MAX_STEP = 0.5  # [rad] per iteration; a longer DLS step is cut (keeps the iteration local)
+SHOULDER_JOINT = "th2"
+
+
+def locked_arm(urdf: str, psi: Mapping[str, float], gravity: Sequence[float]) -> Arm:
+    """The 6-DOF arm with both cylinders locked at ``psi`` (by psi name) [m, rad].
+
+    Args:
+        urdf: the expanded URDF of the full arm (``Arm.urdf``).
+        psi: all four of L1, alpha1, L2, alpha2.
+        gravity: gravitational acceleration in B [m/s^2].
+    """
+    return load_arm(urdf=urdf, unlocked=(), locked_psi=dict(psi), gravity=gravity)
+
+
+def psi_dict(values: Sequence[float]) -> dict[str, float]:
+    """{L1, alpha1, L2, alpha2} from a 4-vector in psi order."""
+    names = [n for pairs in CYLINDERS.values() for n, _ in pairs]
+    return dict(zip(names, (float(x) for x in values)))
+
+
+def ee_pose(arm: Arm, q: np.ndarray) -> pin.SE3:
+    """oM_ee at q (a copy)."""
+    data = arm.model.createData()
+    pin.framesForwardKinematics(arm.model, data, q)
+    return pin.SE3(data.oMf[arm.ee_frame])
+
+
+def shoulder_position(arm: Arm) -> np.ndarray:
+    """Position of the th2 axis origin in B [m]; it does not depend on q (th1 is about z through
+    the base origin and th2 sits on that axis)."""
+    data = arm.model.createData()
+    pin.forwardKinematics(arm.model, data, pin.neutral(arm.model))
+    return data.oMi[arm.model.getJointId(SHOULDER_JOINT)].translation.copy()
+
+
+def _dls(arm: Arm, oM_goal: pin.SE3, q: np.ndarray, rows: np.ndarray,
+         tol: float) -> tuple[np.ndarray, float]:
+    """Damped least squares from q; returns (q, |S e|) at the last iterate."""
+    model, data, frame = arm.model, arm.model.createData(), arm.ee_frame
+    goalM_o = oM_goal.inverse()
+    lo, hi = model.lowerPositionLimit, model.upperPositionLimit
+    q = q.copy()
+    norm = math.inf
+    for _ in range(IK_MAX_ITER):
+        pin.computeJointJacobians(model, data, q)
+        dM = goalM_o * pin.updateFramePlacement(model, data, frame)
+        e = pin.log6(dM).vector[rows]
+        norm = float(np.linalg.norm(e))
+        if norm < tol:
+            break
+        J = (pin.Jlog6(dM) @ pin.getFrameJacobian(model, data, frame, LOCAL))[rows]
+        lam = norm * norm + IK_DAMPING_FLOOR
+        dq = J.T @ np.linalg.solve(J @ J.T + lam * np.eye(len(rows)), e)
+        step = np.abs(dq).max()
+        if step > IK_MAX_STEP:
+            dq *= IK_MAX_STEP / step
+        q = np.clip(pin.integrate(model, q, -dq), lo, hi)
+    return q, norm
+
+
+def solve_ik(arm: Arm, oM_goal: pin.SE3, seed: np.ndarray, orientation: bool = True,
+             source: str = "scenario", key: str = "goal") -> np.ndarray:
+    """theta with oM_ee(theta) = oM_goal (position only if ``orientation`` is False).
+
+    Args:
+        arm: the model IK runs on (for a controller: built at psi_hat).
+        oM_goal: the goal pose in B.
+        seed: the starting theta (the solution found is the one DLS reaches from it).
+        source, key: named in the error message.
+
+    Raises:
+        ReconfsimError: no solution from the seed; the message gives the remaining position
+            error of a position-only solve, i.e. how far the goal is from the reachable set in
+            that direction, its distance from the shoulder (th2) and the arm's psi.
+    """
+    rows = np.arange(6) if orientation else np.arange(3)
+    q, norm = _dls(arm, oM_goal, seed, rows, IK_TOL)
+    if norm < IK_TOL:
+        return q
+    q_pos, gap = _dls(arm, oM_goal, seed, np.arange(3), IK_TOL)
+    reach = np.linalg.norm(ee_pose(arm, q_pos).translation - shoulder_position(arm))
+    dist = np.linalg.norm(oM_goal.translation - shoulder_position(arm))
+    psi = ", ".join(f"{j}={v:.4g}" for j, v in arm.locked_q.items())
+    if gap >= IK_TOL:
+        what = (f"unreachable: the goal is {dist:.3f} m from the shoulder (th2) and "
+                f"{gap:.3f} m from the reachable set (the closest EE position found is "
+                f"{reach:.3f} m from the shoulder)")
+    else:
+        what = (f"the position is reachable but not with that orientation: DLS ends "
+                f"{norm:.3g} (|log6| [m, rad]) from the goal")
+    raise ReconfsimError.at(source, key, f"{what}; IK on the controller's model ({psi})")
+
+
+def reach_from_shoulder(arm: Arm, direction: Sequence[float], seed: np.ndarray) -> float:
+    """How far [m] the EE gets from the shoulder along ``direction`` (position-only IK to a
+    point far outside the workspace): the arm's reach in that direction."""
+    d = np.asarray(direction, float) / np.linalg.norm(direction)
+    far = pin.SE3(np.eye(3), shoulder_position(arm) + 10.0 * d)
+    q, _ = _dls(arm, far, seed, np.arange(3), IK_TOL)
+    return float(np.linalg.norm(ee_pose(arm, q).translation - shoulder_position(arm)))
+
+
+@dataclass(frozen=True)
+class QuinticPath:
+    """q_d(t) = q0 + (q1 - q0) s(t / T), s(u) = 10 u^3 - 15 u^4 + 6 u^5: zero rate and acceleration
+    at t = 0 and T; q_d = q1 after T.
+
+    Attributes:
+        q0, q1: start and goal (nv,) [rad]; duration: T > 0 [s].
+    """
+
+    q0: np.ndarray
+    q1: np.ndarray
+    duration: float
+
+    def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(q_d, q'_d, q''_d) at time t [s] from the path's start."""
+        T = self.duration
+        u = min(max(t / T, 0.0), 1.0)
+        s = u ** 3 * (10.0 - 15.0 * u + 6.0 * u * u)
+        ds = 30.0 * u * u * (1.0 - u) ** 2 / T
+        dds = 60.0 * u * (1.0 - u) * (1.0 - 2.0 * u) / (T * T)
+        dq = self.q1 - self.q0
+        return self.q0 + s * dq, ds * dq, dds * dq
+
+
+class ComputedTorque:
+    """tau = M_hat(q) (q''_d + K_d (q'_d - q') + K_p (q_d - q)) + h_hat(q, q') (PHYSICS.md section 6).
+
+    With a perfect model the closed loop is e'' + K_d e' + K_p e = 0, e = q_d - q.
+
+    Args:
+        model_hat: the controller's model (built at psi_hat: the only psi it knows).
+        path: q_d(t).
+        kp, kd: gains [1/s^2], [1/s] (scalars: the same for every joint).
+    """
+
+    def __init__(self, model_hat: pin.Model, path: QuinticPath, kp: float, kd: float):
+        self.model, self.data = model_hat, model_hat.createData()
+        self.path, self.kp, self.kd = path, kp, kd
+
+    def __call__(self, t: float, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """tau [N m] (nv,) from the measured theta, theta' at time t [s]."""
+        q_d, v_d, a_d = self.path(t)
+        a = a_d + self.kd * (v_d - v) + self.kp * (q_d - q)
+        # RNEA(q, v, a) = M(q) a + C(q, v) v + G(q): M_hat a + h_hat in one pass
+        return pin.rnea(self.model, self.data, q, v, a).copy()
+
+
+@dataclass
+class MotionSamples:
+    """Samples of a motion-control run at t = 0, dt, ...: t (N,) [s], q, v, tau (N, 6)."""
+
+    t: np.ndarray
+    q: np.ndarray
+    v: np.ndarray
+    tau: np.ndarray
+    evaluations: int = 0
+
+
+def simulate_motion(plant: pin.Model, law, q0: np.ndarray, v0: np.ndarray, duration: float,
+                    dt: float) -> MotionSamples:
+    """Integrate q'' = ABA(q, q', tau(t, q, q')) on the plant with classical RK4, step dt [s].
+
+    The locked arm is unconstrained and, under computed torque with K_p = 100, K_d = 20, its
+    poles are -10 1/s: RK4 at 5 ms is far inside its stability bound (2.8 / 10 s).
+    """
+    data = plant.createData()
+    nv = plant.nv
+    n = int(round(duration / dt)) + 1
+    t = dt * np.arange(n)
+    Q, V, TAU = np.empty((n, nv)), np.empty((n, nv)), np.empty((n, nv))
+    q, v = np.array(q0, float), np.array(v0, float)
+    count = 0
+
+    def f(tk, qk, vk):
+        nonlocal count
+        count += 1
+        tau = law(tk, qk, vk)
+        return vk, pin.aba(plant, data, qk, vk, tau).copy()  # data.ddq is reused
+
+    for i in range(n):
+        Q[i], V[i], TAU[i] = q, v, law(t[i], q, v)
+        if i == n - 1:
+            break
+        h = dt
+        k1q, k1v = f(t[i], q, v)
+        k2q, k2v = f(t[i] + h / 2, q + h / 2 * k1q, v + h / 2 * k1v)
+        k3q, k3v = f(t[i] + h / 2, q + h / 2 * k2q, v + h / 2 * k2v)
+        k4q, k4v = f(t[i] + h, q + h * k3q, v + h * k3v)
+        q = q + h / 6 * (k1q + 2 * k2q + 2 * k3q + k4q)
+        v = v + h / 6 * (k1v + 2 * k2v + 2 * k3v + k4v)
+        if not (np.isfinite(q).all() and np.isfinite(v).all()):
+            raise SingularConfigurationError(f"the state became non-finite at t = {t[i + 1]:g} s")
+    return MotionSamples(t, Q, V, TAU, count)
