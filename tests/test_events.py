@@ -104,7 +104,7 @@ def test_capture_closes_the_misalignment_and_reports_it(arm):
 
 
 @pytest.mark.parametrize("offset, speed, what", [
-    (0.02, 0.0, "position error"), (0.0, 0.2, "EE speed")])
+    (0.012, 0.0, "position error"), (0.0, 0.06, "EE speed")])
 def test_a_capture_outside_the_envelope_names_the_phase_and_the_miss(arm, offset, speed, what):
     arm6, c, q = docked(arm.urdf, (), rs.DIRECTIONS)
     q_off = q.copy()
@@ -124,4 +124,14 @@ def test_a_capture_outside_the_envelope_names_the_phase_and_the_miss(arm, offset
     else:
         miss = v[0] * np.hypot(1.6, 0.2) - 0.05
     by = float(msg.split(" by ")[1].split()[0])
+    assert miss > 0
     assert by == pytest.approx(miss, rel=1e-3)  # printed to 4 digits
+
+
+def test_a_capture_just_inside_the_envelope_latches(arm):
+    arm6, c, q = docked(arm.urdf, (), rs.DIRECTIONS)
+    v = np.zeros(6)
+    v[0] = 0.04 / np.hypot(1.6, 0.2)  # EE at 0.04 m/s, the envelope allows 0.05
+    _, v_plus, ev = events.capture(arm6, c, q, v, events.Envelope(speed=0.05), 0.0, 1, "t")
+    assert ev.extra["approach_speed_m_s"] == pytest.approx(0.04, rel=1e-9)
+    assert np.abs(v_plus).max() < 1e-14
