@@ -86,6 +86,10 @@ def _run(args: argparse.Namespace) -> int:
     from . import experiment, scenarios
 
     sc = scenarios.load(args.scenario, args.set)
+    if sc.mode == "mission":  # a [[phase]] list: the whole cycle of Fig. 1 (issue 13)
+        from .mission import run_command
+
+        return run_command(sc, args)
     exp = experiment.prepare(sc)  # every input check happens before anything is written
     out = args.out if args.out is not None else Path("runs") / sc.name
     if out.exists() and not out.is_dir():

@@ -185,17 +185,22 @@ def _row_basis(J: np.ndarray) -> np.ndarray:
     return J[np.sort(piv[:rank])]
 
 
-def to_model(arm: Arm, full_names: tuple[str, ...], x_full: np.ndarray) -> np.ndarray:
-    """The entries of a full-order vector (q or v, 10 joints) that ``arm``'s model has."""
+def model_index(arm: Arm, full_names: tuple[str, ...]) -> np.ndarray:
+    """Indices into a full-order vector (q or v, 10 joints) of ``arm``'s joints, in its order."""
     index = {n: i for i, n in enumerate(full_names)}
-    return np.array([x_full[index[n]] for n in arm.joint_names])
+    return np.array([index[n] for n in arm.joint_names], dtype=np.intp)
+
+
+def to_model(arm: Arm, full_names: tuple[str, ...], x_full: np.ndarray) -> np.ndarray:
+    """The entries of a full-order vector (or the rows of a stack of them) that ``arm`` has."""
+    return np.asarray(x_full)[..., model_index(arm, full_names)]
 
 
 def from_model(arm: Arm, full_names: tuple[str, ...], x_arm: np.ndarray,
                fill: np.ndarray) -> np.ndarray:
-    """A full-order vector: ``arm``'s entries from x_arm, the others from ``fill``."""
-    out = np.array(fill, dtype=float)
-    index = {n: i for i, n in enumerate(full_names)}
-    for j, n in enumerate(arm.joint_names):
-        out[index[n]] = x_arm[j]
+    """Full-order vectors: ``arm``'s entries from x_arm (one vector or a stack), the others
+    from ``fill`` (one full-order vector)."""
+    x_arm = np.asarray(x_arm)
+    out = np.array(np.broadcast_to(fill, x_arm.shape[:-1] + (len(full_names),)), dtype=float)
+    out[..., model_index(arm, full_names)] = x_arm
     return out

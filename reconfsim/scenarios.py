@@ -127,6 +127,10 @@ def load(name_or_path: str, overrides: list[str] | None = None) -> Scenario:
         raise ReconfsimError.at(src, "file", f"cannot read: {exc}") from None
     for item in overrides or []:
         _apply_override(raw, item, src)
+    if "phase" in raw:  # a whole cycle (issue 13): the phase list has its own loader
+        from .phases import from_dict as mission_from_dict
+
+        return mission_from_dict(raw, src, default_name=path.stem)
     return from_dict(raw, src, default_name=path.stem)
 
 

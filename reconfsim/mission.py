@@ -1,0 +1,410 @@
+"""Run a :class:`~reconfsim.phases.Mission`: every phase in order, with the mode switches of
+:mod:`reconfsim.events` between them, into one result.
+
+Modes (PHYSICS.md section 6): undocked and locked, the 6-DOF reduced model under computed torque
+(:mod:`reconfsim.motion`); docked and unlocked, today's reconfiguration (``ClosedLoop`` +
+``simulate``, Eqs. 9-19). The controller only knows theta, theta' and its belief psi_hat, which
+carries across phases: the motion controller's model is built at psi_hat, the plant at the true
+psi. The state is carried in the full arm's 10-joint order (``th1 th2 cyl1_twist cyl1_length th3
+cyl2_twist cyl2_length th4 th5 th6``); locked joints hold their values with zero rate.
+
+Sampling: every ``dt`` from t = 0. A timed phase's first sample would repeat the previous one's
+last (same time): it is dropped, so an event sits between the sample at its time (the state
+just before it) and the next one.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+
+from . import events, motion
+from .constraint import DockConstraint
+from .errors import ReconfsimError
+from .estimator import estimator_gain
+from .model import CYLINDERS, Arm, load_arm
+from .phases import Mission, Phase
+from .simulate import ClosedLoop, ControlLaw, IntegratorSettings, simulate
+
+PSI_NAMES = tuple(n for pairs in CYLINDERS.values() for n, _ in pairs)
+PSI_JOINTS = tuple(j for pairs in CYLINDERS.values() for _, j in pairs)
+LOCK_CHUNK = 10.0  # [s] the lock phase simulates this long, then checks the settle test
+
+
+class MissionStopped(Exception):
+    """A phase could not complete (singularity, divergence, a lock that never settled): the
+    run so far is kept and marked partial."""
+
+
+@dataclass
+class _Log:
+    """Per-sample records (full 10-joint order) and the events."""
+
+    t: list = field(default_factory=list)
+    q: list = field(default_factory=list)
+    v: list = field(default_factory=list)
+    tau: list = field(default_factory=list)
+    phase: list = field(default_factory=list)
+    docked: list = field(default_factory=list)
+    locked: list = field(default_factory=list)
+    psi_hat: list = field(default_factory=list)
+    events: list = field(default_factory=list)
+    spans: list = field(default_factory=list)
+
+    def add(self, t, q, v, tau, phase, docked, locked, psi_hat):
+        self.t.append(t)
+        self.q.append(q)
+        self.v.append(v)
+        self.tau.append(tau)
+        self.phase.append(phase)
+        self.docked.append(docked)
+        self.locked.append(locked)
+        self.psi_hat.append(psi_hat)
+
+
+class Runner:
+    """The mission's state between phases, and one method per phase kind.
+
+    Attributes:
+        full: the arm with both cylinders unlocked (its joint order is the result's).
+        q, v: the full-order state; psi_hat: the controller's belief (psi order, all four).
+        docked, locked: the mode; oM_dock: the port pose D in B.
+    """
+
+    def __init__(self, mission: Mission):
+        m = self.mission = mission
+        self.full = load_arm(m.model_args, ("cyl1", "cyl2"), gravity=m.gravity)
+        self.names = self.full.joint_names
+        self.jidx = {n: i for i, n in enumerate(self.names)}
+        self.psi_idx = np.array([self.jidx[j] for j in PSI_JOINTS])
+        psi0 = [m.psi0[n] for n in PSI_NAMES]
+        self.q = self.full.q_from(m.theta0, psi0)
+        self.v = np.zeros(len(self.names))
+        self.psi_hat = np.array([m.psi0[n] + m.psi_hat_error[n] for n in PSI_NAMES])
+        self.docked, self.locked = m.docked0, {c: True for c in CYLINDERS}
+        self._check_ranges()
+        arm6 = self.current_arm()
+        if m.docked0:
+            self.oM_dock = motion.ee_pose(arm6, events.to_model(arm6, self.names, self.q))
+        else:
+            self.oM_dock = pin.SE3(pin.rpy.rpyToMatrix(np.array(m.dock_rpy)),
+                                   np.array(m.dock_position)) if m.dock_position else None
+        self.settings = IntegratorSettings(method=m.integrator, dt=m.dt, rtol=m.rtol,
+                                           atol=m.atol, max_step=m.max_step)
+        self.log = _Log()
+        self.goals: list[np.ndarray] = []
+        self.moves: list[dict] = []
+        self.t = 0.0
+        self.reconf = None  # (arm, constraint, system, psi_d) of the last reconfigure
+        self.sim_wall = 0.0
+        self._warm_up()
+
+    def _warm_up(self) -> None:
+        """Load (or compile) the numba kernels of the docked loop once, before any clock runs:
+        a one-off cost of the process, as in ``simulate``'s own warm-up."""
+        arm = load_arm(urdf=self.full.urdf, gravity=self.mission.gravity)
+        q = events.to_model(arm, self.names, self.q)
+        c = DockConstraint(arm, motion.ee_pose(arm, q), self.mission.directions)
+        law = ControlLaw(psi_d=np.zeros(4), kp=np.ones(4), kd=np.ones(4),
+                         K_omega=estimator_gain(1.0, c.r))
+        ClosedLoop(arm, c, law).warm_up(np.concatenate((q, np.zeros(arm.model.nv),
+                                                        q[arm.passive])))
+
+    # --- helpers --------------------------------------------------------------------------
+    def _check_ranges(self) -> None:
+        m, model = self.mission, self.full.model
+        lo, hi = model.lowerPositionLimit, model.upperPositionLimit
+        for i, name in enumerate(self.names):
+            if not lo[i] <= self.q[i] <= hi[i]:
+                key = (f"initial.theta[{list(self.full.active).index(i)}]" if i in self.full.active
+                       else f"initial.psi.{PSI_NAMES[list(self.psi_idx).index(i)]}")
+                raise ReconfsimError.at(m.source, key, f"{self.q[i]:g} is outside the joint "
+                                        f"range [{lo[i]:g}, {hi[i]:g}]")
+
+    @property
+    def psi(self) -> np.ndarray:
+        """The true psi (psi order)."""
+        return self.q[self.psi_idx]
+
+    def current_arm(self) -> Arm:
+        """The plant as it is: locked cylinders removed at their true values."""
+        unlocked = tuple(c for c in CYLINDERS if not self.locked[c])
+        return load_arm(urdf=self.full.urdf, unlocked=unlocked,
+                        locked_psi=motion.psi_dict(self.psi), gravity=self.mission.gravity)
+
+    def _where(self, p: Phase) -> str:
+        return f"{self.mission.source}: phase[{p.index}] ({p.kind})"
+
+    def record(self, p: Phase, t, q, v, tau, first: bool) -> None:
+        """Append samples (arrays in full order); drop the first unless it is the run's first."""
+        locked = tuple(self.locked[c] for c in CYLINDERS)
+        start = 0 if first else 1
+        for k in range(start, len(t)):
+            self.log.add(t[k], q[k], v[k], tau[k], p.index, self.docked, locked,
+                         self.psi_hat.copy())
+
+    # --- phases ---------------------------------------------------------------------------
+    def run(self) -> tuple[bool, str]:
+        """Run every phase; (partial, message)."""
+        first = True
+        try:
+            for p in self.mission.phases:
+                t0 = self.t
+                start = time.perf_counter()
+                getattr(self, "_" + p.kind)(p, first)
+                self.sim_wall += time.perf_counter() - start
+                if p.kind in ("move", "reconfigure", "lock", "hold"):
+                    first = False
+                self.log.spans.append({"index": p.index, "name": p.name, "kind": p.kind,
+                                       "t_start_s": t0, "t_end_s": self.t})
+        except MissionStopped as exc:
+            return True, str(exc)
+        except KeyboardInterrupt:
+            return True, f"interrupted at t = {self.t:g} s"
+        return False, ""
+
+    def _full_samples(self, arm: Arm, Q, V):
+        """Arm-order samples to full order (locked entries from the current state, rate 0)."""
+        return (events.from_model(arm, self.names, Q, self.q),
+                events.from_model(arm, self.names, V, np.zeros_like(self.v)))
+
+    def _motion(self, p: Phase, first: bool, q_goal: np.ndarray, duration: float):
+        plant = self.current_arm()
+        hat = motion.locked_arm(self.full.urdf, motion.psi_dict(self.psi_hat),
+                                self.mission.gravity)
+        theta = events.to_model(plant, self.names, self.q)
+        dtheta = events.to_model(plant, self.names, self.v)
+        path = motion.QuinticPath(theta, q_goal, duration)
+        law = motion.ComputedTorque(hat.model, path, p.kp, p.kd)
+        run = motion.simulate_motion(plant.model, law, theta, dtheta,
+                                     duration + (p.settle if p.kind == "move" else 0.0),
+                                     self.mission.dt)
+        q, v = self._full_samples(plant, run.q, run.v)
+        tau = events.from_model(plant, self.names, run.tau, np.zeros_like(self.v))
+        self.record(p, self.t + run.t, q, v, tau, first)
+        self.q, self.v, self.t = q[-1].copy(), v[-1].copy(), self.t + run.t[-1]
+        return plant, hat
+
+    def _move(self, p: Phase, first: bool) -> None:
+        hat = motion.locked_arm(self.full.urdf, motion.psi_dict(self.psi_hat),
+                                self.mission.gravity)
+        theta = events.to_model(hat, self.names, self.q)
+        where = f"phase[{p.index}] ({p.kind}).goal"
+        kind = p.goal[0]
+        if kind == "theta":
+            q_goal = np.array(p.goal[1])
+            oM_goal = motion.ee_pose(hat, q_goal)
+            orientation = True
+        else:
+            if kind == "dock":
+                oM_goal, seed, orientation = self.oM_dock, p.goal[1], True
+            else:
+                _, position, rpy, seed = p.goal
+                R = np.eye(3) if rpy is None else pin.rpy.rpyToMatrix(np.array(rpy))
+                oM_goal, orientation = pin.SE3(R, np.array(position)), rpy is not None
+            seed = theta if seed is None else np.array(seed)
+            q_goal = motion.solve_ik(hat, oM_goal, seed, orientation, self.mission.source, where)
+        plant, _ = self._motion(p, first, q_goal, p.duration)
+        oM_end = motion.ee_pose(plant, events.to_model(plant, self.names, self.q))
+        self.goals.append(oM_goal.homogeneous)
+        d = oM_goal.translation - oM_end.translation
+        shoulder = motion.shoulder_position(plant)
+        self.moves.append({
+            "phase": p.index, "name": p.name, "goal_position_m": oM_goal.translation.tolist(),
+            "goal_orientation": orientation,
+            "goal_distance_from_shoulder_m": float(np.linalg.norm(oM_goal.translation
+                                                                  - shoulder)),
+            "theta_goal_rad": q_goal.tolist(),
+            "final_ee_error_m": float(np.linalg.norm(d)),
+            "final_ee_angle_error_rad": float(np.linalg.norm(pin.log3(
+                oM_goal.rotation.T @ oM_end.rotation))) if orientation else None,
+            "psi_hat_error": float(np.abs(self.psi_hat - self.psi).max()),
+        })
+
+    def _hold(self, p: Phase, first: bool) -> None:
+        if self.docked:  # docked with both cylinders locked: n = r = 6, the arm cannot move
+            n = int(round(p.duration / self.mission.dt)) + 1
+            t = self.t + self.mission.dt * np.arange(n)
+            Q, Z = np.tile(self.q, (n, 1)), np.zeros((n, len(self.q)))
+            self.record(p, t, Q, Z, Z, first)
+            self.t = t[-1]
+            return
+        theta = events.to_model(self.current_arm(), self.names, self.q)
+        self._motion(p, first, theta, p.duration)
+
+    def _dock(self, p: Phase, first: bool) -> None:
+        arm = self.current_arm()
+        c = DockConstraint(arm, self.oM_dock, self.mission.directions)
+        q, v = events.to_model(arm, self.names, self.q), events.to_model(arm, self.names, self.v)
+        q_plus, v_plus, ev = events.capture(arm, c, q, v, self.mission.envelope, self.t,
+                                            p.index, self._where(p))
+        self.q = events.from_model(arm, self.names, q_plus, self.q)
+        self.v = events.from_model(arm, self.names, v_plus, np.zeros_like(self.v))
+        self.docked = True
+        self.log.events.append(ev)
+
+    def _unlock(self, p: Phase, first: bool) -> None:
+        for c in p.cylinders:
+            self.locked[c] = False
+        # the passive joints join the model at their locked values with zero rate; the estimator
+        # starts from the controller's last belief (PHYSICS.md section 6)
+        self.log.events.append(events.Event(self.t, "unlock", p.index,
+                                            extra={"cylinders": list(p.cylinders)}))
+
+    def _undock(self, p: Phase, first: bool) -> None:
+        speed = float(np.abs(self.v).max())
+        self.v[:] = 0.0  # docked with both cylinders locked the arm is at rest: v = 0 already
+        self.docked = False
+        self.log.events.append(events.Event(self.t, "undock", p.index,
+                                            extra={"max_joint_rate_before": speed}))
+
+    def _system(self, p: Phase) -> tuple:
+        arm = self.current_arm()
+        c = DockConstraint(arm, self.oM_dock, self.mission.directions)
+        names = arm.passive_names
+        law = ControlLaw(psi_d=np.array([p.target.get(n, self.psi[PSI_NAMES.index(n)])
+                                         for n in names]),
+                         kp=np.array([p.kp[n] for n in names]),
+                         kd=np.array([p.kd[n] for n in names]),
+                         K_omega=estimator_gain(p.estimator_gain, c.r))
+        return arm, c, ClosedLoop(arm, c, law)
+
+    def _simulate_docked(self, p: Phase, duration: float, first: bool, stop=None):
+        """Simulate the reconfiguration loop for ``duration``; record samples up to the index
+        ``stop(samples) -> k | None`` returns (all of them if None)."""
+        arm, c, system = self.reconf
+        hat_idx = np.array([PSI_NAMES.index(n) for n in arm.passive_names])
+        x0 = np.concatenate((events.to_model(arm, self.names, self.q),
+                             events.to_model(arm, self.names, self.v), self.psi_hat[hat_idx]))
+        traj = simulate(system, x0, duration, self.settings)
+        nq, nv = system.nq, system.nv
+        controls = [system.control(x) for x in traj.x]
+        tau_arm = np.array([u[0] for u in controls])
+        rates = np.array([u[1] for u in controls])
+        end = None if stop is None else stop(traj, rates)
+        k = len(traj.t) if end is None else end + 1
+        q, v = self._full_samples(arm, traj.x[:k, :nq], traj.x[:k, nq:nq + nv])
+        tau = events.from_model(arm, self.names, tau_arm[:k], np.zeros_like(self.v))
+        locked = tuple(self.locked[c] for c in CYLINDERS)
+        for i in range(0 if first else 1, k):
+            self.psi_hat[hat_idx] = traj.x[i, nq + nv:]
+            self.log.add(self.t + traj.t[i], q[i], v[i], tau[i], p.index, True, locked,
+                         self.psi_hat.copy())
+        self.q, self.v, self.t = q[k - 1].copy(), v[k - 1].copy(), self.t + traj.t[k - 1]
+        self.psi_hat[hat_idx] = traj.x[k - 1, nq + nv:]
+        if traj.partial:
+            raise MissionStopped(f"{self._where(p)}: {traj.message}")
+        return end, traj, rates
+
+    def _reconfigure(self, p: Phase, first: bool) -> None:
+        arm, c, system = self._system(p)
+        self.reconf = (arm, c, system)
+        self._simulate_docked(p, p.duration, first)
+
+    def _lock(self, p: Phase, first: bool) -> None:
+        arm, c, system = self.reconf
+        psi_d, need = system.law.psi_d, max(1, int(round(p.dwell / self.mission.dt)))
+        hat = arm.model.nq + arm.model.nv
+        streak = 0
+        worst = (math.inf, math.inf)
+
+        def settled(traj, rates):
+            nonlocal streak, worst
+            err = np.abs(traj.x[:, hat:] - psi_d).max(axis=1)
+            rate = np.abs(rates).max(axis=1)
+            worst = (float(err[-1]), float(rate[-1]))
+            for i in range(1, len(traj.t)):
+                ok = err[i] <= p.psi_tolerance and rate[i] <= p.rate_tolerance
+                streak = streak + 1 if ok else 0
+                if streak >= need:
+                    return i
+            return None
+
+        remaining = p.timeout
+        while True:
+            chunk = min(LOCK_CHUNK, remaining)
+            end, _, _ = self._simulate_docked(p, chunk, first, settled)
+            first = False
+            if end is not None:
+                break
+            remaining -= chunk
+            if remaining <= 1e-9:
+                raise MissionStopped(
+                    f"{self._where(p)}: the reconfiguration did not settle within the "
+                    f"{p.timeout:g} s timeout: at its end max |psi_hat - psi_d| = {worst[0]:.3g}"
+                    f" (tolerance {p.psi_tolerance:g}), max |psi_hat'| = {worst[1]:.3g} "
+                    f"(tolerance {p.rate_tolerance:g}) held for {p.dwell:g} s")
+        q = events.to_model(arm, self.names, self.q)
+        v = events.to_model(arm, self.names, self.v)
+        v_plus, ev = events.lock(arm, c, q, v, self.t, p.index)
+        ev.extra["psi_locked"] = dict(zip(PSI_NAMES, self.psi.tolist()))
+        ev.extra["psi_hat_error"] = dict(zip(PSI_NAMES, (self.psi_hat - self.psi).tolist()))
+        self.v = events.from_model(arm, self.names, v_plus, np.zeros_like(self.v))
+        for cyl in p.cylinders:
+            self.locked[cyl] = True
+        self.log.events.append(ev)
+
+
+def run_mission(mission: Mission) -> "MissionResult":
+    """Run every phase and gather the arrays and the summary; writes nothing.
+
+    Raises:
+        ReconfsimError: bad input found while running (an unreachable goal, a missed
+            capture): nothing is returned, nothing written.
+    """
+    from .mission_results import gather
+
+    setup = time.perf_counter()
+    runner = Runner(mission)
+    setup = time.perf_counter() - setup
+    partial, message = runner.run()
+    return gather(runner, partial, message, setup)
+
+
+@dataclass
+class MissionResult:
+    """What a mission produced: trajectory arrays, the summary, and whether it stopped early."""
+
+    arrays: dict
+    summary: dict
+    partial: bool
+    message: str
+
+
+def run_command(mission: Mission, args) -> int:
+    """``python -m reconfsim run`` for a mission: run, write the result folder, print a table.
+
+    Exit codes as for a single phase: 0 done, 2 bad input (raised, nothing written), 3 the run
+    stopped early (written, ``partial`` in summary.json).
+    """
+    import sys
+    from pathlib import Path
+
+    from .mission_results import format_summary
+    from .results import write_run
+
+    out = args.out if args.out is not None else Path("runs") / mission.name
+    if out.exists() and not out.is_dir():
+        raise ReconfsimError.at(str(out), "--out", "exists and is not a folder")
+    print(f"reconfsim: {mission.name} ({mission.source}): {len(mission.phases)} phases, "
+          f"dt = {mission.dt:g} s", flush=True)
+    result = run_mission(mission)
+    write_run(out, result.arrays, result.summary)
+    if not args.no_plots:
+        try:
+            from . import mission_plots
+        except ImportError:
+            mission_plots = None
+        if mission_plots is not None:
+            mission_plots.timeline(result.arrays, result.summary, out / "figures")
+    print(format_summary(result.summary))
+    print(f"results: {out}/")
+    if result.partial:
+        print(f"error: {mission.source}: run stopped early: {result.message}; the computed "
+              f"part is in {out}/ (partial)", file=sys.stderr)
+        return 3
+    return 0

@@ -1,0 +1,126 @@
+"""A mission's one result: ``trajectory.npz`` arrays and ``summary.json`` figures, gathered from
+the runner's samples (full 10-joint order) and events; see README.md "Mission"."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from .mission import PSI_NAMES, MissionResult
+from .model import CYLINDERS, EE_FRAME
+from .results import package_versions
+
+
+def gather(runner, partial: bool, message: str, setup_s: float) -> MissionResult:
+    """Arrays and summary of a finished (or stopped) run."""
+    m, log, full = runner.mission, runner.log, runner.full
+    q, v = np.array(log.q), np.array(log.v)
+    t = np.array(log.t)
+    phase = np.array(log.phase, dtype=np.int64)
+    docked = np.array(log.docked, dtype=bool)
+    model, data = full.model, full.model.createData()
+    ee = np.zeros((len(t), 3))
+    phi = np.full((len(t), 6), np.nan)
+    dockM_o = runner.oM_dock.inverse() if runner.oM_dock is not None else None
+    for i, qi in enumerate(q):
+        pin.framesForwardKinematics(model, data, qi)
+        oM_ee = data.oMf[full.ee_frame]
+        ee[i] = oM_ee.translation
+        if dockM_o is not None:
+            phi[i] = pin.log6(dockM_o * oM_ee).vector
+    goals = np.array(runner.goals).reshape(-1, 4, 4)
+    goal_distance = np.full(len(t), np.nan)
+    for k, mv in enumerate(runner.moves):
+        mask = phase == mv["phase"]
+        goal_distance[mask] = np.linalg.norm(ee[mask] - goals[k, :3, 3], axis=1)
+    kinds = [p.kind for p in m.phases]
+    arrays = {
+        "t": t, "q": q, "v": v, "tau": np.array(log.tau), "joint_names": np.array(runner.names),
+        "passive_names": np.array(PSI_NAMES), "psi": q[:, runner.psi_idx],
+        "psi_hat": np.array(log.psi_hat), "phase": phase,
+        "phase_names": np.array([p.name for p in m.phases]), "phase_kinds": np.array(kinds),
+        "docked": docked, "locked": np.array(log.locked, dtype=bool).reshape(-1, len(CYLINDERS)),
+        "cylinders": np.array(list(CYLINDERS)), "move_goals": goals,
+        "ee_position": ee, "phi": phi, "goal_distance": goal_distance,
+        "dock_pose": (runner.oM_dock.homogeneous if runner.oM_dock is not None
+                      else np.full((4, 4), np.nan)),
+        "ee_frame": np.array(EE_FRAME), "gravity": np.array(m.gravity, dtype=float),
+        "model_urdf": np.array(full.urdf),
+    }
+    return MissionResult(arrays, summarize(runner, arrays, partial, message, setup_s),
+                         partial, message)
+
+
+def summarize(runner, arrays: dict, partial: bool, message: str, setup_s: float) -> dict:
+    """The figures a mission reports (SI units)."""
+    m = runner.mission
+    t, docked, psi = arrays["t"], arrays["docked"], arrays["psi"]
+    phi_docked = np.linalg.norm(arrays["phi"][docked][:, list(_rows(m))], axis=1)
+    all_locked = arrays["locked"].all(axis=1)
+    # psi in locked stretches: the largest change within each run of consecutive locked samples
+    drift = 0.0
+    start = None
+    for i, lk in enumerate(all_locked):
+        if lk and start is None:
+            start = i
+        if lk:
+            drift = max(drift, float(np.abs(psi[i] - psi[start]).max()))
+        else:
+            start = None
+    model = runner.full.model
+    over = np.maximum(arrays["q"] - model.upperPositionLimit,
+                      model.lowerPositionLimit - arrays["q"]).max(axis=0)
+    out = {
+        "scenario": m.name, "description": m.description, "mode": "mission",
+        "source": m.source, "partial": partial, "message": message,
+        "duration_s": float(t[-1]) if len(t) else 0.0, "samples": len(t), "dt_s": m.dt,
+        "integrator": m.integrator, "wall_s": runner.sim_wall, "setup_s": setup_s,
+        "realtime_factor": float(t[-1] / runner.sim_wall) if runner.sim_wall > 0 else None,
+        "phases": runner.log.spans, "events": [e.as_dict() for e in runner.log.events],
+        "moves": runner.moves,
+        "final_ee_error_m": runner.moves[-1]["final_ee_error_m"] if runner.moves else None,
+        "max_phi_docked": float(phi_docked.max()) if len(phi_docked) else None,
+        "max_psi_change_locked": drift,
+        "final_psi": dict(zip(PSI_NAMES, psi[-1].tolist())),
+        "final_psi_hat_error": dict(zip(PSI_NAMES, (arrays["psi_hat"][-1] - psi[-1]).tolist())),
+        "peak_torque_Nm": float(np.abs(arrays["tau"]).max()),
+        "limit_excursions": {n: float(d) for n, d in zip(runner.names, over) if d > 0},
+        "versions": package_versions(),
+    }
+    return out
+
+
+def _rows(m):
+    from .constraint import direction_rows
+
+    return direction_rows(m.directions)
+
+
+def format_summary(s: dict) -> str:
+    """A short plain-text table of a mission summary."""
+    rows = [("scenario", s["scenario"]),
+            ("simulated", f"{s['duration_s']:g} s, {s['samples']} samples"),
+            ("wall time", f"{s['wall_s']:.2f} s for the phases (+ {s['setup_s']:.2f} s model "
+             "setup)")]
+    for p in s["phases"]:
+        rows.append((f"phase {p['index']}", f"{p['kind']:<11} {p['name']:<14} "
+                     f"{p['t_start_s']:8.2f} -> {p['t_end_s']:8.2f} s"))
+    for e in s["events"]:
+        imp = [abs(x) for part in e["impulse"].values() for x in part.values()]
+        rows.append((f"  {e['kind']}", f"t = {e['time_s']:.2f} s, max |impulse| "
+                     f"{max(imp) if imp else 0:.2e}, energy lost {e['energy_lost_J']:.2e} J"
+                     + (f", misalignment {e['misalignment']['position_m']:.2e} m"
+                        if "misalignment" in e else "")))
+    for mv in s["moves"]:
+        rows.append((f"  move {mv['name']}", f"goal {mv['goal_distance_from_shoulder_m']:.3f} m "
+                     f"from the shoulder; EE error {mv['final_ee_error_m']:.2e} m"))
+    if s["max_phi_docked"] is not None:
+        rows.append(("max |Phi| docked", f"{s['max_phi_docked']:.2e}"))
+    rows.append(("psi change locked", f"{s['max_psi_change_locked']:.1e}"))
+    if s["limit_excursions"]:
+        rows.append(("JOINT LIMITS", ", ".join(f"{k} by {v:.3g}"
+                                               for k, v in s["limit_excursions"].items())))
+    if s["partial"]:
+        rows.append(("PARTIAL", s["message"]))
+    width = max(len(k) for k, _ in rows)
+    return "\n".join(f"  {k:<{width}}  {v}" for k, v in rows)
