@@ -87,9 +87,8 @@ class Runner:
         self.psi_hat = np.array([m.psi0[n] + m.psi_hat_error[n] for n in PSI_NAMES])
         self.docked, self.locked = m.docked0, {c: True for c in CYLINDERS}
         self._check_ranges()
-        arm6 = self.current_arm()
-        if m.docked0:
-            self.oM_dock = motion.ee_pose(arm6, events.to_model(arm6, self.names, self.q))
+        if m.docked0:  # the port is where the EE starts (computed as the single-phase runs do)
+            self.oM_dock = motion.ee_pose(self.full, self.q)
         else:
             self.oM_dock = pin.SE3(pin.rpy.rpyToMatrix(np.array(m.dock_rpy)),
                                    np.array(m.dock_position)) if m.dock_position else None

@@ -1,0 +1,273 @@
+"""The whole cycle of Fig. 1 (issue 13): phase lists, the mission runner and its one result.
+
+Every figure is recomputed from the saved files (q, the dock pose, the goals) on freshly built
+models, not read from the runner's own summary.
+"""
+
+import json
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import reconfsim as rs
+from reconfsim import cli, motion, scenarios
+from reconfsim.phases import Mission
+
+
+def run_cli(*argv):
+    return cli.main(["run", *argv, "--no-plots"])
+
+
+@pytest.fixture(scope="module")
+def mission(tmp_path_factory):
+    out = tmp_path_factory.mktemp("mission")
+    assert run_cli("--scenario", "mission", "--out", str(out)) == 0
+    arrays = dict(np.load(out / "trajectory.npz"))
+    summary = json.loads((out / "summary.json").read_text())
+    return arrays, summary
+
+
+@pytest.fixture(scope="module")
+def full_arm(arm):
+    return rs.load_arm(urdf=arm.urdf)
+
+
+def test_q_is_continuous_across_every_event(mission):
+    a, _ = mission
+    t, q, v = a["t"], a["q"], a["v"]
+    dt = np.diff(t)
+    assert np.allclose(dt, 0.005, atol=1e-9)  # one sampling grid across all phases
+    # a jump no larger than the saved rates allow over one sample (5 % for the rate's variation
+    # inside a step, 1e-10 rad for the capture projection of a ~1e-15 m misalignment)
+    vmax = np.maximum(np.abs(v[:-1]), np.abs(v[1:]))
+    jump = np.abs(np.diff(q, axis=0))
+    assert np.all(jump <= 1.05 * dt[:, None] * vmax + 1e-10)
+    # and the bound is not empty: the arm does move
+    assert jump.max() > 1e-3
+
+
+def test_locked_joints_are_frozen_and_unactuated(mission):
+    a, _ = mission
+    names = list(a["joint_names"])
+    psi_cols = [names.index(j) for j in ("cyl1_length", "cyl1_twist", "cyl2_length",
+                                         "cyl2_twist")]
+    locked = a["locked"].all(axis=1)
+    psi = a["q"][:, psi_cols]
+    assert locked.any() and (~locked).any()
+    # psi constant to 1e-12 within each stretch of locked samples
+    starts = np.flatnonzero(np.diff(np.r_[0, locked.astype(int)]) == 1)
+    ends = np.flatnonzero(np.diff(np.r_[locked.astype(int), 0]) == -1)
+    for s, e in zip(starts, ends):
+        assert np.abs(psi[s:e + 1] - psi[s]).max() <= 1e-12
+        assert np.all(a["v"][s:e + 1][:, psi_cols] == 0.0)
+    # passive joints never get a torque; the stowed psi is where the run starts
+    assert np.all(a["tau"][:, psi_cols] == 0.0)
+    assert np.allclose(psi[0], [1.0, 0.0, 1.0, 0.0])
+    # unfolded at the end, the estimate carried through and accurate
+    assert np.allclose(psi[-1], [1.9, np.pi, 1.9, 0.0], atol=2e-3)
+    assert np.abs(a["psi_hat"][-1] - psi[-1]).max() < 1e-6
+
+
+def test_the_chain_is_closed_in_every_docked_sample(mission, full_arm):
+    a, _ = mission
+    c = rs.DockConstraint(full_arm, pin.SE3(a["dock_pose"]))
+    docked = np.flatnonzero(a["docked"])
+    assert len(docked) > 1000
+    phi = max(np.linalg.norm(c.residual(a["q"][i])) for i in docked)
+    assert phi <= 1e-9
+
+
+def test_the_last_goal_is_reached_and_needed_the_unfolding(mission, full_arm):
+    a, s = mission
+    goal = a["move_goals"][-1]
+    shoulder = motion.shoulder_position(full_arm)
+    assert np.linalg.norm(goal[:3, 3] - shoulder) >= 3.0
+    p_end = motion.ee_pose(full_arm, a["q"][-1]).translation
+    assert np.linalg.norm(p_end - goal[:3, 3]) <= 1e-3
+    # the stowed arm (L = 1 m) cannot get there: IK fails, and says by how much
+    stowed = motion.locked_arm(full_arm.urdf, motion.psi_dict([1.0, 0.0, 1.0, 0.0]), (0, 0, 0))
+    with pytest.raises(rs.ReconfsimError, match="from the reachable set"):
+        motion.solve_ik(stowed, pin.SE3(goal), a["q"][0][full_arm.active], orientation=False)
+    assert s["final_ee_error_m"] <= 1e-3
+
+
+def test_result_layout_and_event_log(mission, full_arm):
+    a, s = mission
+    n = len(a["t"])
+    assert a["q"].shape == a["v"].shape == a["tau"].shape == (n, 10)
+    assert list(a["joint_names"]) == list(full_arm.joint_names)
+    assert a["phase"].shape == a["docked"].shape == (n,) and a["locked"].shape == (n, 2)
+    assert a["psi_hat"].shape == (n, 4)
+    kinds = list(a["phase_kinds"])
+    assert kinds == ["move", "dock", "unlock", "reconfigure", "lock", "undock", "move"]
+    assert a["move_goals"].shape == (2, 4, 4)
+    # the flags follow the phases: docked from the capture to the undock, unlocked between
+    for k, kind in enumerate(kinds):
+        mask = a["phase"] == k
+        if kind == "move":
+            assert not a["docked"][mask].any() and a["locked"][mask].all()
+        if kind in ("reconfigure", "lock"):
+            assert a["docked"][mask].all() and not a["locked"][mask].any()
+    ev = {e["kind"]: e for e in s["events"]}
+    assert list(ev) == ["dock", "unlock", "lock", "undock"]
+    for key in ("time_s", "impulse", "energy_lost_J"):
+        assert all(key in e for e in s["events"])
+    # the arm arrives at the port at rest: impulse and energy lost are round-off
+    assert max(abs(x) for x in ev["dock"]["impulse"]["port"].values()) < 1e-10
+    assert ev["dock"]["energy_lost_J"] < 1e-20
+    assert ev["dock"]["misalignment"]["position_m"] < 1e-9
+    # locking the docked arm stops it (n = r = 6): all of K(v-) is lost, v- the saved rates at
+    # the lock's time
+    i = int(np.flatnonzero(np.isclose(a["t"], ev["lock"]["time_s"]))[0])
+    M = pin.crba(full_arm.model, full_arm.model.createData(), a["q"][i])
+    M = np.triu(M) + np.triu(M, 1).T
+    assert ev["lock"]["energy_lost_J"] == pytest.approx(0.5 * a["v"][i] @ M @ a["v"][i],
+                                                        rel=1e-9, abs=1e-18)
+    assert set(ev["lock"]["impulse"]) == {"port", "locks"}
+
+
+def test_mission_refold_comes_back(tmp_path, full_arm):
+    assert run_cli("--scenario", "mission-refold", "--out", str(tmp_path)) == 0
+    a = np.load(tmp_path / "trajectory.npz")
+    names = list(a["joint_names"])
+    psi = a["q"][:, [names.index(j) for j in ("cyl1_length", "cyl1_twist", "cyl2_length",
+                                              "cyl2_twist")]]
+    assert np.allclose(psi[0], [1.9, np.pi, 1.9, 0.0]) and np.allclose(psi[-1], [1, 0, 1, 0],
+                                                                       atol=2e-3)
+    stowed = np.array([0.0, -1.3, 2.6, -1.3, 0.0, 0.0])
+    assert np.abs(a["q"][-1][full_arm.active] - stowed).max() < 1e-6
+
+
+# --- the single-phase scenarios are untouched ----------------------------------------------
+
+def test_single_phase_scenarios_load_as_before():
+    for name in ("unfold", "refold", "unfold-cyl1", "energy", "energy-high"):
+        assert isinstance(scenarios.load(name), rs.Scenario)
+    assert isinstance(scenarios.load("mission"), Mission)
+
+
+def test_a_two_phase_mission_reproduces_the_unfold(tmp_path):
+    """unlock + reconfigure from the canonical docked start is today's unfold: the runner
+    hands the same x0 and dock pose to the same ClosedLoop and Radau: the samples are identical
+    (any change of an input by one ulp moves Radau's step sequence, and the samples by ~1e-7)."""
+    ref = rs.run_scenario("unfold", ["sim.duration=10"])
+    path = tmp_path / "two.toml"
+    path.write_text("""
+[initial]
+theta = [0.0, -0.7227342478134157, 1.4454684956268313, -0.7227342478134157, 0.0, 0.0]
+docked = true
+psi_hat_error = { L1 = 0.05, alpha1 = 0.1, L2 = -0.05, alpha2 = -0.1 }
+[[phase]]
+kind = "unlock"
+[[phase]]
+kind = "reconfigure"
+target = { L1 = 1.9, alpha1 = 3.141592653589793, L2 = 1.9, alpha2 = 0.0 }
+duration = 10.0
+""")
+    assert run_cli("--scenario", str(path), "--out", str(tmp_path / "out")) == 0
+    a = np.load(tmp_path / "out" / "trajectory.npz")
+    assert len(a["t"]) == len(ref.trajectory.t)
+    nq = ref.experiment.system.nq
+    assert np.array_equal(a["q"], ref.trajectory.x[:, :nq])
+    assert np.array_equal(a["v"], ref.trajectory.x[:, nq:2 * nq])
+    assert np.array_equal(a["tau"], ref.diagnostics["tau"])
+    assert np.array_equal(a["psi_hat"], ref.diagnostics["psi_hat"])
+
+
+# --- bad input: one line, exit 2, nothing written -------------------------------------------
+
+BASE = """
+[initial]
+theta = [0.0, -1.3, 2.6, -1.3, 0.0, 0.0]
+[dock]
+position = [1.8, 0.2, 1.2]
+"""
+
+
+@pytest.mark.parametrize("phases, key, what", [
+    ('[[phase]]\nkind = "unlock"\n', "phase[0] (unlock)", "needs the arm docked"),
+    ('[[phase]]\nkind = "dock"\n[[phase]]\nkind = "reconfigure"\nduration = 1.0\n'
+     'target = { L1 = 1.5 }\n', "phase[1] (reconfigure)", "needs a prior dock and unlock"),
+    ('[[phase]]\nkind = "dock"\n[[phase]]\nkind = "unlock"\n[[phase]]\nkind = "move"\n'
+     'duration = 1.0\ngoal = "dock"\n', "phase[2] (move)", "undocked with both cylinders"),
+    ('[[phase]]\nkind = "dock"\n[[phase]]\nkind = "lock"\n', "phase[1] (lock)",
+     "must follow a reconfigure"),
+    ('[[phase]]\nkind = "dock"\n[[phase]]\nkind = "unlock"\n[[phase]]\nkind = "undock"\n',
+     "phase[2] (undock)", "needs both cylinders locked"),
+    ('[[phase]]\nkind = "fly"\n', "phase[0].kind", "must be one of move, dock"),
+    ('[[phase]]\nkind = "move"\nduration = 1.0\ngoal = "dock"\nspeed = 2\n',
+     "phase[0] (move).speed", "unknown key"),
+    ('[[phase]]\nkind = "move"\ngoal = "dock"\n', "phase[0] (move).duration", "required"),
+    ('[[phase]]\nkind = "move"\nduration = nan\ngoal = "dock"\n', "phase[0] (move).duration",
+     "must be finite"),
+    ('[[phase]]\nkind = "dock"\n[[phase]]\nkind = "unlock"\n[[phase]]\nkind = "reconfigure"\n'
+     'duration = 1.0\ntarget = { L9 = 1.5 }\n', "phase[2] (reconfigure).target.L9",
+     "unknown key"),
+])
+def test_bad_phase_lists_are_one_line_errors(tmp_path, capsys, phases, key, what):
+    path = tmp_path / "bad.toml"
+    path.write_text(BASE + phases)
+    out = tmp_path / "out"
+    assert run_cli("--scenario", str(path), "--out", str(out)) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f"error: bad.toml: {key}: ") and what in err, err
+    assert "\n" not in err and not out.exists()
+
+
+def test_an_unreachable_move_goal_says_how_far(tmp_path, capsys):
+    path = tmp_path / "far.toml"
+    path.write_text(BASE + '[[phase]]\nkind = "move"\nduration = 2.0\n'
+                    'goal = { position = [3.0, 0.5, 1.6] }\n')
+    out = tmp_path / "out"
+    assert run_cli("--scenario", str(path), "--out", str(out)) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: far.toml: phase[0] (move).goal: unreachable: the goal is "
+                          "3.348 m from the shoulder (th2) and 1.")
+    assert "\n" not in err and not out.exists()
+
+
+def test_a_capture_outside_the_envelope_is_bad_input(tmp_path, capsys):
+    """The approach ends 2 cm short of the port: the capture names the phase and the miss."""
+    path = tmp_path / "miss.toml"
+    path.write_text(BASE.replace("[dock]", "[dock]\ncapture = { position = 0.01 }") +
+                    '[[phase]]\nkind = "move"\nduration = 4.0\n'
+                    'goal = { position = [1.78, 0.2, 1.2], rpy = [0.0, 0.0, 0.0], '
+                    'seed = [0.0, 0.3, -1.5, 1.2, 0.0, 0.0] }\n[[phase]]\nkind = "dock"\n')
+    out = tmp_path / "out"
+    assert run_cli("--scenario", str(path), "--out", str(out)) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: miss.toml: phase[1] (dock): capture missed at t = 5 s: "
+                          "position error 0.02 m exceeds the envelope's 0.01 m by 0.01 m"), err
+    assert not out.exists()
+
+
+def test_a_lock_that_never_settles_is_partial(tmp_path, capsys):
+    path = tmp_path / "slow.toml"
+    path.write_text(BASE + """
+[[phase]]
+kind = "move"
+duration = 2.0
+goal = { dock = true, seed = [0.0, 0.3, -1.5, 1.2, 0.0, 0.0] }
+[[phase]]
+kind = "dock"
+[[phase]]
+kind = "unlock"
+[[phase]]
+kind = "reconfigure"
+target = { L1 = 1.2 }
+duration = 1.0
+[[phase]]
+kind = "lock"
+timeout = 2.0
+""")
+    out = tmp_path / "out"
+    assert run_cli("--scenario", str(path), "--out", str(out)) == 3
+    err = capsys.readouterr().err
+    assert "phase[4] (lock): the reconfiguration did not settle within the 2 s timeout" in err
+    s = json.loads((out / "summary.json").read_text())
+    assert s["partial"] is True
+    a = np.load(out / "trajectory.npz")
+    # written up to the timeout: 3 s of approach and settle, 1 s reconfigure, 2 s waiting
+    assert a["t"][-1] == pytest.approx(6.0)
+    assert not a["locked"][-1].any()
