@@ -125,6 +125,8 @@ def test_result_layout_and_event_log(mission, full_arm):
     assert ev["lock"]["energy_lost_J"] == pytest.approx(0.5 * a["v"][i] @ M @ a["v"][i],
                                                         rel=1e-9, abs=1e-18)
     assert set(ev["lock"]["impulse"]) == {"port", "locks"}
+    # after the lock the docked arm cannot move (n = r = 6): it is at rest when it undocks
+    assert ev["undock"]["max_joint_rate_before"] <= 1e-12
 
 
 def test_mission_refold_comes_back(tmp_path, full_arm):
@@ -271,3 +273,49 @@ timeout = 2.0
     # written up to the timeout: 3 s of approach and settle, 1 s reconfigure, 2 s waiting
     assert a["t"][-1] == pytest.approx(6.0)
     assert not a["locked"][-1].any()
+
+
+def test_a_move_uses_the_belief_and_the_plant_the_truth(tmp_path, full_arm):
+    """The controller believes L1 is 1 cm longer than it is: its IK and its computed torque
+    use that model, the plant the true one, so the EE ends 1 cm short along link 1 (exact for a
+    prismatic L1; with G = 0 the loop comes to rest at q = q_d)."""
+    path = tmp_path / "belief.toml"
+    path.write_text(BASE.replace("[dock]", "[initial.psi_hat_error]\nL1 = 0.01\n[dock]")
+                    + '[[phase]]\nkind = "move"\nduration = 3.0\nsettle = 2.0\n'
+                    'goal = { position = [1.5, 0.3, 0.9] }\n')
+    assert run_cli("--scenario", str(path), "--out", str(tmp_path / "out")) == 0
+    a = np.load(tmp_path / "out" / "trajectory.npz")
+    q_end = a["q"][-1]
+    miss = motion.ee_pose(full_arm, q_end).translation - np.array([1.5, 0.3, 0.9])
+    data = full_arm.model.createData()
+    pin.forwardKinematics(full_arm.model, data, q_end)
+    x_link1 = data.oMi[full_arm.model.getJointId("th2")].rotation[:, 0]
+    assert np.allclose(miss, -0.01 * x_link1, atol=1e-9)
+    assert np.allclose(a["psi_hat"][-1] - a["q"][-1][full_arm.passive], [0.01, 0, 0, 0])
+    # on the way, computed torque with the wrong inertia leaves the quintic path; with the
+    # right model it follows it to RK4's round-off (test_motion: < 1e-9 rad)
+    s = json.loads((tmp_path / "out" / "summary.json").read_text())
+    path = motion.QuinticPath(a["q"][0][full_arm.active],
+                              np.array(s["moves"][0]["theta_goal_rad"]), 3.0)
+    off = max(np.abs(a["q"][i][full_arm.active] - path(t)[0]).max()
+              for i, t in enumerate(a["t"]))
+    assert off > 1e-6
+
+
+def test_a_misaligned_capture_is_closed_and_reported(tmp_path, full_arm):
+    """The approach stops 3 mm from the port (inside a 5 mm envelope): the capture projects q
+    onto Phi = 0, reports the 3 mm, and the docked samples after it are on the manifold."""
+    path = tmp_path / "offset.toml"
+    path.write_text(BASE.replace("[dock]", "[dock]\ncapture = { position = 0.005 }") +
+                    '[[phase]]\nkind = "move"\nduration = 3.0\n'
+                    'goal = { position = [1.797, 0.2, 1.2], rpy = [0.0, 0.0, 0.0], '
+                    'seed = [0.0, 0.3, -1.5, 1.2, 0.0, 0.0] }\n[[phase]]\nkind = "dock"\n'
+                    '[[phase]]\nkind = "hold"\nduration = 0.5\n')
+    assert run_cli("--scenario", str(path), "--out", str(tmp_path / "out")) == 0
+    a = np.load(tmp_path / "out" / "trajectory.npz")
+    s = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert s["events"][0]["misalignment"]["position_m"] == pytest.approx(0.003, abs=1e-9)
+    c = rs.DockConstraint(full_arm, pin.SE3(a["dock_pose"]))
+    docked = np.flatnonzero(a["docked"])
+    assert len(docked) == 100  # 0.5 s held at 5 ms (the capture sample itself is the move's)
+    assert max(np.linalg.norm(c.residual(a["q"][i])) for i in docked) < 1e-12
