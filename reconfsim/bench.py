@@ -28,7 +28,8 @@ UNFOLD_S = 80.0
 UNFOLD_REPEATS = 3
 # The issue's targets (Speed): ratios to (c) and the unfold's wall time and accuracy.
 TARGETS = {"a/c": 2.0, "b/c": 3.0, "unfold_wall_s": 1.0, "max_phi": 1e-10,
-           "final_state_diff": 1e-6}
+           "final_state_diff": 1e-6, "mission_wall_s": 5.0}
+MISSION_REPEATS = 3
 
 
 def _median_us(fns: dict, states) -> dict[str, float]:
@@ -171,8 +172,12 @@ def bench_command(json_path: Path | None = None, check: bool = False) -> int:
     runs = unfold_runs()
     sizes = scaling()
     targets = _targets(calls, ratios, runs)
+    from .mission import bench_mission  # the whole cycle of Fig. 1 (issue 13)
+
+    mission = bench_mission(repeats=MISSION_REPEATS)
+    targets["mission_wall_s"] = {"value": mission["wall_s"], "limit": TARGETS["mission_wall_s"]}
     result = {"per_call_us": calls, "ratios": ratios, "unfold": runs, "scaling": sizes,
-              "targets": targets, "machine": machine()}
+              "mission": mission, "targets": targets, "machine": machine()}
 
     labels = {"closed_chain": "(a) closed-chain q'', Eq. (9)",
               "closed_loop": "(b) closed-loop rhs (dynamics, controller, estimator)",
@@ -198,6 +203,9 @@ def bench_command(json_path: Path | None = None, check: bool = False) -> int:
         print(f"  {row['extra_modules']:3d} {row['nv']:4d} {row['closed_chain']:10.1f} "
               f"{row['kkt_forward_dynamics']:9.1f} {row['constraint_dynamics']:9.1f} "
               f"{row['aba']:8.1f} {row['closed_chain'] / row['kkt_forward_dynamics']:6.2f}")
+    print(f"mission: {mission['simulated_s']:.1f} s simulated, {mission['samples']} samples, "
+          f"wall {mission['wall_s']:.2f} s (median of {MISSION_REPEATS}), final EE error "
+          f"{mission['final_ee_error_m']:.1e} m")
     print("targets")
     for key, t in targets.items():
         met = "met" if t["value"] <= t["limit"] else "MISSED"

@@ -407,3 +407,21 @@ def run_command(mission: Mission, args) -> int:
               f"part is in {out}/ (partial)", file=sys.stderr)
         return 3
     return 0
+
+
+def bench_mission(name: str = "mission", repeats: int = 3) -> dict:
+    """The built-in mission's simulation wall time: the median over ``repeats`` runs of the
+    phases (IK, integration, events, per-sample controls), the models built and the numba
+    kernels loaded before the clock, as ``simulate`` does."""
+    from .scenarios import load
+
+    walls, runner = [], None
+    for _ in range(repeats):
+        runner = Runner(load(name))
+        partial, message = runner.run()
+        if partial:
+            raise ReconfsimError.at(name, "bench", f"the mission stopped early: {message}")
+        walls.append(runner.sim_wall)
+    return {"scenario": name, "wall_s": float(np.median(walls)), "simulated_s": runner.t,
+            "samples": len(runner.log.t), "realtime_factor": runner.t / float(np.median(walls)),
+            "final_ee_error_m": runner.moves[-1]["final_ee_error_m"]}

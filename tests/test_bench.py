@@ -13,7 +13,8 @@ bench = importlib.import_module("reconfsim.bench")
 
 def test_bench_json_has_the_documented_shape(tmp_path, monkeypatch, capsys):
     for name, value in (("N_STATES", 3), ("REPEATS", 2), ("UNFOLD_S", 2.0),
-                        ("UNFOLD_REPEATS", 1), ("SCALING_MODULES", (0, 1))):
+                        ("UNFOLD_REPEATS", 1), ("SCALING_MODULES", (0, 1)),
+                        ("MISSION_REPEATS", 1)):
         monkeypatch.setattr(bench, name, value)
     assert bench.bench_command(tmp_path / "bench.json") == 0
     out = json.loads((tmp_path / "bench.json").read_text())
@@ -31,6 +32,8 @@ def test_bench_json_has_the_documented_shape(tmp_path, monkeypatch, capsys):
     assert [row["nv"] for row in out["scaling"]] == [10, 13]
     assert {"cpu", "cpus", "python", "pin"} <= set(out["machine"])
     assert set(out["ratios"]) == {"a/c", "a/d", "b/c"}
+    assert out["mission"]["final_ee_error_m"] <= 1e-3 and out["mission"]["wall_s"] > 0
+    assert "mission_wall_s" in out["targets"]
     printed = capsys.readouterr().out
     for label in ("(a) closed-chain", "(c) KKT", "radau", "model size", "targets"):
         assert label in printed
