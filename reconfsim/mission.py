@@ -394,12 +394,9 @@ def run_command(mission: Mission, args) -> int:
     result = run_mission(mission)
     write_run(out, result.arrays, result.summary)
     if not args.no_plots:
-        try:
-            from . import mission_plots
-        except ImportError:
-            mission_plots = None
-        if mission_plots is not None:
-            mission_plots.timeline(result.arrays, result.summary, out / "figures")
+        from .mission_plots import timeline
+
+        timeline(result.arrays, result.summary, out / "figures")
     print(format_summary(result.summary))
     print(f"results: {out}/")
     if result.partial:

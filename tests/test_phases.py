@@ -22,7 +22,10 @@ def run_cli(*argv):
 @pytest.fixture(scope="module")
 def mission(tmp_path_factory):
     out = tmp_path_factory.mktemp("mission")
-    assert run_cli("--scenario", "mission", "--out", str(out)) == 0
+    assert cli.main(["run", "--scenario", "mission", "--out", str(out)]) == 0
+    # the timeline figure is written beside the result (a PNG file, signature and size)
+    png = (out / "figures" / "mission_timeline.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 20_000
     arrays = dict(np.load(out / "trajectory.npz"))
     summary = json.loads((out / "summary.json").read_text())
     return arrays, summary
