@@ -386,6 +386,9 @@ def run_command(mission: Mission, args) -> int:
     from .mission_results import format_summary
     from .results import write_run
 
+    if args.viz:
+        raise ReconfsimError.at(mission.source, "--viz", "no live view of a mission; write a "
+                                "replay with --html FILE or run: python -m reconfsim replay DIR")
     out = args.out if args.out is not None else Path("runs") / mission.name
     if out.exists() and not out.is_dir():
         raise ReconfsimError.at(str(out), "--out", "exists and is not a folder")
@@ -397,6 +400,11 @@ def run_command(mission: Mission, args) -> int:
         from .mission_plots import timeline
 
         timeline(result.arrays, result.summary, out / "figures")
+    if args.html is not None:
+        from .viz import write_replay_html
+
+        write_replay_html(out, args.html)
+        print(f"replay: {args.html}")
     print(format_summary(result.summary))
     print(f"results: {out}/")
     if result.partial:

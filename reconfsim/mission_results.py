@@ -46,6 +46,8 @@ def gather(runner, partial: bool, message: str, setup_s: float) -> MissionResult
                       else np.full((4, 4), np.nan)),
         "ee_frame": np.array(EE_FRAME), "gravity": np.array(m.gravity, dtype=float),
         "model_urdf": np.array(full.urdf),
+        # q is in the full order: no joint is removed for the whole run (for viz.load_run)
+        "locked_joints": np.zeros(0, dtype="<U16"), "locked_values": np.zeros(0),
     }
     return MissionResult(arrays, summarize(runner, arrays, partial, message, setup_s),
                          partial, message)

@@ -276,6 +276,16 @@ class _Scene:
         return anim
 
 
+def _scene_for(vis: meshcat.Visualizer, run: Run, run_dir: Path) -> _Scene:
+    """The scene of a result folder; a mission's (issue 13) also shows the dock only while
+    docked and the cylinders coloured by lock state."""
+    from .mission_viz import MissionScene, is_mission
+
+    if is_mission(run_dir):
+        return MissionScene(vis, run, run_dir)
+    return _Scene(vis, run.arm, run.dock, run.q_hat is not None)
+
+
 def write_replay_html(run_dir: Path, html_path: Path, speed: float = 1.0,
                       fps: float = HTML_FPS) -> None:
     """Write a standalone HTML replay of a result folder (atomically; no server kept).
@@ -291,7 +301,7 @@ def write_replay_html(run_dir: Path, html_path: Path, speed: float = 1.0,
     _check_speed(speed, html_path)
     server = MeshcatServer()
     try:
-        scene = _Scene(server.vis, run.arm, run.dock, run.q_hat is not None)
+        scene = _scene_for(server.vis, run, run_dir)
         scene.show(run.q[0], None if run.q_hat is None else run.q_hat[0], bool(run.ghost[0]))
         idx = replay_frames(run.t, fps)
         server.vis.set_animation(scene.animation(run, idx, speed), play=True, repetitions=1)
@@ -342,7 +352,7 @@ def replay_command(run_dir: Path, speed: float = 1.0, html: Path | None = None) 
     previous = signal.signal(signal.SIGTERM, _interrupt)
     server = MeshcatServer()
     try:
-        scene = _Scene(server.vis, run.arm, run.dock, run.q_hat is not None)
+        scene = _scene_for(server.vis, run, run_dir)
         scene.show(run.q[0], None if run.q_hat is None else run.q_hat[0], bool(run.ghost[0]))
         # The server sends the scene and its animation to each page that connects; the page
         # plays it at `speed` (and replays it from meshcat's Animations panel).

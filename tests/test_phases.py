@@ -322,3 +322,56 @@ def test_a_misaligned_capture_is_closed_and_reported(tmp_path, full_arm):
     docked = np.flatnonzero(a["docked"])
     assert len(docked) == 100  # 0.5 s held at 5 ms (the capture sample itself is the move's)
     assert max(np.linalg.norm(c.residual(a["q"][i])) for i in docked) < 1e-12
+
+
+def test_mission_replay_shows_the_dock_while_docked_and_the_lock_state(tmp_path, full_arm):
+    """The replay's keyframes: the port's triad is visible exactly in the docked samples, each
+    housing carries the sleeve of its lock state, placed where forward kinematics puts it."""
+    from reconfsim import viz
+    from reconfsim.mission_viz import MissionScene
+
+    path = tmp_path / "short.toml"
+    path.write_text(BASE + """
+[[phase]]
+kind = "move"
+duration = 1.0
+settle = 0.0
+goal = { dock = true, seed = [0.0, 0.3, -1.5, 1.2, 0.0, 0.0] }
+[[phase]]
+kind = "dock"
+[[phase]]
+kind = "unlock"
+cylinders = ["cyl2"]
+[[phase]]
+kind = "reconfigure"
+target = { L2 = 1.05 }
+duration = 0.5
+""")
+    out = tmp_path / "out"
+    assert run_cli("--scenario", str(path), "--out", str(out), "--html",
+                   str(tmp_path / "r.html")) == 0
+    assert (tmp_path / "r.html").stat().st_size > 100_000
+    run = viz.load_run(out)
+    a = np.load(out / "trajectory.npz")
+    server = viz.MeshcatServer()
+    try:
+        scene = MissionScene(server.vis, run, out)
+        idx = viz.replay_frames(run.t)
+        clips = {c["path"]: c["clip"]["tracks"] for c in scene.animation(run, idx, 1.0).lower()}
+    finally:
+        server.close()
+
+    def track(node, name):
+        (tr,) = [t for t in clips[f"/meshcat/{node}"] if t["name"] == "." + name]
+        return [k["value"] for k in tr["keys"]]
+
+    assert track("dock", "visible") == [bool(d) for d in a["docked"][idx]]
+    assert any(a["docked"][idx]) and not all(a["docked"][idx])
+    for k, cyl in enumerate(("cyl1", "cyl2")):
+        assert track(f"locks/{cyl}/locked", "visible") == [bool(x) for x in a["locked"][idx, k]]
+        assert track(f"locks/{cyl}/unlocked", "visible") == [not x for x in a["locked"][idx, k]]
+    assert not all(a["locked"][idx, 1]) and all(a["locked"][idx, 0])
+    data = full_arm.model.createData()
+    pin.forwardKinematics(full_arm.model, data, a["q"][idx[-1]])
+    housing = data.oMi[full_arm.model.getJointId("cyl2_twist")].translation
+    assert np.allclose(track("locks/cyl2/locked", "position")[-1], housing, atol=1e-6)
