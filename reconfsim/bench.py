@@ -172,7 +172,7 @@ def bench_command(json_path: Path | None = None, check: bool = False) -> int:
     runs = unfold_runs()
     sizes = scaling()
     targets = _targets(calls, ratios, runs)
-    from .mission import bench_mission  # the whole cycle of Fig. 1 (issue 13)
+    from .mission_results import bench_mission  # the whole cycle of Fig. 1 (issue 13)
 
     mission = bench_mission(repeats=MISSION_REPEATS)
     targets["mission_wall_s"] = {"value": mission["wall_s"], "limit": TARGETS["mission_wall_s"]}

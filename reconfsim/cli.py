@@ -87,7 +87,7 @@ def _run(args: argparse.Namespace) -> int:
 
     sc = scenarios.load(args.scenario, args.set)
     if sc.mode == "mission":  # a [[phase]] list: the whole cycle of Fig. 1 (issue 13)
-        from .mission import run_command
+        from .mission_results import run_command
 
         return run_command(sc, args)
     exp = experiment.prepare(sc)  # every input check happens before anything is written

@@ -1,13 +1,16 @@
 """A mission's one result: ``trajectory.npz`` arrays and ``summary.json`` figures, gathered from
-the runner's samples (full 10-joint order) and events; see README.md "Mission"."""
+the runner's samples (full 10-joint order) and events (see README.md "Mission"); the ``run``
+command and the bench entry for missions."""
 
 from __future__ import annotations
 
 import numpy as np
 import pinocchio as pin
 
-from .mission import PSI_NAMES, MissionResult
+from .errors import ReconfsimError
+from .mission import PSI_NAMES, MissionResult, Runner, run_mission
 from .model import CYLINDERS, EE_FRAME
+from .phases import Mission
 from .results import package_versions
 
 
@@ -126,3 +129,60 @@ def format_summary(s: dict) -> str:
         rows.append(("PARTIAL", s["message"]))
     width = max(len(k) for k, _ in rows)
     return "\n".join(f"  {k:<{width}}  {v}" for k, v in rows)
+
+
+def run_command(mission: Mission, args) -> int:
+    """``python -m reconfsim run`` for a mission: run, write the result folder, print a table.
+
+    Exit codes as for a single phase: 0 done, 2 bad input (raised, nothing written), 3 the run
+    stopped early (written, ``partial`` in summary.json).
+    """
+    import sys
+    from pathlib import Path
+
+    from .results import write_run
+
+    if args.viz:
+        raise ReconfsimError.at(mission.source, "--viz", "no live view of a mission; write a "
+                                "replay with --html FILE or run: python -m reconfsim replay DIR")
+    out = args.out if args.out is not None else Path("runs") / mission.name
+    if out.exists() and not out.is_dir():
+        raise ReconfsimError.at(str(out), "--out", "exists and is not a folder")
+    print(f"reconfsim: {mission.name} ({mission.source}): {len(mission.phases)} phases, "
+          f"dt = {mission.dt:g} s", flush=True)
+    result = run_mission(mission)
+    write_run(out, result.arrays, result.summary)
+    if not args.no_plots:
+        from .mission_plots import timeline
+
+        timeline(result.arrays, result.summary, out / "figures")
+    if args.html is not None:
+        from .viz import write_replay_html
+
+        write_replay_html(out, args.html)
+        print(f"replay: {args.html}")
+    print(format_summary(result.summary))
+    print(f"results: {out}/")
+    if result.partial:
+        print(f"error: {mission.source}: run stopped early: {result.message}; the computed "
+              f"part is in {out}/ (partial)", file=sys.stderr)
+        return 3
+    return 0
+
+
+def bench_mission(name: str = "mission", repeats: int = 3) -> dict:
+    """The built-in mission's simulation wall time: the median over ``repeats`` runs of the
+    phases (IK, integration, events, per-sample controls), the models built and the numba
+    kernels loaded before the clock, as ``simulate`` does."""
+    from .scenarios import load
+
+    walls, runner = [], None
+    for _ in range(repeats):
+        runner = Runner(load(name))
+        partial, message = runner.run()
+        if partial:
+            raise ReconfsimError.at(name, "bench", f"the mission stopped early: {message}")
+        walls.append(runner.sim_wall)
+    return {"scenario": name, "wall_s": float(np.median(walls)), "simulated_s": runner.t,
+            "samples": len(runner.log.t), "realtime_factor": runner.t / float(np.median(walls)),
+            "final_ee_error_m": runner.moves[-1]["final_ee_error_m"]}
