@@ -21,6 +21,10 @@ from .viz import Run, _Scene
 LOCKED_RGB, UNLOCKED_RGB = 0xD62728, 0x2CA02C
 SLEEVE_RADIUS = 0.09  # [m] just outside a housing drum (radius 0.064 m, length 0.1 m)
 HOUSING_LINK = "cyl{}_housing"
+# a mission spans ~4 m (the unfolded arm reaching out): the camera stands farther back than
+# the docked replays' (viz.VIEW_CENTER, viz.CAMERA_OFFSET), in B [m]
+VIEW_CENTER = np.array([1.5, 0.2, 0.8])
+CAMERA_OFFSET = np.array([1.6, -4.4, 2.0])
 
 
 def is_mission(run_dir: Path) -> bool:
@@ -49,6 +53,11 @@ class MissionScene(_Scene):
             self.docked = np.asarray(npz["docked"], bool)
             self.locked = np.asarray(npz["locked"], bool)
             self.cylinders = [str(c) for c in npz["cylinders"]]
+        shift = np.eye(4)
+        shift[:3, 3] = -VIEW_CENTER
+        vis.set_transform(shift)
+        dx, dy, dz = CAMERA_OFFSET  # the camera node is rotated: (x, y, z)_B -> (x, z, -y)
+        vis["/Cameras/default/rotated/<object>"].set_property("position", [dx, dz, -dy])
         model = run.arm.model
         # the housing body of cylinder k: the frame of link cyl<k>_housing
         self.housing = [model.frames[model.getFrameId(HOUSING_LINK.format(c[-1]))].parentJoint
