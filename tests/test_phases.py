@@ -375,3 +375,19 @@ duration = 0.5
     pin.forwardKinematics(full_arm.model, data, a["q"][idx[-1]])
     housing = data.oMi[full_arm.model.getJointId("cyl2_twist")].translation
     assert np.allclose(track("locks/cyl2/locked", "position")[-1], housing, atol=1e-6)
+
+
+def test_an_undocked_hold_keeps_still(tmp_path):
+    """hold after a move: computed torque on the spot, the arm at rest stays at rest (G = 0:
+    tau = 0 exactly, so q cannot drift)."""
+    path = tmp_path / "hold.toml"
+    path.write_text(BASE + '[[phase]]\nkind = "move"\nduration = 2.0\n'
+                    'goal = { theta = [0.3, -1.0, 2.0, -1.0, 0.2, 0.1] }\n'
+                    '[[phase]]\nkind = "hold"\nduration = 1.0\n')
+    assert run_cli("--scenario", str(path), "--out", str(tmp_path / "out")) == 0
+    a = np.load(tmp_path / "out" / "trajectory.npz")
+    held = a["phase"] == 1
+    assert held.sum() == 200
+    assert np.abs(a["q"][held] - a["q"][held][0]).max() < 1e-12
+    assert np.abs(a["q"][held][0][[0, 1, 4, 7, 8, 9]]
+                  - [0.3, -1.0, 2.0, -1.0, 0.2, 0.1]).max() < 1e-10
