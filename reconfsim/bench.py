@@ -28,7 +28,7 @@ UNFOLD_S = 80.0
 UNFOLD_REPEATS = 3
 # The issue's targets (Speed): ratios to (c) and the unfold's wall time and accuracy.
 TARGETS = {"a/c": 2.0, "b/c": 3.0, "unfold_wall_s": 1.0, "max_phi": 1e-10,
-           "final_state_diff": 1e-6}
+           "final_state_diff": 1e-6, "clearance_us": 50.0, "clearance_run_fraction": 0.3}
 
 
 def _median_us(fns: dict, states) -> dict[str, float]:
@@ -130,6 +130,29 @@ def unfold_runs() -> dict[str, dict[str, float]]:
     return out
 
 
+def clearance_cost(seed: int = 2) -> dict[str, float]:
+    """Clearance (reconfsim.collision) per sample on the canonical pair set [us, median over
+    consistent states], and what it adds to the unfold run (Radau, 16 001 samples): its time over
+    the run's own (integration plus diagnostics without clearance)."""
+    from .collision import Clearance
+    from .experiment import diagnose
+
+    exp = prepare(load("unfold"))
+    clearance, exp.clearance = exp.clearance, None
+    states = [(q,) for q, _, _ in _states(exp.constraint, exp.x0[:exp.system.nq],
+                                          np.random.default_rng(seed))]
+    per_sample = _median_us({"clearance": clearance.distances}, states)["clearance"]
+    traj = simulate(exp.system, exp.x0, UNFOLD_S, exp.settings)
+    start = time.perf_counter()
+    diagnose(exp, traj)
+    run_s = traj.wall_s + time.perf_counter() - start
+    start = time.perf_counter()
+    clearance.along(traj.x[:, :exp.system.nq])
+    added = time.perf_counter() - start
+    return {"per_sample_us": per_sample, "pairs": len(clearance.pairs), "run_s": run_s,
+            "added_s": added, "run_fraction": added / run_s, "samples": len(traj.t)}
+
+
 def machine() -> dict[str, object]:
     """What the numbers were measured on."""
     cpu = platform.processor() or platform.machine()
@@ -143,11 +166,15 @@ def machine() -> dict[str, object]:
             **{pkg: version(pkg) for pkg in ("pin", "numpy", "scipy", "numba")}}
 
 
-def _targets(calls, ratios, runs) -> dict[str, dict]:
+def _targets(calls, ratios, runs, clear=None) -> dict[str, dict]:
     ok = {m: r for m, r in runs.items() if r["complete"] and r["max_phi"] <= TARGETS["max_phi"]
           and r["final_state_diff"] <= TARGETS["final_state_diff"]}
     best = min(ok, key=lambda m: ok[m]["wall_s"]) if ok else None
-    return {
+    extra = {} if clear is None else {
+        "clearance_us": {"value": clear["per_sample_us"], "limit": TARGETS["clearance_us"]},
+        "clearance_run_fraction": {"value": clear["run_fraction"],
+                                   "limit": TARGETS["clearance_run_fraction"]}}
+    return extra | {
         "a/c": {"value": ratios["a/c"], "limit": TARGETS["a/c"]},
         "b/c": {"value": ratios["b/c"], "limit": TARGETS["b/c"]},
         "unfold_wall_s": {"value": runs[best]["wall_s"] if best else float("inf"),
@@ -170,9 +197,10 @@ def bench_command(json_path: Path | None = None, check: bool = False) -> int:
               "b/c": calls["closed_loop"] / calls["kkt_forward_dynamics"]}
     runs = unfold_runs()
     sizes = scaling()
-    targets = _targets(calls, ratios, runs)
+    clear = clearance_cost()
+    targets = _targets(calls, ratios, runs, clear)
     result = {"per_call_us": calls, "ratios": ratios, "unfold": runs, "scaling": sizes,
-              "targets": targets, "machine": machine()}
+              "clearance": clear, "targets": targets, "machine": machine()}
 
     labels = {"closed_chain": "(a) closed-chain q'', Eq. (9)",
               "closed_loop": "(b) closed-loop rhs (dynamics, controller, estimator)",
@@ -198,6 +226,9 @@ def bench_command(json_path: Path | None = None, check: bool = False) -> int:
         print(f"  {row['extra_modules']:3d} {row['nv']:4d} {row['closed_chain']:10.1f} "
               f"{row['kkt_forward_dynamics']:9.1f} {row['constraint_dynamics']:9.1f} "
               f"{row['aba']:8.1f} {row['closed_chain'] / row['kkt_forward_dynamics']:6.2f}")
+    print(f"clearance (coal, {clear['pairs']} pairs): {clear['per_sample_us']:.1f} us per sample; "
+          f"on the unfold's {clear['samples']} samples {clear['added_s']:.2f} s added to a run "
+          f"of {clear['run_s']:.2f} s ({100 * clear['run_fraction']:.0f} %)")
     print("targets")
     for key, t in targets.items():
         met = "met" if t["value"] <= t["limit"] else "MISSED"

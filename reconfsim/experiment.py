@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
+from .collision import Clearance
 from .constraint import DIRECTIONS, DockConstraint, singular_values, singular_values_batch
 from .errors import ReconfsimError
 from .estimator import estimator_gain
@@ -30,6 +31,7 @@ class Experiment:
     system: ClosedLoop
     x0: np.ndarray
     settings: IntegratorSettings
+    clearance: Clearance | None = None
 
     @property
     def psi_target(self) -> np.ndarray:
@@ -93,7 +95,10 @@ def prepare(sc: Scenario) -> Experiment:
     settings = IntegratorSettings(method=sc.integrator, dt=sc.dt, rtol=sc.rtol, atol=sc.atol,
                                   max_step=sc.max_step,
                                   drift_compensation=sc.drift_compensation)
-    return Experiment(sc, arm, constraint, system, x0, settings)
+    clearance = Clearance(arm)
+    if sc.on_collision == "stop":
+        system.monitor = clearance.monitor
+    return Experiment(sc, arm, constraint, system, x0, settings, clearance)
 
 
 def _passive_limits(arm: Arm) -> dict[str, tuple[float, float]]:
@@ -129,7 +134,8 @@ SVD_CHUNK = 4096
 
 
 def diagnose(exp: Experiment, traj: Trajectory) -> dict[str, np.ndarray]:
-    """Per-sample tau, Phi (all 6 directions), docking wrench, sigma_min, K and psi, psi_hat.
+    """Per-sample tau, Phi (all 6 directions), docking wrench, sigma_min, K, psi, psi_hat and
+    the clearances (:mod:`reconfsim.collision`).
 
     One closed-chain evaluation per sample (``computeAllTerms``) supplies the wrench, the EE
     Jacobian, the EE pose and M for K = 1/2 q'^T M q' (20); the singular values of the stacked
@@ -164,6 +170,8 @@ def diagnose(exp: Experiment, traj: Trajectory) -> dict[str, np.ndarray]:
     if system.law is not None:
         out["psi_hat"] = traj.x[:, nq + nv:]
     out["phi_norm"] = np.linalg.norm(phi[:, rows], axis=1)
+    if exp.clearance is not None:
+        out["clearance"] = exp.clearance.along(q)  # signed distances by coal, per sample
     return out
 
 

@@ -56,7 +56,7 @@ def energy_figures(run: dict, folder: Path) -> list[Path]:
     ax2.grid(True, alpha=0.3)
     paths = [folder / "energy.png"]
     _save(fig, paths[0])
-    return paths
+    return paths + clearance_figure(run, folder)
 
 
 def reconfiguration_figures(run: dict, folder: Path) -> list[Path]:
@@ -119,4 +119,25 @@ def reconfiguration_figures(run: dict, folder: Path) -> list[Path]:
     ax2.set_xlabel("t [s]")
     paths.append(folder / "dock_wrench.png")
     _save(fig, paths[-1])
-    return paths
+    return paths + clearance_figure(run, folder)
+
+
+# Dotted line on the clearance figure: the margin the planner keeps (planner.MARGINS) [m].
+CLEARANCE_MARGIN = 0.05
+
+
+def clearance_figure(run: dict, folder: Path) -> list[Path]:
+    """Satellite and self clearance [m] (signed: below 0 is penetration), if the run has them."""
+    if "clearance_satellite" not in run:
+        return []
+    t = run["t"]
+    fig, (ax,) = _figure(1)
+    _lines(ax, t, [run["clearance_satellite"], run["clearance_self"]],
+           ["to the satellite", "self (arm-arm)"], "signed distance [m]",
+           "Clearance (coal; < 0: penetration depth)")
+    ax.axhline(0.0, color="r", lw=0.8)
+    ax.axhline(CLEARANCE_MARGIN, color="k", ls=":", lw=0.8)
+    ax.set_xlabel("t [s]")
+    path = folder / "clearance.png"
+    _save(fig, path)
+    return [path]

@@ -80,6 +80,12 @@ def trajectory_arrays(exp: Experiment, traj: Trajectory, diag: dict) -> dict[str
         "locked_joints": np.array(list(arm.locked_q)),
         "locked_values": np.array(list(arm.locked_q.values()), dtype=float),
     }
+    if "clearance" in diag:
+        cl, pairs = diag["clearance"], exp.clearance.pairs
+        arrays.update({"clearance_satellite": cl.satellite, "clearance_self": cl.self,
+                       "clearance_satellite_pair": cl.satellite_pair,
+                       "clearance_self_pair": cl.self_pair,
+                       "clearance_pairs": np.array([p.label for p in pairs])})
     if "psi_hat" in diag:
         arrays["psi_hat"] = diag["psi_hat"]
         arrays["psi_target"] = exp.psi_target
@@ -127,6 +133,10 @@ def summarize(exp: Experiment, traj: Trajectory, diag: dict) -> dict[str, Any]:
         "min_sigma_A_psi": float(diag["sigma_min_A_psi"].min()),
         "limit_excursions": limit_excursions(exp, traj),
     }
+    if "clearance" in diag:
+        from .collision import clearance_summary
+
+        out["clearance"] = clearance_summary(t, diag["clearance"], exp.clearance)
     K = diag["kinetic_energy"]
     if sc.mode == "free":
         out.update({"K0_J": float(K[0]), "std_K_J": float(K.std()),
@@ -193,6 +203,32 @@ def write_run(out: Path, arrays: dict[str, np.ndarray], summary: dict[str, Any])
     write_json(out / "summary.json", summary)
 
 
+# Contact intervals listed one per line in the printed summary; the rest are counted.
+PRINTED_CONTACTS = 4
+
+
+def _clearance_rows(c: dict | None) -> list[tuple[str, str]]:
+    """Clearance minima with their pairs, and a warning line per contact interval."""
+    if not c:
+        return []
+
+    def cm(entry):
+        if entry["min_m"] is None:
+            return "none checked"
+        return (f"{entry['min_m'] * 100:.1f} cm ({' / '.join(entry['pair'])}, "
+                f"t = {entry['at_s']:.2f} s)")
+
+    rows = [("clearance", f"satellite {cm(c['satellite'])}; self {cm(c['self'])}")]
+    for contact in c["contacts"][:PRINTED_CONTACTS]:
+        rows.append(("CONTACT", f"{' / '.join(contact['bodies'])} from {contact['start_s']:.2f} "
+                     f"s to {contact['end_s']:.2f} s, {contact['max_depth_m'] * 100:.1f} cm deep "
+                     f"at {contact['deepest_at_s']:.2f} s"))
+    if len(c["contacts"]) > PRINTED_CONTACTS:
+        rows.append(("CONTACT", f"and {len(c['contacts']) - PRINTED_CONTACTS} more intervals "
+                     "(summary.json: clearance.contacts)"))
+    return rows
+
+
 def format_summary(s: dict[str, Any]) -> str:
     """A short plain-text table of a summary."""
     rows = [("scenario", s["scenario"]), ("simulated", f"{s['duration_s']:g} s, "
@@ -219,6 +255,7 @@ def format_summary(s: dict[str, Any]) -> str:
     if s.get("limit_excursions"):
         rows.append(("JOINT LIMITS", "passed (no end stops are modelled): " + ", ".join(
             f"{k} by {v:.3g}" for k, v in s["limit_excursions"].items())))
+    rows += _clearance_rows(s.get("clearance"))
     if s["partial"]:
         rows.append(("PARTIAL", s["message"]))
     width = max(len(k) for k, _ in rows)

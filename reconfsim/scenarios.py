@@ -4,7 +4,8 @@ Every table and key is optional unless noted; unknown keys are errors. SI units,
 ``--scenario`` takes a built-in name (a ``.toml`` shipped in ``reconfsim/scenario_files``) or a path.
 Schema (see README.md for the full example)::
 
-    name, description, mode = "reconfigure" | "free", unlock = ["cyl1", "cyl2"]
+    name, description, mode = "reconfigure" | "free", unlock = ["cyl1", "cyl2"],
+    on_collision = "warn" | "stop"
     [model]      xacro argument overrides, e.g. tube_density = 2.0
     [initial]    theta = [6 x rad], psi = {L1, alpha1, L2, alpha2}
     [target]     psi = {...}  (reconfigure: required, the unlocked coordinates only)
@@ -33,9 +34,10 @@ from .simulate import INTEGRATORS
 
 PSI_NAMES = tuple(name for pairs in CYLINDERS.values() for name, _ in pairs)  # L1 alpha1 L2 alpha2
 MODES = ("reconfigure", "free")
+ON_COLLISION = ("warn", "stop")  # a contact is reported; or it also stops the run (exit 3)
 
 SCHEMA: dict[str, Any] = {
-    "name": str, "description": str, "mode": str, "unlock": list,
+    "name": str, "description": str, "mode": str, "unlock": list, "on_collision": str,
     "model": dict,
     "initial": {"theta": list, "psi": dict},
     "target": {"psi": dict},
@@ -64,6 +66,7 @@ class Scenario:
         duration, dt [s]; integrator in :data:`INTEGRATORS`; rtol, atol, max_step [s] (None:
             the method's default, :data:`METHOD_DEFAULTS`).
         gravity: [m/s^2] in B; directions: the constrained EE directions.
+        on_collision: "warn" (contacts are reported) or "stop" (the run also stops, partial).
     """
 
     name: str
@@ -91,6 +94,7 @@ class Scenario:
     drift_compensation: bool = True
     gravity: tuple[float, float, float] = (0.0, 0.0, 0.0)
     directions: tuple[str, ...] = DIRECTIONS
+    on_collision: str = "warn"
 
     @property
     def unlocked_names(self) -> tuple[str, ...]:
@@ -237,6 +241,10 @@ def from_dict(raw: dict, src: str, default_name: str = "scenario") -> Scenario:
     if len(set(unlock)) != len(unlock):
         raise ReconfsimError.at(src, "unlock", f"cylinders must be distinct, got {unlock}")
     unlocked = tuple(n for c in CYLINDERS if c in unlock for n, _ in CYLINDERS[c])
+    on_collision = raw.get("on_collision", "warn")
+    if on_collision not in ON_COLLISION:
+        raise ReconfsimError.at(src, "on_collision", f"must be one of {', '.join(ON_COLLISION)}"
+                                f", got {on_collision!r}")
 
     model_args = dict(raw.get("model", {}))
     allowed_args = xacro_defaults(default_model_path())
@@ -345,4 +353,4 @@ def from_dict(raw: dict, src: str, default_name: str = "scenario") -> Scenario:
         initial_error=initial_error, kinetic_energy=kinetic_energy, psi_rate=psi_rate,
         integrator=integrator, gravity=gravity,
         drift_compensation=bool(sim.get("drift_compensation", True)),
-        directions=tuple(DIRECTIONS[i] for i in rows), **numbers)
+        directions=tuple(DIRECTIONS[i] for i in rows), on_collision=on_collision, **numbers)

@@ -77,6 +77,7 @@ class ClosedLoop:
             self._law_args = (arm.active, arm.passive, law.psi_d, sign * law.kp, sign * law.kd,
                               law.K_omega, PINV_RCOND)
         self.evaluations = 0
+        self.monitor: Callable[[np.ndarray, float], None] | None = None  # e.g. a contact stop
 
     # --- views into x -------------------------------------------------------------------------
     def split(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -271,7 +272,10 @@ def simulate(system: ClosedLoop, x0: np.ndarray, duration: float,
 
 
 def check_regular(system: ClosedLoop, x: np.ndarray, t: float) -> None:
-    """Raise SingularConfigurationError if x is at a singularity (sigma_min < SINGULAR_SIGMA)."""
+    """Raise SingularConfigurationError if x is at a singularity (sigma_min < SINGULAR_SIGMA),
+    or whatever ``system.monitor`` raises (a subclass of it, e.g. a contact)."""
+    if system.monitor is not None:
+        system.monitor(x, t)
     s_theta, s_psi = system.sigma_min(x)
     if min(s_theta, s_psi) < SINGULAR_SIGMA:
         raise SingularConfigurationError(

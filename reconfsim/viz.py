@@ -46,6 +46,7 @@ MAX_FRAMES = 1200        # fewer keyframes per second of sim time beyond this (f
 LIVE_FPS = 30.0          # at most this many live updates per wall-clock second [1/s]
 GHOST_THRESHOLD = 1e-3   # show the estimate while max |psi_hat - psi| exceeds this [m, rad]
 GHOST_RGBA = (0.55, 0.8, 1.0, 0.35)
+CONTACT_RGBA = (0.9, 0.05, 0.05, 1.0)  # a body in contact (collision.Clearance) in a replay
 VIEW_CENTER = np.array([1.0, 0.2, 0.05])    # point of B the camera orbits around [m]
 CAMERA_OFFSET = np.array([0.7, -1.9, 0.9])  # camera position relative to VIEW_CENTER, in B [m]
 
@@ -233,6 +234,12 @@ class _Scene:
             self.ghost.initViewer(viewer=vis)
             self.ghost.loadViewerModel(rootNodeName="estimate", visual_color=list(GHOST_RGBA))
             vis["estimate"].set_property("visible", False)
+        # bodies in contact are drawn red in a replay: a red copy of the arm, each part hidden
+        self.contact = MeshcatVisualizer(arm.model, None, arm.visual_model.copy())
+        self.contact.initViewer(viewer=vis)
+        self.contact.loadViewerModel(rootNodeName="contact", visual_color=list(CONTACT_RGBA))
+        for g in arm.visual_model.geometryObjects:
+            vis["contact/visuals/" + g.name].set_property("visible", False)
         vis["B"].set_object(mg.triad(0.4))
         vis["dock"].set_object(mg.triad(0.3))
         vis["dock"].set_transform(np.asarray(oM_dock, float))
@@ -264,11 +271,21 @@ class _Scene:
 
     def animation(self, run: Run, idx: np.ndarray, speed: float) -> meshcat.animation.Animation:
         """The keyframes of samples ``idx``; keyframe time t [s] plays at t / speed."""
+        from .collision import Clearance
+
         anim = meshcat.animation.Animation(default_framerate=speed)
+        clearance = Clearance(self.arm)
+        touching = {i: clearance.in_contact(run.q[i]) for i in idx}
+        ever = set().union(*touching.values())
         for i in idx:
             frame = anim.at_frame(self.vis, float(run.t[i]))
             for name, T in self.placements(run.q[i]).items():
                 frame["arm/visuals/" + name].set_transform(T)
+                if name in ever:  # swap the part for its red copy while it is in contact
+                    frame["contact/visuals/" + name].set_transform(T)
+                    red = name in touching[i]
+                    frame["contact/visuals/" + name].set_property("visible", "boolean", red)
+                    frame["arm/visuals/" + name].set_property("visible", "boolean", not red)
             if self.ghost is not None and run.q_hat is not None:
                 for name, T in self.placements(run.q_hat[i]).items():
                     frame["estimate/visuals/" + name].set_transform(T)
