@@ -65,6 +65,10 @@ def prepare(sc: Scenario) -> Experiment:
         _in_range(src, f"target.psi.{name}", value, *full_limits[name], unit)
         est = sc.psi0[name] + sc.initial_error.get(name, 0.0)
         _in_range(src, f"estimator.initial_error.{name}", est, *full_limits[name], unit)
+    for i, point in enumerate(sc.waypoints):
+        for name, value in point.items():
+            unit = "m" if name.startswith("L") else "rad"
+            _in_range(src, f"target.waypoints[{i}].{name}", value, *full_limits[name], unit)
 
     q0 = arm.q_from(sc.theta0, [sc.psi0[n] for n in arm.passive_names])
     data = model.createData()
@@ -84,11 +88,18 @@ def prepare(sc: Scenario) -> Experiment:
         x0 = np.concatenate((q0, v0))
     else:
         names = arm.passive_names
+        path = None
+        if sc.speed_limit:  # a quintic setpoint from psi0 through the waypoints to the target
+            from .setpoint import QuinticPath
+
+            points = [sc.psi0] + list(sc.waypoints) + [sc.target]
+            path = QuinticPath.through(np.array([[p[n] for n in names] for p in points]),
+                                       np.array([sc.speed_limit[n] for n in names]))
         law = ControlLaw(
             psi_d=np.array([sc.target[n] for n in names]),
             kp=np.array([sc.kp[n] for n in names]), kd=np.array([sc.kd[n] for n in names]),
             K_omega=estimator_gain(sc.estimator_gain, constraint.r),
-            printed_sign=sc.printed_sign)
+            printed_sign=sc.printed_sign, path=path)
         system = ClosedLoop(arm, constraint, law)
         psi_hat0 = np.array([sc.psi0[n] + sc.initial_error[n] for n in names])
         x0 = np.concatenate((q0, np.zeros(model.nv), psi_hat0))
@@ -154,7 +165,7 @@ def diagnose(exp: Experiment, traj: Trajectory) -> dict[str, np.ndarray]:
     for i, x in enumerate(traj.x):
         q, v = x[:nq], x[nq:nq + nv]
         if system.law is not None:
-            tau[i] = system.control(x)[0]
+            tau[i] = system.control(x, traj.t[i])[0]
         _, lam = dyn.evaluate(q, v, tau[i])  # leaves M, the joint Jacobians, oMi at (q, v)
         wrench[i, rows] = lam
         A[i % SVD_CHUNK] = pin.getFrameJacobian(model, dyn.data, c.frame, pin.LOCAL)[rows]
@@ -169,6 +180,8 @@ def diagnose(exp: Experiment, traj: Trajectory) -> dict[str, np.ndarray]:
            "sigma_min_A_psi": sigma[:, 1], "kinetic_energy": energy, "psi": q[:, arm.passive]}
     if system.law is not None:
         out["psi_hat"] = traj.x[:, nq + nv:]
+        if system.timed:
+            out["psi_setpoint"] = system.law.path.sample(traj.t)[0]
     out["phi_norm"] = np.linalg.norm(phi[:, rows], axis=1)
     if exp.clearance is not None:
         out["clearance"] = exp.clearance.along(q)  # signed distances by coal, per sample

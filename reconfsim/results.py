@@ -89,6 +89,8 @@ def trajectory_arrays(exp: Experiment, traj: Trajectory, diag: dict) -> dict[str
     if "psi_hat" in diag:
         arrays["psi_hat"] = diag["psi_hat"]
         arrays["psi_target"] = exp.psi_target
+    if "psi_setpoint" in diag:
+        arrays["psi_setpoint"] = diag["psi_setpoint"]  # psi_d(t) of the setpoint path
     return arrays
 
 
@@ -155,6 +157,9 @@ def summarize(exp: Experiment, traj: Trajectory, diag: dict) -> dict[str, Any]:
             "final_error": dict(zip(names, err.tolist())),
             "max_abs_final_error": float(np.abs(err).max()),
             "settling_time_s": settling_time(t, psi, psi[0], psi_d),
+            "path": None if "psi_setpoint" not in diag else {
+                "duration_s": exp.system.law.path.duration,
+                "max_abs_tracking_error": float(np.abs(psi - diag["psi_setpoint"]).max())},
             "peak_torque_Nm": float(tau_act.max()),
             "peak_torque_joint": arm.joint_names[arm.active[int(tau_act.max(axis=0).argmax())]],
             "max_abs_passive_torque": float(np.abs(diag["tau"][:, arm.passive]).max()),
@@ -249,6 +254,8 @@ def format_summary(s: dict[str, Any]) -> str:
                  ("peak torque", f"{s['peak_torque_Nm']:.2f} N m ({s['peak_torque_joint']}); "
                   f"passive {s['max_abs_passive_torque']:g}"),
                  ("peak speed", f"{s['peak_active_speed_rad_s']:.3f} rad/s (active)"),
+                 *([("path", f"{s['path']['duration_s']:.2f} s, max |psi - psi_d(t)| "
+                    f"{s['path']['max_abs_tracking_error']:.2e}")] if s.get("path") else []),
                  ("estimator |e|", f"{est['initial_error']:.2e} -> {est['final_error']:.2e}"),
                  ("min sigma", f"A_theta {s['min_sigma_A_theta']:.3f}, "
                   f"A_psi {s['min_sigma_A_psi']:.3f}")]

@@ -8,7 +8,9 @@ Schema (see README.md for the full example)::
     on_collision = "warn" | "stop"
     [model]      xacro argument overrides, e.g. tube_density = 2.0
     [initial]    theta = [6 x rad], psi = {L1, alpha1, L2, alpha2}
-    [target]     psi = {...}  (reconfigure: required, the unlocked coordinates only)
+    [target]     psi = {...}  (reconfigure: required, the unlocked coordinates only),
+                 waypoints = [{...}, ...] (passed in order before psi), speed_limit = number or
+                 {...} [m/s, rad/s] (a quintic setpoint path; without it: a step to psi)
     [control]    kp, kd: a number or a table per coordinate; printed_sign = false
     [estimator]  gain [1/s] (K_omega = gain I_r), initial_error = {...}
     [free]       kinetic_energy [J], psi_rate = {...} (the direction of the initial rates)
@@ -40,7 +42,7 @@ SCHEMA: dict[str, Any] = {
     "name": str, "description": str, "mode": str, "unlock": list, "on_collision": str,
     "model": dict,
     "initial": {"theta": list, "psi": dict},
-    "target": {"psi": dict},
+    "target": {"psi": dict, "waypoints": list, "speed_limit": (float, dict)},
     "control": {"kp": (float, dict), "kd": (float, dict), "printed_sign": bool},
     "estimator": {"gain": float, "initial_error": dict},
     "free": {"kinetic_energy": float, "psi_rate": dict},
@@ -67,6 +69,9 @@ class Scenario:
             the method's default, :data:`METHOD_DEFAULTS`).
         gravity: [m/s^2] in B; directions: the constrained EE directions.
         on_collision: "warn" (contacts are reported) or "stop" (the run also stops, partial).
+        waypoints: intermediate setpoints, each a full psi dict of the unlocked coordinates
+            (a coordinate left out holds its previous value); speed_limit: per unlocked
+            coordinate [m/s, rad/s]; empty: a step to ``target``.
     """
 
     name: str
@@ -95,6 +100,8 @@ class Scenario:
     gravity: tuple[float, float, float] = (0.0, 0.0, 0.0)
     directions: tuple[str, ...] = DIRECTIONS
     on_collision: str = "warn"
+    waypoints: tuple = ()
+    speed_limit: dict = field(default_factory=dict)
 
     @property
     def unlocked_names(self) -> tuple[str, ...]:
@@ -272,6 +279,7 @@ def from_dict(raw: dict, src: str, default_name: str = "scenario") -> Scenario:
         target.update(_psi_table(src, "target.psi", raw["target"]["psi"], unlocked))
     elif "target" in raw:
         raise ReconfsimError.at(src, "target", "not used in mode 'free'")
+    waypoints, speed_limit = _path(raw.get("target", {}), src, psi0, unlocked)
 
     control = raw.get("control", {})
     kp = _gains(src, "control.kp", control.get("kp"), unlocked, 5.0)
@@ -353,4 +361,36 @@ def from_dict(raw: dict, src: str, default_name: str = "scenario") -> Scenario:
         initial_error=initial_error, kinetic_energy=kinetic_energy, psi_rate=psi_rate,
         integrator=integrator, gravity=gravity,
         drift_compensation=bool(sim.get("drift_compensation", True)),
-        directions=tuple(DIRECTIONS[i] for i in rows), on_collision=on_collision, **numbers)
+        directions=tuple(DIRECTIONS[i] for i in rows), on_collision=on_collision,
+        waypoints=waypoints, speed_limit=speed_limit, **numbers)
+
+
+def _path(target: dict, src: str, psi0: dict, unlocked: tuple[str, ...]) -> tuple[tuple, dict]:
+    """(waypoints, speed_limit) of ``[target]``: each waypoint completed from the previous one
+    (the first from psi0); the limits > 0 per unlocked coordinate."""
+    raw_points = target.get("waypoints", [])
+    if raw_points and "speed_limit" not in target:
+        raise ReconfsimError.at(src, "target.speed_limit", "required with target.waypoints: "
+                                "a number or a table per coordinate [m/s, rad/s]")
+    limits: dict = {}
+    if "speed_limit" in target:
+        value = target["speed_limit"]
+        limits = (_psi_table(src, "target.speed_limit", value, unlocked)
+                  if isinstance(value, dict) else
+                  {n: _finite(src, "target.speed_limit", value) for n in unlocked})
+        missing = [n for n in unlocked if n not in limits]
+        if missing:
+            raise ReconfsimError.at(src, "target.speed_limit", "needs every unlocked "
+                                    "coordinate; missing " + ", ".join(missing))
+        for n, v in limits.items():
+            if not v > 0:
+                raise ReconfsimError.at(src, f"target.speed_limit", f"must be > 0, got "
+                                        f"{n} = {v:g}")
+    points, previous = [], {n: psi0[n] for n in unlocked}
+    for i, wp in enumerate(raw_points):
+        if not isinstance(wp, dict):
+            raise ReconfsimError.at(src, f"target.waypoints[{i}]", "must be a table, e.g. "
+                                    "{ L1 = 1.5, alpha1 = 1.0 }")
+        previous = {**previous, **_psi_table(src, f"target.waypoints[{i}]", wp, unlocked)}
+        points.append(previous)
+    return tuple(points), limits

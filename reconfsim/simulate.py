@@ -14,7 +14,7 @@ from typing import Callable
 
 import numpy as np
 import pinocchio as pin
-from scipy.integrate import Radau
+from scipy.integrate import RK45, Radau
 
 from . import integrate
 from .constraint import LOCAL, DockConstraint, singular_values
@@ -42,6 +42,8 @@ class ControlLaw:
         kd: derivative gains (k,) [N s/m, N m s/rad].
         K_omega: estimator gain (r x r) [1/s], Eq. (14).
         printed_sign: use Eq. (12) as printed (positive feedback; diverges) instead of the fix.
+        path: a setpoint psi_d(t), psi_d'(t) ending at psi_d (e.g. a
+            :class:`reconfsim.setpoint.QuinticPath`); None: a step to psi_d at t = 0.
     """
 
     psi_d: np.ndarray
@@ -49,6 +51,7 @@ class ControlLaw:
     kd: np.ndarray
     K_omega: np.ndarray
     printed_sign: bool = False
+    path: Callable[[float], tuple[np.ndarray, np.ndarray]] | None = None
 
 
 class ClosedLoop:
@@ -74,8 +77,11 @@ class ClosedLoop:
         if law is not None:
             # Eq. (12) as printed is the corrected law with the PD gains' sign flipped
             sign = -1.0 if law.printed_sign else 1.0
-            self._law_args = (arm.active, arm.passive, law.psi_d, sign * law.kp, sign * law.kd,
-                              law.K_omega, PINV_RCOND)
+            self._law_args = (arm.active, arm.passive)
+            self._gains = (sign * law.kp, sign * law.kd, law.K_omega, PINV_RCOND)
+            self._step = (law.psi_d, np.zeros(self.k))
+        # the right-hand side depends on t only through a setpoint path
+        self.timed = law is not None and law.path is not None
         self.evaluations = 0
         self.monitor: Callable[[np.ndarray, float], None] | None = None  # e.g. a contact stop
 
@@ -104,17 +110,22 @@ class ClosedLoop:
                  else self._zero_tau)
         return J_hat, phi_hat, g_hat
 
-    def control(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def setpoint(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """(psi_d, psi_d') at t [s]: the law's path, or its step."""
+        return self.law.path(t) if self.timed else self._step
+
+    def control(self, x: np.ndarray, t: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """(tau (nv,) [N, N m], psi_hat' (k,)) from the measured theta, theta' and psi_hat."""
         if self.law is None:
             return self._zero_tau, np.zeros(0)
         _, v, psi_hat = self.split(x)
         return control_rates(v, psi_hat, *self._estimate_terms(x), self.constraint.rows,
-                             *self._law_args)
+                             *self._law_args, *self.setpoint(t), *self._gains)
 
-    def rhs(self, x: np.ndarray) -> np.ndarray:
+    def rhs(self, x: np.ndarray, t: float = 0.0) -> np.ndarray:
         """x' = [q', q'', psi_hat'] with q'' from Eq. (9): two Pinocchio passes (the plant at q,
-        the controller at q_hat) and one compiled kernel (:mod:`reconfsim.rates`)."""
+        the controller at q_hat) and one compiled kernel (:mod:`reconfsim.rates`); t [s] only
+        matters to a setpoint path."""
         self.evaluations += 1
         model, data, c = self.arm.model, self._data, self.constraint
         nq = self.nq
@@ -124,7 +135,7 @@ class ClosedLoop:
         if self.law is None:
             return free_rates(x, data.M, data.nle, J, gamma, c.rows)
         return closed_loop_rates(x, data.M, data.nle, J, gamma, *self._estimate_terms(x),
-                                 c.rows, *self._law_args)
+                                 c.rows, *self._law_args, *self.setpoint(t), *self._gains)
 
     def project(self, x: np.ndarray) -> np.ndarray:
         """x with (q, q') moved onto the constraint manifold, Eqs. (15)-(19); psi_hat untouched.
@@ -287,31 +298,43 @@ def _identity(x: np.ndarray) -> np.ndarray:
     return x
 
 
+def _staged(system, t0: float, h: float, nodes):
+    """f(x) for a one-step scheme of :mod:`reconfsim.integrate` whose s-th evaluation is at
+    t0 + nodes[s] h (a setpoint path makes the rhs depend on t); the plain rhs otherwise."""
+    if not system.timed:
+        return system.rhs
+    times = iter([t0 + c * h for c in nodes])
+    return lambda x: system.rhs(x, next(times))
+
+
+RK4_NODES = (0.0, 0.5, 0.5, 1.0)
+DOPRI_NODES = tuple(RK45.C[1:6]) + (1.0,)  # stages 2..7 (the first is given, FSAL)
+
+
 def _rk4_samples(system, x, t, settings, traj):
     """Fixed-step RK4 with projection; every step is a sample."""
-    f, h = system.rhs, settings.dt
+    h = settings.dt
     project = system.project if settings.drift_compensation else _identity
     for i in range(1, len(t)):
-        x = project(integrate.rk4_step(f, x, h))
+        x = project(integrate.rk4_step(_staged(system, t[i - 1], h, RK4_NODES), x, h))
         traj.steps += 1
         yield i, x
 
 
 def _adaptive_samples(system, x, t, settings, traj):
     """Dormand-Prince 5(4) with step-size control; samples from its dense output, projected."""
-    f = system.rhs
     project = system.project if settings.drift_compensation else _identity
     rtol, atol = settings.resolved("rtol"), settings.resolved("atol")
     max_step = settings.resolved("max_step")
     K = np.empty((7, system.nx))
-    k1 = f(x)
+    k1 = system.rhs(x, 0.0) if system.timed else system.rhs(x)
     t_now, t_end = 0.0, t[-1]
     h = min(settings.dt, max_step)
     i = 1
     exponent = -1.0 / (integrate.ORDER_ERROR_ESTIMATE + 1)
     while i < len(t):
         h = min(h, max_step, t_end - t_now)
-        x_new = integrate.dopri5_step(f, x, h, k1, K)
+        x_new = integrate.dopri5_step(_staged(system, t_now, h, DOPRI_NODES), x, h, k1, K)
         scale = atol + rtol * np.maximum(np.abs(x), np.abs(x_new))
         err = integrate.dopri5_error(K, h, scale)
         if not math.isfinite(err):
@@ -354,7 +377,8 @@ def _radau_samples(system, x, t, settings, traj):
 
     def f(t_now, y):
         # scipy's finite-difference Jacobian passes column views; give the kernels one layout
-        dx = system.rhs(np.ascontiguousarray(y))
+        y = np.ascontiguousarray(y)
+        dx = system.rhs(y, t_now) if system.timed else system.rhs(y)
         if not math.isfinite(dx @ dx):  # scipy's LU would fail on it with a bare ValueError
             raise SingularConfigurationError(f"the state became non-finite at t = {t_now:g} s")
         return dx

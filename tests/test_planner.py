@@ -1,0 +1,98 @@
+"""Setpoint paths and their tracking (reconfsim.setpoint, the tracking law), and the planner
+(reconfsim.planner): a refused plan, a found plan simulated within its margins."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import reconfsim as rs
+from reconfsim.experiment import prepare
+from reconfsim.scenarios import from_dict
+from reconfsim.setpoint import QuinticPath
+from reconfsim.simulate import IntegratorSettings, simulate
+
+
+def test_quintic_path_passes_its_waypoints_at_the_speed_limit():
+    """psi_d hits every waypoint at its knot with zero rate; psi_d' is the derivative of psi_d
+    (central differences, O(h^2) ~ 1e-8 here); the limiting coordinate peaks at its limit."""
+    points = np.array([[1.0, 0.0], [1.5, 1.0], [1.5, -0.5]])
+    limit = np.array([0.1, 0.2])
+    path = QuinticPath.through(points, limit)
+    # segment 1: L needs 1.875 * 0.5 / 0.1 = 9.375 s, alpha 1.875 * 1 / 0.2: L limits
+    assert path.times == pytest.approx([0.0, 9.375, 9.375 + 1.875 * 1.5 / 0.2])
+    for tk, p in zip(path.times, points):
+        psi, rate = path(tk)
+        assert psi == pytest.approx(p, abs=1e-15) and rate == pytest.approx(0.0, abs=1e-15)
+    t = np.linspace(0.01, path.duration - 0.01, 500)
+    h = 1e-4
+    psi_d, rate = path.sample(t)
+    fd = (path.sample(t + h)[0] - path.sample(t - h)[0]) / (2 * h)
+    assert np.abs(fd - rate).max() < 1e-7
+    assert np.abs(rate[t < 9.375, 0]).max() == pytest.approx(0.1, rel=1e-4)
+    assert np.abs(rate[t > 9.375, 1]).max() == pytest.approx(0.2, rel=1e-4)
+    assert (np.abs(rate) <= limit * (1 + 1e-12)).all()
+
+
+def _tracking(duration=1.0, integrator="rk4", **target):
+    raw = {"target": {"psi": {"L1": 1.3, "alpha1": 0.4, "L2": 1.2, "alpha2": 0.1},
+                      "speed_limit": 0.5, **target},
+           "sim": {"duration": duration, "integrator": integrator}}
+    return prepare(from_dict(raw, "test.toml"))
+
+
+def test_tracking_torque_is_the_pd_on_the_setpoint_error():
+    """tau = pinv(P_aa) P_ap u + g_theta with u = -Kp (psi_hat - psi_d(t)) - Kd (psi_hat' -
+    psi_d'(t)): its projection P [tau; 0] equals P [0; u] (G = 0), Eq. (12) corrected, with
+    psi_hat' from Eq. (13) in numpy and psi_d(t) from the path."""
+    exp = _tracking()
+    system, arm, c = exp.system, exp.arm, exp.constraint
+    law, th, ps = system.law, arm.active, arm.passive
+    rng = np.random.default_rng(0)
+    for t in (0.3, 0.75, 1.2):
+        q = exp.x0[:system.nq].copy()
+        q, v, _ = c.project(q + 0.05 * rng.normal(size=system.nq), rng.normal(size=system.nv))
+        psi_hat = q[ps] + 0.01 * rng.normal(size=system.k)
+        x = np.concatenate((q, v, psi_hat))
+        q_hat = q.copy()
+        q_hat[ps] = psi_hat
+        A = c.velocity_jacobian(q_hat)
+        data = arm.model.createData()
+        pin.framesForwardKinematics(arm.model, data, q_hat)
+        phi = pin.log6(c.dockM_o * data.oMf[c.frame]).vector
+        psi_hat_dot = -np.linalg.pinv(A[:, ps]) @ A[:, th] @ v[th] - A[:, ps].T @ law.K_omega @ phi
+        psi_d, rate_d = law.path(t)
+        assert np.abs(rate_d).max() > 0.05  # mid-path: the rate term matters
+        u = np.zeros(system.nv)
+        u[ps] = -law.kp * (psi_hat - psi_d) - law.kd * (psi_hat_dot - rate_d)
+        tau, _ = system.control(x, t)
+        P = rs.projector(A)
+        assert np.abs(P @ tau - P @ u).max() < 1e-9 * np.abs(u).max()
+
+
+def test_time_reaches_every_stage_rk4_keeps_its_order():
+    """With a time-dependent setpoint, RK4's error falls ~16x per halving of h only if every
+    stage sees its own time (a setpoint held over the step would make it first order)."""
+    exp = _tracking()
+    end = {}
+    for h in (0.008, 0.004, 0.002):
+        traj = simulate(exp.system, exp.x0, 0.96, IntegratorSettings("rk4", dt=h))
+        end[h] = traj.x[-1]
+    ratio = np.abs(end[0.008] - end[0.004]).max() / np.abs(end[0.004] - end[0.002]).max()
+    assert 12 < ratio < 24
+
+
+@pytest.mark.parametrize("integrator", ["adaptive", "radau"])
+def test_integrators_agree_on_a_tracked_path(integrator):
+    """Dormand-Prince and Radau on the same path end where RK4 at 2 ms does (their tolerances:
+    ~1e-6 for Radau at rtol 1e-5, far less for Dormand-Prince at 1e-9)."""
+    exp = _tracking(duration=2.0)
+    ref = simulate(exp.system, exp.x0, 2.0, IntegratorSettings("rk4", dt=0.002)).x[-1]
+    got = simulate(exp.system, exp.x0, 2.0, IntegratorSettings(integrator, dt=0.002)).x[-1]
+    assert np.abs(got - ref).max() < (1e-5 if integrator == "radau" else 1e-8)
