@@ -10,6 +10,10 @@ Commands:
       Animate a result folder in meshcat (127.0.0.1 only), or write a standalone HTML replay.
   bench [--json FILE] [--check]
       Time the dynamics against Pinocchio's own solvers and the unfold with each integrator.
+  plan --scenario NAME|FILE [--write FILE.toml] [--margin NAME=VALUE ...]
+       [--dock-region x=LO:HI,y=LO:HI,z=LO:HI] [--dock-step M] [--no-dock-search]
+      Margins along the scenario's path before moving; a path or a dock that keeps them
+      (exit 1 if none does).
 
 Exit codes: 0 done; 2 bad input (nothing written); 3 the run stopped early (singularity or
 Ctrl-C; what was computed is written and marked partial in summary.json).
@@ -50,6 +54,16 @@ def _parser() -> argparse.ArgumentParser:
     bench.add_argument("--json", type=Path, metavar="FILE", help="also write the numbers as JSON")
     bench.add_argument("--check", action="store_true",
                        help="exit with code 1 if a target of the Speed issue is missed")
+    plan = sub.add_parser("plan", help="check and plan a reconfiguration's path and dock")
+    plan.add_argument("--scenario", required=True, help="built-in name or path to a .toml file")
+    plan.add_argument("--set", action="append", default=[], metavar="TABLE.KEY=VALUE")
+    plan.add_argument("--write", type=Path, metavar="FILE.toml",
+                      help="write the planned scenario (dock, start, path) here")
+    plan.add_argument("--margin", action="append", default=[], metavar="NAME=VALUE",
+                      help="satellite, self [m], sigma_theta, sigma_psi, joint [rad]")
+    plan.add_argument("--dock-region", metavar="x=LO:HI,...", help="dock positions searched [m]")
+    plan.add_argument("--dock-step", metavar="M", help="grid step of the dock search [m]")
+    plan.add_argument("--no-dock-search", action="store_true")
     return p
 
 
@@ -67,6 +81,11 @@ def main(argv: list[str] | None = None) -> int:
             from . import bench
 
             return bench.bench_command(json_path=args.json, check=args.check)
+        if args.command == "plan":
+            from . import planner
+
+            return planner.plan_command(args.scenario, args.set, args.margin, args.dock_region,
+                                        args.dock_step, args.write, not args.no_dock_search)
         return _run(args)
     except ReconfsimError as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -96,3 +96,85 @@ def test_integrators_agree_on_a_tracked_path(integrator):
     ref = simulate(exp.system, exp.x0, 2.0, IntegratorSettings("rk4", dt=0.002)).x[-1]
     got = simulate(exp.system, exp.x0, 2.0, IntegratorSettings(integrator, dt=0.002)).x[-1]
     assert np.abs(got - ref).max() < (1e-5 if integrator == "radau" else 1e-8)
+
+
+def _cli(*args, timeout=600):
+    return subprocess.run([sys.executable, "-m", "reconfsim", *args], capture_output=True,
+                          text=True, timeout=timeout)
+
+
+def test_plan_refuses_the_canonical_dock_and_its_end_is_where_the_unfold_ends():
+    """From the canonical dock every path ends with link 1 in the satellite (PHYSICS.md sec. 7):
+    the plan says so in one line and exits 1; the continuation's theta at the target equals the
+    final state of the simulated unfold (an independent solver: the closed-loop dynamics,
+    settled to ~1e-6), so the refusal is about the configuration the arm really reaches."""
+    from reconfsim import planner
+
+    r = _cli("plan", "--scenario", "unfold", "--no-dock-search")
+    assert r.returncode == 1, r.stderr
+    line = next(x for x in r.stdout.splitlines() if "no path from this dock" in x)
+    assert "ends in an assembly mode colliding with the satellite (th3 > 0" in line
+    sc = rs.load_scenario("unfold")
+    res = planner.plan(sc, search_docks=False)
+    given = res.here.tried[0]
+    assert given.complete and given.end["satellite"] < -0.3
+    run = rs.run_scenario(sc)
+    theta_sim = run.trajectory.x[-1, run.experiment.arm.active]
+    assert np.abs(given.theta_end - theta_sim).max() < 1e-4
+
+
+def test_plan_finds_a_dock_whose_run_keeps_the_margins(tmp_path):
+    """A dock found by the search (here a one-point region at the issue's (1.6, 0.2, 1.0) m),
+    written as a scenario and simulated: the run keeps the planned margins and follows the
+    path; the self margin is the start's own clearance (the stowed elbow, 1.2 cm)."""
+    out = tmp_path / "planned.toml"
+    r = _cli("plan", "--scenario", "unfold", "--dock-region", "x=1.6:1.6,y=0.2:0.2,z=1.0:1.0",
+             "--write", str(out))
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "no path from this dock" in r.stdout and out.is_file()
+    res = tmp_path / "run"
+    r = _cli("run", "--scenario", str(out), "--out", str(res), "--no-plots")
+    assert r.returncode == 0, r.stderr
+    with np.load(res / "trajectory.npz") as d:
+        d = {k: d[k] for k in d.files}
+    names = [str(n) for n in d["joint_names"]]
+    active = [names.index(n) for n in rs.ACTIVE_JOINTS]
+    psi, target = d["psi"], np.array([1.9, math.pi, 1.9, 0.0])
+    assert np.abs(psi[-1] - target).max() < 1e-3
+    assert d["clearance_satellite"].min() >= 0.05
+    assert d["clearance_self"].min() >= d["clearance_self"][0] - 1e-3  # never closer than docked
+    assert d["sigma_min_A_theta"].min() >= 0.2 and d["sigma_min_A_psi"].min() >= 0.3
+    lengths = psi[:, [0, 2]]
+    assert lengths.min() >= 0.9 and lengths.max() <= 2.0
+    assert (2 * math.pi - np.abs(d["q"][:, active])).min() >= 0.3
+    assert np.abs(psi - d["psi_setpoint"]).max() <= 0.05
+
+
+@pytest.mark.parametrize("args, key", [
+    (["--margin", "satellite=abc"], "--margin: satellite: must be a number"),
+    (["--margin", "sigma_psi=-1"], "--margin: sigma_psi: must be in"),
+    (["--margin", "nan=1"], "--margin: nan=1: expected NAME=VALUE"),
+    (["--dock-region", "x=2:1"], "--dock-region: x: need finite LO <= HI"),
+    (["--dock-region", "x=a:b"], "--dock-region: x: bounds must be numbers"),
+    (["--dock-step", "0"], "--dock-step: step: must be in"),
+    (["--dock-region", "x=4:4.5,y=3:3,z=3:3.5"], "the stowed arm cannot reach any dock"),
+])
+def test_plan_bad_input_one_line_exit_2_nothing_written(tmp_path, args, key):
+    out = tmp_path / "plan.toml"
+    r = _cli("plan", "--scenario", "unfold", "--write", str(out), *args)
+    assert r.returncode == 2, r.stdout + r.stderr
+    assert r.stderr.count("\n") == 1 and key in r.stderr, r.stderr
+    assert not out.exists()
+
+
+def test_scenario_path_keys_bad_input(tmp_path):
+    """Waypoints without a speed limit, a limit <= 0, a waypoint outside the joint range."""
+    cases = [("waypoints = [{ L1 = 1.5 }]", "target.speed_limit: required"),
+             ("speed_limit = 0.0", "target.speed_limit: must be > 0"),
+             ("speed_limit = 0.1\nwaypoints = [{ L1 = 2.5 }]", "target.waypoints[0].L1")]
+    for extra, key in cases:
+        f = tmp_path / "s.toml"
+        f.write_text("[target]\npsi = { L1 = 1.5 }\n" + extra + "\n")
+        r = _cli("run", "--scenario", str(f), "--out", str(tmp_path / "o"))
+        assert r.returncode == 2 and key in r.stderr and r.stderr.count("\n") == 1, r.stderr
+        assert not (tmp_path / "o").exists()
