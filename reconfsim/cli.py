@@ -82,9 +82,9 @@ def main(argv: list[str] | None = None) -> int:
 
             return bench.bench_command(json_path=args.json, check=args.check)
         if args.command == "plan":
-            from . import planner
+            from . import plan_report
 
-            return planner.plan_command(args.scenario, args.set, args.margin, args.dock_region,
+            return plan_report.plan_command(args.scenario, args.set, args.margin, args.dock_region,
                                         args.dock_step, args.write, not args.no_dock_search)
         return _run(args)
     except ReconfsimError as exc:

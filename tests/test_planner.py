@@ -132,8 +132,16 @@ def test_plan_finds_a_dock_whose_run_keeps_the_margins(tmp_path):
              "--write", str(out))
     assert r.returncode == 0, r.stdout + r.stderr
     assert "no path from this dock" in r.stdout and out.is_file()
-    res = tmp_path / "run"
-    r = _cli("run", "--scenario", str(out), "--out", str(res), "--no-plots")
+    _run_keeps_margins(str(out), tmp_path / "run")
+
+
+def test_builtin_unfold_safe_keeps_its_margins(tmp_path):
+    """The issue's acceptance on `run --scenario unfold-safe`, recomputed from its files."""
+    _run_keeps_margins("unfold-safe", tmp_path / "run")
+
+
+def _run_keeps_margins(scenario: str, res) -> None:
+    r = _cli("run", "--scenario", scenario, "--out", str(res), "--no-plots")
     assert r.returncode == 0, r.stderr
     with np.load(res / "trajectory.npz") as d:
         d = {k: d[k] for k in d.files}
@@ -148,6 +156,8 @@ def test_plan_finds_a_dock_whose_run_keeps_the_margins(tmp_path):
     assert lengths.min() >= 0.9 and lengths.max() <= 2.0
     assert (2 * math.pi - np.abs(d["q"][:, active])).min() >= 0.3
     assert np.abs(psi - d["psi_setpoint"]).max() <= 0.05
+    summary = json.loads((res / "summary.json").read_text())
+    assert summary["clearance"]["contacts"] == []
 
 
 @pytest.mark.parametrize("args, key", [

@@ -1,0 +1,190 @@
+"""``python -m reconfsim plan``'s input and output: margins and the dock region from the command
+line (one-line errors), the printed report, and the written scenario (:mod:`reconfsim.planner`
+does the planning). SI units; psi order [L1, alpha1, L2, alpha2].
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from .errors import ReconfsimError
+from .planner import (DOCK_CANDIDATES, QUANTITIES, SETTLE_S, SPEED_LIMIT, DockPlan, Margins,
+                      PathReport, Region, plan)
+from .scenarios import Scenario
+
+
+def planned_scenario_toml(sc: Scenario, dp: DockPlan, names) -> str:
+    """A runnable scenario: the chosen dock's start, the path's waypoints, a speed limit."""
+    from .setpoint import QuinticPath
+
+    psi0 = {n: sc.psi0[n] for n in names}
+    wps = dp.best.waypoints
+    limits = np.array([SPEED_LIMIT["L" if n.startswith("L") else "alpha"] for n in names])
+    path = QuinticPath.through(np.vstack([[psi0[n] for n in names], wps]), limits)
+    duration = math.ceil(path.duration + SETTLE_S)
+
+    def table(values):
+        return "{ " + ", ".join(f"{n} = {float(v)!r}" for n, v in zip(names, values)) + " }"
+
+    p = dp.dock.translation
+    lines = [
+        f'name = "{sc.name}-planned"',
+        f'description = "planned by reconfsim plan from {sc.name}: dock EE at '
+        f'({p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f}) m, stowed links; path of {len(wps)} segment(s)"',
+        f"unlock = {list(sc.unlock)!r}".replace("'", '"'),
+        "",
+        "[initial]                          # the stowed arm docked at the planned dock",
+        f"theta = [{', '.join(repr(float(x)) for x in dp.theta0)}]  # [rad]",
+        f"psi = {table([sc.psi0[n] for n in names])}",
+        "",
+        "[target]",
+        f"psi = {table(wps[-1])}",
+    ]
+    if len(wps) > 1:
+        lines.append("waypoints = [" + ", ".join(table(w) for w in wps[:-1]) + "]")
+    lines += [f"speed_limit = {table(limits)}  # [m/s, rad/s]", "",
+              "[control]", f"kp = {sc.kp[names[0]]!r}", f"kd = {sc.kd[names[0]]!r}", "",
+              "[sim]", f"duration = {float(duration)!r}  # the path ({path.duration:.1f} s) "
+              f"and {SETTLE_S:g} s to settle", f'integrator = "{sc.integrator}"',
+              f"dt = {sc.dt!r}", "",
+              "[dock]", "directions = [" + ", ".join(f'"{d}"' for d in sc.directions) + "]", ""]
+    return "\n".join(lines)
+
+
+def format_report(r: PathReport, margins: Margins) -> str:
+    parts = []
+    for k in QUANTITIES:
+        v = r.minima.get(k, math.nan)
+        flag = "" if v >= r.margin(margins, k) else " (!)"
+        if k == "self" and r.margin(margins, k) < margins.self:
+            flag += f" (start {r.self_floor + 1e-5:.3f})"
+        unit = " m" if k in ("satellite", "self") else (" rad" if k == "joint" else "")
+        parts.append(f"{k} {v:.3f}{unit}{flag}")
+    return ", ".join(parts)
+
+
+def _path_text(r: PathReport, names) -> str:
+    return " -> ".join("[" + ", ".join(f"{v:.3f}" for v in w) + "]" for w in r.waypoints)
+
+
+def parse_margins(items: list[str]) -> Margins:
+    """``["satellite=0.05", "joint=0.3", ...]`` -> Margins; one-line errors otherwise."""
+    values = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        if not sep or key not in QUANTITIES:
+            raise ReconfsimError.at("--margin", item, "expected NAME=VALUE with NAME one of "
+                                    + ", ".join(QUANTITIES))
+        try:
+            value = float(text)
+        except ValueError:
+            raise ReconfsimError.at("--margin", key, f"must be a number, got {text!r}") from None
+        lo, hi = Margins.BOUNDS[key]
+        if not (math.isfinite(value) and lo <= value <= hi):
+            raise ReconfsimError.at("--margin", key, f"must be in [{lo:g}, {hi:g}], got {text}")
+        values[key] = value
+    return Margins(**values)
+
+
+# The box the dock search may look in: the stowed arm reaches about 2.25 m from its shoulder.
+REGION_LIMIT = 5.0  # [m] per coordinate of B
+
+
+def parse_region(text: str | None, step: str | None) -> Region:
+    """``"x=1.2:1.8,y=0.2:0.2,z=0.4:1.2"`` (any subset) and a step [m] -> Region."""
+    region = Region()
+    if text:
+        for part in text.split(","):
+            axis, sep, rng = part.partition("=")
+            axis = axis.strip()
+            lo_s, colon, hi_s = rng.partition(":")
+            if axis not in ("x", "y", "z") or not sep or not colon:
+                raise ReconfsimError.at("--dock-region", part, "expected AXIS=LO:HI with AXIS "
+                                        "x, y or z [m], e.g. z=0.4:1.2")
+            try:
+                lo, hi = float(lo_s), float(hi_s)
+            except ValueError:
+                raise ReconfsimError.at("--dock-region", axis, f"bounds must be numbers, got "
+                                        f"{rng!r}") from None
+            if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi
+                    and max(abs(lo), abs(hi)) <= REGION_LIMIT):
+                raise ReconfsimError.at("--dock-region", axis, f"need finite LO <= HI within "
+                                        f"+-{REGION_LIMIT:g} m, got {rng!r}")
+            region = replace(region, **{axis: (lo, hi)})
+    if step is not None:
+        try:
+            value = float(step)
+        except ValueError:
+            raise ReconfsimError.at("--dock-step", "step", f"must be a number, got {step!r}") \
+                from None
+        if not (math.isfinite(value) and 0.01 <= value <= 2.0):
+            raise ReconfsimError.at("--dock-step", "step", f"must be in [0.01, 2] m, got {step}")
+        region = replace(region, step=value)
+    if len(region.points()) > 2000:
+        raise ReconfsimError.at("--dock-region", "step", f"{len(region.points())} dock "
+                                "positions; allowed: at most 2000 (a coarser --dock-step)")
+    return region
+
+
+def plan_command(scenario: str, overrides: list[str], margin_items: list[str],
+                 region_text: str | None, step_text: str | None, write: Path | None,
+                 search_docks: bool = True) -> int:
+    """Print the plan; write the chosen scenario to ``write``. Returns 0 when a path keeps the
+    margins (from this dock or a proposed one), 1 when none does."""
+    import time
+
+    from . import scenarios
+
+    start = time.perf_counter()
+    margins = parse_margins(margin_items)
+    region = parse_region(region_text, step_text)
+    if write is not None and write.suffix != ".toml":
+        raise ReconfsimError.at(str(write), "--write", "must name a .toml file")
+    sc = scenarios.load(scenario, overrides)
+    if sc.mode != "reconfigure":
+        raise ReconfsimError.at(sc.source, "mode", "plan needs a reconfiguration scenario")
+    res = plan(sc, margins, region, search_docks)
+    names = tuple(n for n in sc.unlocked_names)
+    print(f"reconfsim plan: {sc.name} ({sc.source}); margins: satellite >= {margins.satellite:g} "
+          f"m, self >= {margins.self:g} m, sigma(A_theta) >= {margins.sigma_theta:g}, "
+          f"sigma(A_psi) >= {margins.sigma_psi:g}, joints >= {margins.joint:g} rad from limits")
+    given = res.here.tried[0]
+    print(f"  commanded path {_path_text(given, names)}: "
+          + ("keeps the margins" if given.complete and given.slack(margins) >= 0 else
+             f"breaks them ({given.stopped or 'at the target'})"))
+    print(f"    minima: {format_report(given, margins)}; assembly at the end: "
+          f"{given.assembly or 'not reached'}")
+    chosen = None
+    if res.feasible_here:
+        chosen = res.here
+        print(f"  path from this dock: {_path_text(res.here.best, names)}")
+        print(f"    minima: {format_report(res.here.best, margins)}")
+    else:
+        print(f"  no path from this dock: {res.reason}")
+        if search_docks:
+            good = [(dp, s) for dp, s in res.docks if s >= 0]
+            print(f"  dock search: {len(region.points())} EE positions in x {region.x}, "
+                  f"y {region.y}, z {region.z} m; {res.reachable} reached by the stowed arm "
+                  f"clear of the satellite and itself; {len(good)} with a path keeping the "
+                  f"margins")
+            for dp, s in (good or res.docks)[:DOCK_CANDIDATES]:
+                p = dp.dock.translation
+                print(f"    dock EE at ({p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f}) m: path "
+                      f"{_path_text(dp.best, names)}; slack {s:+.2f}")
+                print(f"      minima: {format_report(dp.best, margins)}")
+            if good:
+                chosen = good[0][0]
+    if chosen is not None and write is not None:
+        from .results import write_bytes_atomic
+
+        text = planned_scenario_toml(sc, chosen, names)
+        write.parent.mkdir(parents=True, exist_ok=True)
+        write_bytes_atomic(write, lambda fh: fh.write(text.encode()))
+        print(f"  wrote {write}: python -m reconfsim run --scenario {write}")
+    print(f"  planned in {time.perf_counter() - start:.1f} s")
+    return 0 if chosen is not None else 1
