@@ -134,8 +134,9 @@ class ClosedLoop:
         gamma = pin.getFrameAcceleration(model, data, c.frame, LOCAL).vector
         if self.law is None:
             return free_rates(x, data.M, data.nle, J, gamma, c.rows)
+        psi_d, psi_d_dot = self.law.path(t) if self.timed else self._step
         return closed_loop_rates(x, data.M, data.nle, J, gamma, *self._estimate_terms(x),
-                                 c.rows, *self._law_args, *self.setpoint(t), *self._gains)
+                                 c.rows, *self._law_args, psi_d, psi_d_dot, *self._gains)
 
     def project(self, x: np.ndarray) -> np.ndarray:
         """x with (q, q') moved onto the constraint manifold, Eqs. (15)-(19); psi_hat untouched.
