@@ -74,8 +74,10 @@ def reconfiguration_figures(run: dict, folder: Path) -> list[Path]:
             return
         fig, (ax,) = _figure(1)
         for i in idx:
-            ax.plot(t, psi[:, i], label=names[i])
+            line, = ax.plot(t, psi[:, i], label=names[i])
             ax.axhline(psi_d[i], ls=":", color="k", lw=0.8)
+            if "psi_setpoint" in run:  # a path: psi_d(t), dashed
+                ax.plot(t, run["psi_setpoint"][:, i], ls="--", lw=0.8, color=line.get_color())
         _lines(ax, t, [], [], unit, title)
         ax.set_xlabel("t [s]")
         paths.append(folder / fname)

@@ -235,3 +235,13 @@ def test_replay_draws_bodies_in_contact_red(tmp_path):
         first = npz["t"][np.flatnonzero(npz["clearance_satellite"] < 0)[0]]
     assert not shown[times < first].any() and shown[times >= first].all()
     assert "/meshcat/contact/visuals/wrist_roll_0" not in clips  # never in contact
+
+
+def test_clearance_figure_is_written(tmp_path):
+    out = tmp_path / "run"
+    r = subprocess.run([sys.executable, "-m", "reconfsim", "run", "--scenario", "unfold",
+                        "--set", "sim.duration=1", "--out", str(out)], capture_output=True,
+                       text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    png = out / "figures" / "clearance.png"
+    assert png.is_file() and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
