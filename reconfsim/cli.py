@@ -8,6 +8,9 @@ Commands:
       List the built-in scenarios.
   replay OUT_DIR [--speed X] [--html FILE]
       Animate a result folder in meshcat (127.0.0.1 only), or write a standalone HTML replay.
+  sweep SPEC.toml|NAME [--out DIR] [--scheduler ADDRESS] [--workers N] [--resume]
+      Run a study (a scenario over a grid and/or random draws of its keys) on Dask; write
+      OUT/results.parquet, OUT/results.csv, OUT/figures/ and OUT/summary.json.
   bench [--json FILE] [--check]
       Time the dynamics against Pinocchio's own solvers and the unfold with each integrator.
 
@@ -46,6 +49,16 @@ def _parser() -> argparse.ArgumentParser:
     replay.add_argument("--speed", type=float, default=1.0, help="playback speed (1 = real time)")
     replay.add_argument("--html", type=Path, metavar="FILE",
                         help="write a standalone HTML replay and exit (no server kept)")
+    sweep = sub.add_parser("sweep", help="run a parameter study on Dask")
+    sweep.add_argument("spec", metavar="SPEC", help="built-in study name or path to a .toml spec")
+    sweep.add_argument("--out", type=Path, help="result folder (default: runs/sweep-<name>)")
+    sweep.add_argument("--scheduler", metavar="ADDRESS",
+                       help="an existing Dask scheduler, e.g. tcp://HOST:8786 (default: a "
+                       "LocalCluster)")
+    sweep.add_argument("--workers", type=int, metavar="N",
+                       help="LocalCluster worker processes (default: one per core)")
+    sweep.add_argument("--resume", action="store_true",
+                       help="continue a sweep in OUT (re-running into OUT also does)")
     bench = sub.add_parser("bench", help="time the dynamics and the unfold")
     bench.add_argument("--json", type=Path, metavar="FILE", help="also write the numbers as JSON")
     bench.add_argument("--check", action="store_true",
@@ -67,6 +80,14 @@ def main(argv: list[str] | None = None) -> int:
             from . import bench
 
             return bench.bench_command(json_path=args.json, check=args.check)
+        if args.command == "sweep":
+            from . import sweep
+
+            summary = sweep.sweep(args.spec, out=args.out, scheduler=args.scheduler,
+                                  workers=args.workers, resume=args.resume)
+            print(sweep.format_summary(summary))
+            print(f"results: {summary['out']}/")
+            return 0
         return _run(args)
     except ReconfsimError as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -84,7 +105,9 @@ def _scenarios() -> int:
 
 def _run(args: argparse.Namespace) -> int:
     from . import experiment, scenarios
+    from .sweep import single_thread_blas
 
+    single_thread_blas()  # a run's numbers must not depend on the core count (sweep.py)
     sc = scenarios.load(args.scenario, args.set)
     exp = experiment.prepare(sc)  # every input check happens before anything is written
     out = args.out if args.out is not None else Path("runs") / sc.name

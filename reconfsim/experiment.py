@@ -11,11 +11,14 @@ from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
+from numba import njit
 
 from .constraint import DIRECTIONS, DockConstraint, singular_values, singular_values_batch
+from .dynamics import projected_acceleration
 from .errors import ReconfsimError
 from .estimator import estimator_gain
 from .model import Arm, load_arm
+from .rates import control_rates
 from .scenarios import Scenario
 from .simulate import SINGULAR_SIGMA, ClosedLoop, ControlLaw, IntegratorSettings, Trajectory
 
@@ -124,44 +127,75 @@ def _free_initial_velocity(sc: Scenario, arm: Arm, constraint: DockConstraint,
     return v * np.sqrt(sc.kinetic_energy / K)
 
 
-# Samples per batched SVD in diagnose: large enough to amortize the call, small in memory.
+# Samples per chunk in diagnose: Pinocchio's terms of a chunk are gathered, then one compiled
+# kernel and one batched SVD per block run over it; large enough to amortize the calls, small in
+# memory (~0.3 MB of terms per 100 samples).
 SVD_CHUNK = 4096
+
+
+@njit(cache=True)
+def _chunk_terms(X, M, V, J, gamma, J_hat, phi_hat, g_hat, rows, law, active, passive, psi_d,
+                 kp, kd, K_omega, rcond, tau, wrench, energy):
+    """tau, the docking wrench and K = 1/2 q'^T M q' (20) for a chunk of samples, in place.
+
+    The same kernels as the right-hand side (:func:`reconfsim.rates.control_rates`, Eq. (12)
+    corrected, and :func:`reconfsim.dynamics.projected_acceleration`, Eq. (9)), so one sample's
+    tau and wrench are what the integrator saw there; law = False: tau = 0 (free mode).
+    """
+    nv = M.shape[1]
+    for i in range(M.shape[0]):
+        v = X[i, nv:2 * nv]
+        if law:
+            tau[i] = control_rates(v, X[i, 2 * nv:], J_hat[i], phi_hat[i], g_hat[i], rows,
+                                   active, passive, psi_d, kp, kd, K_omega, rcond)[0]
+        lam = projected_acceleration(M[i], V[i], J[i][rows], gamma[i][rows], tau[i])[1]
+        for j in range(rows.shape[0]):
+            wrench[i, rows[j]] = lam[j]
+        energy[i] = 0.5 * (v @ (M[i] @ v))
 
 
 def diagnose(exp: Experiment, traj: Trajectory) -> dict[str, np.ndarray]:
     """Per-sample tau, Phi (all 6 directions), docking wrench, sigma_min, K and psi, psi_hat.
 
-    One closed-chain evaluation per sample (``computeAllTerms``) supplies the wrench, the EE
-    Jacobian, the EE pose and M for K = 1/2 q'^T M q' (20); the singular values of the stacked
-    Jacobian blocks are taken in one batched call.
+    Per sample, Pinocchio's passes only (the controller's at q_hat, ``computeAllTerms`` at q);
+    per chunk of samples, one compiled kernel (tau, wrench, K) and one batched SVD per block.
     """
     system, arm, c = exp.system, exp.arm, exp.constraint
-    model, dyn = arm.model, system.dynamics
+    model, data = arm.model, system.dynamics.data
     n = len(traj.t)
-    nq, nv, rows = system.nq, system.nv, c.rows
+    nq, nv, rows, frame = system.nq, system.nv, c.rows, c.frame
+    law = system.law is not None
+    law_args = system._law_args if law else (arm.active, arm.passive, np.zeros(0), np.zeros(0),
+                                             np.zeros(0), np.zeros((0, 0)), 0.0)
     tau = np.zeros((n, nv))
     phi = np.zeros((n, 6))
     wrench = np.zeros((n, 6))
-    A = np.zeros((min(n, SVD_CHUNK), c.r, nv))  # Jacobians of one chunk of samples
     sigma = np.zeros((n, 2))
     energy = np.zeros(n)
-    for i, x in enumerate(traj.x):
-        q, v = x[:nq], x[nq:nq + nv]
-        if system.law is not None:
-            tau[i] = system.control(x)[0]
-        _, lam = dyn.evaluate(q, v, tau[i])  # leaves M, the joint Jacobians, oMi at (q, v)
-        wrench[i, rows] = lam
-        A[i % SVD_CHUNK] = pin.getFrameJacobian(model, dyn.data, c.frame, pin.LOCAL)[rows]
-        oM_ee = pin.updateFramePlacement(model, dyn.data, c.frame)
-        phi[i] = pin.log6(c.dockM_o * oM_ee).vector
-        energy[i] = 0.5 * v @ dyn.data.M @ v
-        if i % SVD_CHUNK == SVD_CHUNK - 1 or i == n - 1:
-            first = i - i % SVD_CHUNK
-            sigma[first:i + 1] = singular_values_batch(A[:i + 1 - first], arm)
+    size = min(n, SVD_CHUNK)  # Pinocchio's terms of one chunk
+    M, V, J = np.zeros((size, nv, nv)), np.zeros((size, nv)), np.zeros((size, 6, nv))
+    gamma, J_hat = np.zeros((size, 6)), np.zeros((size if law else 1, 6, nv))
+    phi_hat, g_hat = np.zeros((len(J_hat), 6)), np.zeros((len(J_hat), nv))
+    for first in range(0, n, size):
+        X = np.ascontiguousarray(traj.x[first:first + size])
+        for j, x in enumerate(X):
+            if law:
+                J_hat[j], phi_hat[j], g_hat[j] = system._estimate_terms(x)
+            pin.computeAllTerms(model, data, x[:nq], x[nq:nq + nv])
+            M[j], V[j] = data.M, data.nle
+            J[j] = pin.getFrameJacobian(model, data, frame, pin.LOCAL)
+            gamma[j] = pin.getFrameAcceleration(model, data, frame, pin.LOCAL).vector
+            phi[first + j] = pin.log6(c.dockM_o * pin.updateFramePlacement(model, data,
+                                                                           frame)).vector
+        k = len(X)
+        chunk = slice(first, first + k)
+        _chunk_terms(X, M[:k], V[:k], J[:k], gamma[:k], J_hat, phi_hat, g_hat, rows, law,
+                     *law_args, tau[chunk], wrench[chunk], energy[chunk])
+        sigma[chunk] = singular_values_batch(J[:k][:, rows], arm)
     q = traj.x[:, :nq]
     out = {"tau": tau, "phi": phi, "wrench": wrench, "sigma_min_A_theta": sigma[:, 0],
            "sigma_min_A_psi": sigma[:, 1], "kinetic_energy": energy, "psi": q[:, arm.passive]}
-    if system.law is not None:
+    if law:
         out["psi_hat"] = traj.x[:, nq + nv:]
     out["phi_norm"] = np.linalg.norm(phi[:, rows], axis=1)
     return out

@@ -100,9 +100,6 @@ def expand_urdf(overrides: Mapping[str, float] | None = None, path: Path | None 
         ReconfsimError: unknown argument, a value the construction cannot build, or a URDF
             that xacro or yourdfpy rejects.
     """
-    import xacro
-    import yourdfpy
-
     path = Path(path) if path is not None else default_model_path()
     defaults = xacro_defaults(path)
     overrides = dict(overrides or {})
@@ -112,13 +109,70 @@ def expand_urdf(overrides: Mapping[str, float] | None = None, path: Path | None 
                                     + ", ".join(sorted(defaults)))
     args = {k: _number(path, k, v) for k, v in {**defaults, **overrides}.items()}
     check_model_args(path, args)
+    mappings = {k: repr(v) for k, v in sorted(args.items())}
+    key = _expansion_key(path, mappings)
+    urdf = _EXPANDED.get(key) or _read_cached(key)
+    if urdf is not None:
+        _EXPANDED[key] = urdf
+        return urdf
+    import xacro
+
     try:
-        doc = xacro.process_file(str(path), mappings={k: repr(v) for k, v in args.items()})
+        doc = xacro.process_file(str(path), mappings=mappings)
         urdf = doc.toprettyxml(indent="  ")
     except Exception as exc:  # xacro raises bare XacroException/NameError/... with context
         raise ReconfsimError.at(str(path), "model", f"xacro failed: {exc}") from None
     check_urdf(urdf, str(path))
+    _EXPANDED[key] = urdf
+    _write_cached(key, urdf)
     return urdf
+
+
+# Expanded, validated URDFs by _expansion_key: in memory for this process (a sweep worker expands
+# each model-argument set once) and on disk for the next one (xacro and yourdfpy take ~0.4 s).
+_EXPANDED: dict[str, str] = {}
+
+
+def _expansion_key(path: Path, mappings: Mapping[str, str]) -> str:
+    """sha256 of the xacro file's bytes, its arguments and the xacro version: the inputs that
+    decide the expansion."""
+    import hashlib
+    from importlib.metadata import version
+
+    h = hashlib.sha256(path.read_bytes())
+    h.update(repr((sorted(mappings.items()), version("xacro"))).encode())
+    return h.hexdigest()
+
+
+def cache_dir() -> Path:
+    """Where expanded URDFs are kept: ``$RECONFSIM_CACHE`` or ``$XDG_CACHE_HOME/reconfsim``."""
+    import os
+
+    root = os.environ.get("RECONFSIM_CACHE")
+    if root:
+        return Path(root)
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "reconfsim"
+
+
+def _read_cached(key: str) -> str | None:
+    try:
+        return (cache_dir() / "urdf" / f"{key}.urdf").read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError):
+        return None
+
+
+def _write_cached(key: str, urdf: str) -> None:
+    """Write atomically (temporary name, then rename); a cache that cannot be written is skipped."""
+    import os
+
+    folder = cache_dir() / "urdf"
+    tmp = folder / f".{key}.tmp{os.getpid()}"
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        tmp.write_text(urdf, encoding="utf-8")
+        os.replace(tmp, folder / f"{key}.urdf")
+    except OSError:
+        tmp.unlink(missing_ok=True)
 
 
 def check_urdf(urdf: str, source: str) -> None:

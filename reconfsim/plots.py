@@ -1,4 +1,11 @@
-"""The paper's figures (Figs. 4-8) and the validation plots, as PNG files, written atomically."""
+"""The paper's figures (Figs. 4-8), the validation plots and a sweep's maps, as PNG files,
+written atomically.
+
+Speed: figures are drawn on ``matplotlib.figure.Figure`` with the Agg canvas (no pyplot, no
+window), with fixed margins instead of a layout pass, and each line is decimated to at most
+:data:`MAX_POINTS` vertices that keep every local minimum and maximum (a min/max envelope per
+bucket): at 110 dpi a 7-inch axis has ~700 pixel columns, so the picture is the same.
+"""
 
 from __future__ import annotations
 
@@ -8,29 +15,53 @@ import numpy as np
 
 from .results import write_bytes_atomic
 
+# Vertices per plotted line: twice the axis width in pixels at 110 dpi, so the min/max envelope
+# per pixel column is kept.
+MAX_POINTS = 2000
+DPI = 110
+
+
+def decimate(t: np.ndarray, y: np.ndarray, n: int = MAX_POINTS) -> tuple[np.ndarray, np.ndarray]:
+    """(t, y) reduced to about n samples: the first, last, and each bucket's min and max, in
+    time order (peaks and crossings survive; a plot of it looks like the full line)."""
+    if len(t) <= n:
+        return t, y
+    width = -(-len(t) // (n // 2))  # samples per bucket, so at most n // 2 buckets
+    full = len(t) // width * width
+    blocks = y[:full].reshape(-1, width)
+    start = np.arange(0, full, width)
+    idx = np.concatenate(([0, len(t) - 1], start + blocks.argmin(axis=1),
+                          start + blocks.argmax(axis=1), np.arange(full, len(t))))
+    idx = np.unique(idx)
+    return t[idx], y[idx]
+
 
 def _figure(nrows: int = 1):
-    import matplotlib
+    """A Figure with nrows stacked axes sharing x, with fixed margins in inches."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")  # files only; never open a window
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(nrows, 1, figsize=(7.0, 2.6 + 1.6 * nrows), sharex=True,
-                             squeeze=False)
+    height = 2.6 + 1.6 * nrows
+    fig = Figure(figsize=(7.0, height), dpi=DPI)
+    FigureCanvasAgg(fig)
+    fig.subplots_adjust(left=0.8 / 7.0, right=1 - 0.15 / 7.0, bottom=0.5 / height,
+                        top=1 - 0.35 / height, hspace=0.45 / (1.6 + 0.9))
+    axes = fig.subplots(nrows, 1, sharex=True, squeeze=False)
     return fig, axes[:, 0]
 
 
 def _save(fig, path: Path) -> None:
-    import matplotlib.pyplot as plt
+    write_bytes_atomic(path, lambda fh: fig.savefig(fh, format="png", dpi=DPI))
 
-    fig.tight_layout()
-    write_bytes_atomic(path, lambda fh: fig.savefig(fh, format="png", dpi=110))
-    plt.close(fig)
+
+def _plot(ax, t, y, semilogy: bool = False, **kw):
+    t, y = decimate(t, y)
+    return (ax.semilogy if semilogy else ax.plot)(t, y, **kw)
 
 
 def _lines(ax, t, ys, labels, ylabel, title=None):
     for y, label in zip(ys, labels):
-        ax.plot(t, y, label=label)
+        _plot(ax, t, y, label=label)
     ax.set_ylabel(ylabel)
     ax.grid(True, alpha=0.3)
     if ax.get_legend_handles_labels()[0]:
@@ -44,13 +75,13 @@ def energy_figures(run: dict, folder: Path) -> list[Path]:
     folder.mkdir(parents=True, exist_ok=True)
     t, K = run["t"], run["kinetic_energy"]
     fig, (ax1, ax2) = _figure(2)
-    ax1.plot(t, K - K[0])
+    _plot(ax1, t, K - K[0])
     ax1.set_ylabel("K - K0 [J]")
     ax1.set_title(f"Kinetic energy, Eq. (20): K0 = {K[0]:.3g} J, std K = {K.std():.2e} J "
                   "(paper: 2.4e-5 J)", fontsize=10)
     ax1.grid(True, alpha=0.3)
     rows = run["constrained_directions"]
-    ax2.semilogy(t, np.maximum(np.linalg.norm(run["phi"][:, rows], axis=1), 1e-18))
+    _plot(ax2, t, np.maximum(np.linalg.norm(run["phi"][:, rows], axis=1), 1e-18), semilogy=True)
     ax2.set_ylabel("|Phi| [m, rad]")
     ax2.set_xlabel("t [s]")
     ax2.grid(True, alpha=0.3)
@@ -74,7 +105,7 @@ def reconfiguration_figures(run: dict, folder: Path) -> list[Path]:
             return
         fig, (ax,) = _figure(1)
         for i in idx:
-            ax.plot(t, psi[:, i], label=names[i])
+            _plot(ax, t, psi[:, i], label=names[i])
             ax.axhline(psi_d[i], ls=":", color="k", lw=0.8)
         _lines(ax, t, [], [], unit, title)
         ax.set_xlabel("t [s]")
@@ -97,7 +128,8 @@ def reconfiguration_figures(run: dict, folder: Path) -> list[Path]:
 
     fig, (ax,) = _figure(1)
     for i, n in enumerate(names):
-        ax.semilogy(t, np.maximum(np.abs(psi_hat[:, i] - psi[:, i]), 1e-16), label=n)
+        _plot(ax, t, np.maximum(np.abs(psi_hat[:, i] - psi[:, i]), 1e-16), semilogy=True,
+              label=n)
     _lines(ax, t, [], [], "|psi_hat - psi| [m, rad]", "Estimator error, Eq. (13)")
     ax.set_xlabel("t [s]")
     paths.append(folder / "estimator_error.png")
@@ -105,7 +137,7 @@ def reconfiguration_figures(run: dict, folder: Path) -> list[Path]:
 
     fig, (ax,) = _figure(1)
     rows = run["constrained_directions"]
-    ax.semilogy(t, np.maximum(np.linalg.norm(run["phi"][:, rows], axis=1), 1e-18))
+    _plot(ax, t, np.maximum(np.linalg.norm(run["phi"][:, rows], axis=1), 1e-18), semilogy=True)
     _lines(ax, t, [], [], "|Phi| [m, rad]", "Constraint residual, Eq. (5) with SE(3) log")
     ax.set_xlabel("t [s]")
     paths.append(folder / "constraint_residual.png")
@@ -120,3 +152,92 @@ def reconfiguration_figures(run: dict, folder: Path) -> list[Path]:
     paths.append(folder / "dock_wrench.png")
     _save(fig, paths[-1])
     return paths
+
+
+# The metrics a sweep maps, when the table has them (summary.json names).
+SWEEP_METRICS = ("settling_time_s", "peak_torque_Nm", "max_abs_final_error", "peak_dock_force_N",
+                 "min_sigma_A_theta")
+
+
+def _finite_or_nan(values) -> np.ndarray:
+    return np.array([np.nan if v is None or isinstance(v, bool) else float(v) for v in values])
+
+
+def sweep_figures(study, cols: dict, folder: Path) -> list[Path]:
+    """A heatmap per metric for a 2-D grid (no random keys); otherwise a scatter matrix of the
+    metrics against each varied key. Empty cells: the point failed or did not settle."""
+    folder.mkdir(parents=True, exist_ok=True)
+    names = [m for m in SWEEP_METRICS if m in cols and np.isfinite(_finite_or_nan(cols[m])).any()]
+    numeric = [k for k in study.keys if all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                                            for v in cols[k])]
+    if not names or not numeric:
+        return []
+    if len(study.grid) == 2 and not study.random:
+        return [_heatmap(study, cols, m, folder / f"heatmap_{m}.png") for m in names]
+    return [_scatter_matrix(study, cols, names, numeric, folder / "scatter_matrix.png")]
+
+
+def _heatmap(study, cols: dict, metric: str, path: Path) -> Path:
+    (kx, xs), (ky, ys) = list(study.grid.items())[1], list(study.grid.items())[0]
+    grid = np.full((len(ys), len(xs)), np.nan)
+    values = _finite_or_nan(cols[metric])
+    for x, y, v in zip(cols[kx], cols[ky], values):
+        grid[ys.index(y), xs.index(x)] = v
+    fig, (ax,) = _figure(1)
+    fig.set_size_inches(7.0, 5.2)
+    fig.subplots_adjust(left=0.12, right=0.97, bottom=0.11, top=0.92)
+    image = ax.imshow(grid, origin="lower", aspect="auto", cmap="viridis")
+    fig.colorbar(image, ax=ax, label=metric)
+    ax.set_xticks(range(len(xs)), [f"{x:g}" for x in xs])
+    ax.set_yticks(range(len(ys)), [f"{y:g}" for y in ys])
+    ax.set_xlabel(kx)
+    ax.set_ylabel(ky)
+    finite = grid[np.isfinite(grid)]
+    middle = 0.5 * (finite.min() + finite.max()) if finite.size else 0.0
+    for i in range(len(ys)):
+        for j in range(len(xs)):
+            v = grid[i, j]
+            ax.text(j, i, "-" if not np.isfinite(v) else f"{v:.3g}", ha="center", va="center",
+                    fontsize=7, color="k" if np.isfinite(v) and v > middle else "w")
+    mark = study.mark
+    if kx in mark and ky in mark and mark[kx] in xs and mark[ky] in ys:
+        ax.plot(xs.index(mark[kx]), ys.index(mark[ky]), "s", ms=22, mfc="none", mec="r",
+                mew=2, label=study.mark_label or "marked")
+        ax.legend(loc="upper right", fontsize=8)
+    ax.set_title(f"{study.name}: {metric} (-: failed or not settled)", fontsize=10)
+    _save(fig, path)
+    return path
+
+
+def _scatter_matrix(study, cols: dict, metrics: list[str], keys: list[str], path: Path) -> Path:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(2.4 * len(keys) + 0.8, 1.9 * len(metrics) + 0.6), dpi=DPI)
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(len(metrics), len(keys), squeeze=False, sharex="col")
+    ok = np.array([s == "ok" for s in cols["status"]])
+    for i, m in enumerate(metrics):
+        y = _finite_or_nan(cols[m])
+        for j, k in enumerate(keys):
+            ax = axes[i, j]
+            x = _finite_or_nan(cols[k])
+            ax.scatter(x[ok], y[ok], s=10)
+            if (~ok).any():
+                ax.scatter(x[~ok], y[~ok], s=12, marker="x", color="r")
+            if k in study.mark:
+                ax.axvline(study.mark[k], color="r", lw=0.8, ls=":")
+            if study.random.get(k, (1, 1, ""))[2] == "log":
+                ax.set_xscale("log")
+            ax.grid(True, alpha=0.3)
+            ax.tick_params(labelsize=7)
+            if j == 0:
+                ax.set_ylabel(m, fontsize=8)
+            if i == len(metrics) - 1:
+                ax.set_xlabel(k, fontsize=8)
+    fig.suptitle(f"{study.name}: metrics against the varied keys (x: failed or partial)",
+                 fontsize=10)
+    fig.subplots_adjust(left=0.8 / fig.get_figwidth(), right=0.98, hspace=0.25, wspace=0.3,
+                        bottom=0.5 / fig.get_figheight(), top=1 - 0.4 / fig.get_figheight())
+    _save(fig, path)
+    return path

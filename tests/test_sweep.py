@@ -1,0 +1,308 @@
+"""Sweeps: a real Dask scheduler and workers, a LocalCluster, SIGKILL and resume, bit-identical
+points against ``run``, and every class of bad spec."""
+
+import json
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+import tomllib
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from reconfsim import cli, plots, scenarios
+from reconfsim import study as studies
+from reconfsim import sweep
+
+# ok points, two that diverge (Eq. (12) as printed: partial) and two that do not load (kd < 0)
+SMALL = """
+scenario = "unfold"
+set = ["sim.duration=2.0", "sim.dt=0.01"]
+[grid]
+"control.printed_sign" = [false, true]
+"control.kd" = [20.0, 30.0, -1.0]
+"""
+# 12 points of 3 s for the kill test: long enough to be killed midway on a 2-worker cluster
+KILL = """
+scenario = "unfold"
+set = ["sim.duration=3.0"]
+[grid]
+"control.kp" = [2.0, 5.0, 10.0]
+[random]
+count = 4
+seed = 7
+"model.tube_density" = { low = 0.5, high = 2.0, scale = "log" }
+"""
+
+
+def reconfsim(*args, cwd=None, timeout=300, **kw):
+    return subprocess.run([sys.executable, "-m", "reconfsim", *args], capture_output=True,
+                          text=True, cwd=cwd, timeout=timeout, **kw)
+
+
+def table(out):
+    """results.parquet as {column: list}, the timing columns left out (they measure the machine)."""
+    cols = pq.read_table(out / "results.parquet").to_pydict()
+    return {k: v for k, v in cols.items() if k not in sweep.TIMING_METRICS}
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture
+def dask_cluster(tmp_path):
+    """A `dask scheduler` and two `dask worker` processes on 127.0.0.1; stopped afterwards."""
+    from distributed import Client
+
+    port = free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    dask = [sys.executable, "-m", "dask"]
+    procs = [subprocess.Popen(dask + ["scheduler", "--host", "127.0.0.1", "--port", str(port),
+                                      "--no-dashboard"], cwd=tmp_path,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    try:
+        for i in range(2):
+            procs.append(subprocess.Popen(
+                dask + ["worker", address, "--nworkers", "1", "--nthreads", "1",
+                        "--no-dashboard", "--host", "127.0.0.1", "--local-directory",
+                        str(tmp_path / f"worker{i}")], cwd=tmp_path,
+                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        with Client(address, timeout="60s") as client:
+            client.wait_for_workers(2, timeout=120)
+        yield address
+    finally:
+        for p in reversed(procs):
+            p.terminate()
+        for p in procs:
+            try:
+                p.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+
+
+def test_scheduler_and_local_cluster_give_the_same_table_and_run_the_same_points(
+        tmp_path, dask_cluster):
+    spec = tmp_path / "small.toml"
+    spec.write_text(SMALL)
+    local, remote = tmp_path / "local", tmp_path / "remote"
+    r = reconfsim("sweep", str(spec), "--out", str(local), "--workers", "2")
+    assert r.returncode == 0, r.stderr
+    r = reconfsim("sweep", str(spec), "--out", str(remote), "--scheduler", dask_cluster)
+    assert r.returncode == 0, r.stderr
+    a, b = table(local), table(remote)
+    assert a == b  # every parameter, metric, status and message, bit for bit
+    assert a["status"] == ["ok", "ok", "error", "partial", "partial", "error"]
+    assert a["control.kd"] == [20.0, 30.0, -1.0] * 2
+    assert all("control.kd" in m and "must be >= 0" in m for m, s in
+               zip(a["message"], a["status"]) if s == "error")
+    # Eq. (12) as printed diverges (PHYSICS.md section 1): partial, well before 2 s
+    assert all(d < 2.0 for d, s in zip(a["duration_s"], a["status"]) if s == "partial")
+    summary = json.loads((remote / "summary.json").read_text())
+    assert summary["workers"] == 2 and summary["scheduler"] == dask_cluster
+    assert summary["points"] == 6 and summary["computed"] == 4 and summary["error"] == 2
+    assert {"dask", "distributed", "pyarrow", "reconfsim"} <= set(summary["versions"])
+    assert tomllib.loads(SMALL) == summary["spec"]
+    # the same table as CSV, floats by repr
+    header, *rows = (local / "results.csv").read_text().splitlines()
+    assert header.split(",")[:3] == ["point", "control.printed_sign", "control.kd"]
+    assert len(rows) == 6
+    assert (local / "figures" / "heatmap_peak_torque_Nm.png").stat().st_size > 5_000
+
+    # two points of the table equal `run --set` of their parameters, bit for bit
+    raw = pq.read_table(local / "results.parquet").to_pydict()
+    for i in (0, 4):
+        out = tmp_path / f"run{i}"
+        sets = ["sim.duration=2.0", "sim.dt=0.01",
+                f"control.printed_sign={'true' if raw['control.printed_sign'][i] else 'false'}",
+                f"control.kd={raw['control.kd'][i]!r}"]
+        r = reconfsim("run", "--scenario", "unfold", "--no-plots", "--out", str(out),
+                      *[x for s in sets for x in ("--set", s)])
+        assert r.returncode == (0 if raw["status"][i] == "ok" else 3), r.stderr
+        metrics = sweep.metrics(json.loads((out / "summary.json").read_text()))
+        compared = [k for k in metrics if k not in sweep.TIMING_METRICS]
+        assert len(compared) > 20
+        for k in compared:
+            assert metrics[k] == raw[k][i], (i, k, metrics[k], raw[k][i])
+
+
+def test_a_sweep_killed_midway_resumes_with_only_the_missing_points(tmp_path):
+    spec = tmp_path / "kill.toml"
+    spec.write_text(KILL)
+    out = tmp_path / "killed"
+    proc = subprocess.Popen([sys.executable, "-m", "reconfsim", "sweep", str(spec), "--out",
+                             str(out), "--workers", "2"], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and proc.poll() is None:
+            if len(list((out / "points").glob("*.json"))) >= 3:
+                break
+            time.sleep(0.02)
+        assert proc.poll() is None, "the sweep ended before it could be killed"
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)  # the client, its cluster and workers: a crash
+        proc.wait()
+    stored = {p.name: (p.stat().st_mtime_ns, p.read_bytes()) for p in (out / "points").iterdir()
+              if p.suffix == ".json"}
+    assert 3 <= len(stored) < 12
+    assert not (out / "results.parquet").exists()
+
+    r = reconfsim("sweep", str(spec), "--out", str(out), "--workers", "2", "--resume")
+    assert r.returncode == 0, r.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["reused"] == len(stored) and summary["computed"] == 12 - len(stored)
+    files = {p.name: p for p in (out / "points").iterdir() if p.suffix == ".json"}
+    assert len(files) == 12
+    for name, (mtime, data) in stored.items():  # never recomputed, never rewritten
+        assert files[name].stat().st_mtime_ns == mtime and files[name].read_bytes() == data
+    # the same table as an uninterrupted run, which (a fresh folder) computes every point
+    fresh = tmp_path / "fresh"
+    r = reconfsim("sweep", str(spec), "--out", str(fresh), "--workers", "2")
+    assert r.returncode == 0, r.stderr
+    assert json.loads((fresh / "summary.json").read_text())["computed"] == 12
+    assert table(out) == table(fresh)
+    assert table(out)["status"] == ["ok"] * 12
+    # rerunning into a complete folder computes nothing
+    summary = sweep.sweep(str(spec), out=fresh, progress=False)
+    assert summary["computed"] == 0 and summary["workers"] == 0 and summary["reused"] == 12
+
+
+BAD = [
+    ("unknown_key", 'scenario = "unfold"\nsweep = 1\n[grid]\n"control.kp" = [1.0]\n', "sweep"),
+    ("unknown_scenario_key", 'scenario = "unfold"\n[grid]\n"control.kq" = [1.0]\n',
+     "grid.control.kq"),
+    ("unknown_table", 'scenario = "unfold"\n[grid]\n"plant.x" = [1.0]\n', "grid.plant.x"),
+    ("unknown_model_arg", 'scenario = "unfold"\n[grid]\n"model.wheels" = [1.0]\n',
+     "grid.model.wheels"),
+    ("unknown_psi", 'scenario = "unfold"\n[grid]\n"target.psi.L3" = [1.0]\n',
+     "grid.target.psi.L3"),
+    ("empty_grid", 'scenario = "unfold"\n[grid]\n"control.kp" = []\n', "grid.control.kp"),
+    ("no_grid", 'scenario = "unfold"\n', "grid"),
+    ("not_a_list", 'scenario = "unfold"\n[grid]\n"control.kp" = 2.0\n', "grid.control.kp"),
+    ("non_numeric", 'scenario = "unfold"\n[grid]\n"control.kp" = [1.0, "fast"]\n',
+     "grid.control.kp[1]"),
+    ("boolean_for_number", 'scenario = "unfold"\n[grid]\n"sim.duration" = [true]\n',
+     "grid.sim.duration[0]"),
+    ("nan", 'scenario = "unfold"\n[grid]\n"sim.duration" = [nan]\n', "grid.sim.duration[0]"),
+    ("lo_above_hi", 'scenario = "unfold"\n[random]\ncount = 3\n'
+     '"control.kp" = { low = 5.0, high = 1.0 }\n', "random.control.kp"),
+    ("log_of_zero", 'scenario = "unfold"\n[random]\ncount = 3\n'
+     '"control.kp" = { low = 0.0, high = 1.0, scale = "log" }\n', "random.control.kp.low"),
+    ("unknown_scale", 'scenario = "unfold"\n[random]\ncount = 3\n'
+     '"control.kp" = { low = 1.0, high = 2.0, scale = "cubic" }\n', "random.control.kp.scale"),
+    ("unknown_range_key", 'scenario = "unfold"\n[random]\ncount = 3\n'
+     '"control.kp" = { low = 1.0, high = 2.0, step = 1 }\n', "random.control.kp.step"),
+    ("bad_count", 'scenario = "unfold"\n[random]\ncount = 2.5\n'
+     '"control.kp" = { low = 1.0, high = 2.0 }\n', "random.count"),
+    ("random_string_key", 'scenario = "unfold"\n[random]\ncount = 2\n'
+     '"sim.integrator" = { low = 1.0, high = 2.0 }\n', "random.sim.integrator"),
+    ("missing_scenario", '[grid]\n"control.kp" = [1.0]\n', "scenario"),
+    ("unknown_base", 'scenario = "no-such"\n[grid]\n"control.kp" = [1.0]\n', "scenario"),
+    ("bad_fixed", 'scenario = "unfold"\nset = ["sim.dt=0"]\n[grid]\n"control.kp" = [1.0]\n',
+     "sim.dt"),
+    ("fixed_and_varied", 'scenario = "unfold"\nset = ["control.kp=2"]\n[grid]\n'
+     '"control.kp" = [1.0]\n', "control.kp"),
+    ("mark_not_varied", 'scenario = "unfold"\n[grid]\n"control.kp" = [1.0]\n[mark]\n'
+     '"control.kd" = 30.0\n', "mark.control.kd"),
+    ("malformed", 'scenario = "unfold"\n[grid\n', "toml"),
+]
+
+
+@pytest.mark.parametrize("label, text, key", BAD, ids=[b[0] for b in BAD])
+def test_bad_spec_gives_one_line_error_exit_2_and_writes_nothing(tmp_path, capsys, label, text,
+                                                                  key):
+    path = tmp_path / f"{label}.toml"
+    path.write_text(text)
+    out = tmp_path / "out"
+    assert cli.main(["sweep", str(path), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in err, err
+    assert path.name in lines[0] and key in lines[0], lines[0]
+    assert not out.exists()
+
+
+def test_an_unreachable_scheduler_is_one_line_and_writes_nothing(tmp_path):
+    spec = tmp_path / "small.toml"
+    spec.write_text(SMALL)
+    out = tmp_path / "out"
+    start = time.monotonic()
+    r = reconfsim("sweep", str(spec), "--out", str(out), "--scheduler",
+                  f"tcp://127.0.0.1:{free_port()}")
+    assert r.returncode == 2, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and "--scheduler" in r.stderr
+    assert "cannot reach" in r.stderr and not out.exists()
+    assert time.monotonic() - start < 60  # the connect timeout bounds it (5 s)
+
+
+def test_grid_product_and_random_draws_are_the_documented_ones(tmp_path):
+    path = tmp_path / "s.toml"
+    path.write_text('scenario = "unfold"\n[grid]\n"control.kp" = [1.0, 2.0]\n'
+                    '"control.kd" = [10.0, 20.0, 30.0]\n[random]\ncount = 50\nseed = 3\n'
+                    '"model.tube_density" = { low = 0.5, high = 2.0, scale = "log" }\n'
+                    '"estimator.gain" = { low = 5.0, high = 20.0 }\n')
+    study = studies.load(str(path))
+    points = studies.points(study)
+    assert len(points) == 2 * 3 * 50
+    assert [(p["control.kp"], p["control.kd"]) for p in points[::50]] == [
+        (1.0, 10.0), (1.0, 20.0), (1.0, 30.0), (2.0, 10.0), (2.0, 20.0), (2.0, 30.0)]
+    u = np.random.default_rng(3).random((50, 2))  # the documented draw, independently
+    density = np.array([p["model.tube_density"] for p in points[:50]])
+    gain = np.array([p["estimator.gain"] for p in points[:50]])
+    np.testing.assert_allclose(np.log(density), np.log(0.5) + u[:, 0] * np.log(4.0), rtol=1e-14)
+    np.testing.assert_allclose(gain, 5.0 + 15.0 * u[:, 1], rtol=1e-14)
+    assert points[:50] == [{k: p[k] for k in p if not k.startswith("control")}
+                           | {"control.kp": 1.0, "control.kd": 10.0} for p in points[:50]]
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_point_overrides_read_back_exactly_and_key_the_resolved_scenario(seed):
+    rng = np.random.default_rng(seed)
+    for x in rng.normal(size=50) * 10.0 ** rng.integers(-12, 12, size=50):
+        assert tomllib.loads(f"v = {studies.toml_value(float(x))}")["v"] == x
+    base = scenarios.load("unfold", ["control.kp=5.0"])
+    assert sweep.point_key(base) == sweep.point_key(scenarios.load("unfold", ["control.kp=5"]))
+    # any resolved field changes the key: a gain, a model argument, a sample period
+    for item in ("control.kp=5.000000000000001", "model.tube_density=1.5", "sim.dt=0.01",
+                 "control.kd={ L1 = 30.0, alpha1 = 30.0, L2 = 30.0, alpha2 = 29.0 }"):
+        assert sweep.point_key(scenarios.load("unfold", [item])) != sweep.point_key(base), item
+
+
+def test_the_builtin_gains_study_is_the_papers_unfold_over_kp_and_kd():
+    study = studies.load("gains")
+    points = sweep.resolve_points(study)
+    assert len(points) == 36 and all(p.scenario is not None for p in points)
+    assert len({p.key for p in points}) == 36
+    assert study.mark == {"control.kp": 5.0, "control.kd": 30.0}
+    paper = [p for p in points if p.params == study.mark]
+    assert len(paper) == 1
+    sc = paper[0].scenario
+    assert set(sc.kp.values()) == {5.0} and set(sc.kd.values()) == {30.0}
+    assert set(sc.initial_error.values()) == {0.0}  # the paper has no estimator error
+    assert sc.target == scenarios.load("unfold").target
+
+
+def test_decimated_lines_keep_every_extreme_and_the_end_points():
+    rng = np.random.default_rng(0)
+    t = np.linspace(0.0, 80.0, 16001)
+    y = np.cumsum(rng.normal(size=t.size))
+    y[1234] = 1e3  # a one-sample spike, as the torque at t = 0
+    td, yd = plots.decimate(t, y)
+    assert len(td) <= plots.MAX_POINTS + 2 and np.all(np.diff(td) > 0)
+    assert td[0] == t[0] and td[-1] == t[-1] and yd.max() == 1e3 and yd.min() == y.min()
+    # every vertex is a sample, and each bucket's extremes are kept
+    idx = np.searchsorted(t, td)
+    np.testing.assert_array_equal(y[idx], yd)
+    width = math.ceil(len(t) / (plots.MAX_POINTS // 2))
+    for a in range(0, len(t) - width, width):
+        seg = (td >= t[a]) & (td <= t[a + width - 1])
+        assert yd[seg].max() == y[a:a + width].max() and yd[seg].min() == y[a:a + width].min()
