@@ -4,6 +4,7 @@ per-call cost grows with the chain's length (extra modules through the xacro arg
 
 from __future__ import annotations
 
+import json
 import os
 import platform
 import time
@@ -29,6 +30,13 @@ UNFOLD_REPEATS = 3
 # The issue's targets (Speed): ratios to (c) and the unfold's wall time and accuracy.
 TARGETS = {"a/c": 2.0, "b/c": 3.0, "unfold_wall_s": 1.0, "max_phi": 1e-10,
            "final_state_diff": 1e-6}
+# Sweeps (issue 14): the unfold over a 4 x 4 grid of gains on a 2-worker LocalCluster against
+# the same points one after another here; `run --scenario unfold` end to end, figures included.
+SWEEP_GRID = {"control.kp": [2.0, 5.0, 10.0, 20.0], "control.kd": [20.0, 30.0, 50.0, 80.0]}
+SWEEP_SET: list[str] = []  # the built-in unfold as it is: 80 s, samples every 5 ms
+SWEEP_WORKERS = 2
+RUN_REPEATS = 3
+SWEEP_TARGETS = {"sweep_speedup": 1.8, "sweep_overhead_s": 0.25, "run_unfold_s": 2.5}
 
 
 def _median_us(fns: dict, states) -> dict[str, float]:
@@ -130,6 +138,61 @@ def unfold_runs() -> dict[str, dict[str, float]]:
     return out
 
 
+def sweep_speed() -> dict[str, float]:
+    """A SWEEP_GRID study of the unfold: serial in this process (warm: imports, kernels and the
+    model loaded first) against ``sweep`` on a SWEEP_WORKERS LocalCluster (its workers warmed the
+    same way before the clock); per-point overhead = sweep wall x workers / points - mean
+    simulation wall. And ``run --scenario unfold`` end to end in a fresh process (median of
+    RUN_REPEATS), figures included."""
+    import subprocess
+    import sys
+    import tempfile
+
+    from . import study, sweep
+
+    with tempfile.TemporaryDirectory() as tmp:
+        spec = Path(tmp) / "bench-gains.toml"
+        # JSON arrays of strings and numbers are TOML arrays
+        spec.write_text(f'scenario = "unfold"\nset = {json.dumps(SWEEP_SET)}\n[grid]\n'
+                        + "".join(f'"{k}" = {json.dumps(v)}\n' for k, v in SWEEP_GRID.items()))
+        points = sweep.resolve_points(study.load(str(spec)))
+        sweep.single_thread_blas()  # as in the workers
+        sweep.warm_worker(points[0].scenario)
+        start = time.perf_counter()
+        serial = [sweep.run_point(p.scenario) for p in points]
+        serial_s = time.perf_counter() - start
+        summary = sweep.sweep(str(spec), out=Path(tmp) / "out", workers=SWEEP_WORKERS,
+                              progress=False)
+        walls, cpus = [], []
+        for _ in range(RUN_REPEATS):
+            start, used = time.perf_counter(), _children_cpu_s()
+            subprocess.run([sys.executable, "-m", "reconfsim", "run", "--scenario", "unfold",
+                            "--out", str(Path(tmp) / "run")], check=True,
+                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            walls.append(time.perf_counter() - start)
+            cpus.append(_children_cpu_s() - used)
+    n, parallel_s = len(points), summary["compute_wall_s"]
+    simulation_s = summary["mean_simulation_wall_s"]
+    return {"points": n, "workers": SWEEP_WORKERS, "serial_s": serial_s,
+            "serial_point_s": serial_s / n,
+            "serial_simulation_s": float(np.mean([r["metrics"]["wall_s"] for r in serial])),
+            "sweep_s": parallel_s, "sweep_startup_s": summary["startup_s"],
+            "speedup": serial_s / parallel_s, "mean_simulation_s": simulation_s,
+            "overhead_s": parallel_s * SWEEP_WORKERS / n - simulation_s,
+            "failed": summary["error"] + summary["partial"],
+            "run_unfold_s": float(np.median(walls)), "run_unfold_cpu_s": float(np.median(cpus)),
+            "load_average": os.getloadavg()[0]}
+
+
+def _children_cpu_s() -> float:
+    """User + system CPU time of this process's finished children [s]: on a loaded machine the
+    run's own cost, where its wall time also counts the others' (the run is single-threaded)."""
+    import resource
+
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
 def machine() -> dict[str, object]:
     """What the numbers were measured on."""
     cpu = platform.processor() or platform.machine()
@@ -170,9 +233,17 @@ def bench_command(json_path: Path | None = None, check: bool = False) -> int:
               "b/c": calls["closed_loop"] / calls["kkt_forward_dynamics"]}
     runs = unfold_runs()
     sizes = scaling()
+    studies = sweep_speed()
     targets = _targets(calls, ratios, runs)
+    targets.update({
+        "sweep_speedup": {"value": studies["speedup"], "limit": SWEEP_TARGETS["sweep_speedup"],
+                          "at_least": True},
+        "sweep_overhead_s": {"value": studies["overhead_s"],
+                             "limit": SWEEP_TARGETS["sweep_overhead_s"]},
+        "run_unfold_s": {"value": studies["run_unfold_s"],
+                         "limit": SWEEP_TARGETS["run_unfold_s"]}})
     result = {"per_call_us": calls, "ratios": ratios, "unfold": runs, "scaling": sizes,
-              "targets": targets, "machine": machine()}
+              "sweep": studies, "targets": targets, "machine": machine()}
 
     labels = {"closed_chain": "(a) closed-chain q'', Eq. (9)",
               "closed_loop": "(b) closed-loop rhs (dynamics, controller, estimator)",
@@ -198,15 +269,31 @@ def bench_command(json_path: Path | None = None, check: bool = False) -> int:
         print(f"  {row['extra_modules']:3d} {row['nv']:4d} {row['closed_chain']:10.1f} "
               f"{row['kkt_forward_dynamics']:9.1f} {row['constraint_dynamics']:9.1f} "
               f"{row['aba']:8.1f} {row['closed_chain'] / row['kkt_forward_dynamics']:6.2f}")
+    w = studies
+    print(f"sweep: the unfold over a {' x '.join(str(len(v)) for v in SWEEP_GRID.values())} "
+          f"grid of {', '.join(SWEEP_GRID)} ({w['points']} points, {w['failed']} failed)")
+    print(f"  one after another, one process   {w['serial_s']:8.2f} s ({w['serial_point_s']:.3f} "
+          f"s per point, simulation {w['serial_simulation_s']:.3f} s)")
+    print(f"  LocalCluster, {w['workers']} workers          {w['sweep_s']:8.2f} s (+ "
+          f"{w['sweep_startup_s']:.1f} s start-up); speed-up {w['speedup']:.2f}x")
+    print(f"  per-point overhead                {w['overhead_s']:8.3f} s (sweep wall x workers / "
+          f"points - mean simulation wall {w['mean_simulation_s']:.3f} s)")
+    print(f"  run --scenario unfold, end to end {w['run_unfold_s']:8.2f} s (median of "
+          f"{RUN_REPEATS}, figures included; CPU {w['run_unfold_cpu_s']:.2f} s)")
+    print(f"  load average during the sweep bench: {w['load_average']:.2f} on {os.cpu_count()} "
+          "CPUs (above 0 the others' work shares the cores: walls grow, ratios shrink)")
     print("targets")
     for key, t in targets.items():
-        met = "met" if t["value"] <= t["limit"] else "MISSED"
+        above = t.get("at_least", False)
+        ok = t["value"] >= t["limit"] if above else t["value"] <= t["limit"]
         extra = f" ({t['integrator']})" if "integrator" in t else ""
-        print(f"  {key:<14} {t['value']:8.3f} <= {t['limit']:g}{extra}: {met}")
+        print(f"  {key:<16} {t['value']:8.3f} {'>=' if above else '<='} {t['limit']:g}{extra}: "
+              f"{'met' if ok else 'MISSED'}")
     m = result["machine"]
     print(f"machine: {m['cpu']}, {m['cpus']} CPUs, Python {m['python']}, pin {m['pin']}; "
           f"bench took {time.perf_counter() - start:.1f} s")
     if json_path is not None:
         write_json(Path(json_path), result)
-    missed = [key for key, t in targets.items() if not t["value"] <= t["limit"]]
+    missed = [key for key, t in targets.items() if not (
+        t["value"] >= t["limit"] if t.get("at_least") else t["value"] <= t["limit"])]
     return 1 if check and missed else 0

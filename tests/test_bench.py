@@ -13,7 +13,9 @@ bench = importlib.import_module("reconfsim.bench")
 
 def test_bench_json_has_the_documented_shape(tmp_path, monkeypatch, capsys):
     for name, value in (("N_STATES", 3), ("REPEATS", 2), ("UNFOLD_S", 2.0),
-                        ("UNFOLD_REPEATS", 1), ("SCALING_MODULES", (0, 1))):
+                        ("UNFOLD_REPEATS", 1), ("SCALING_MODULES", (0, 1)),
+                        ("SWEEP_GRID", {"control.kp": [2.0, 5.0]}), ("RUN_REPEATS", 1),
+                        ("SWEEP_SET", ["sim.duration=1.0"])):
         monkeypatch.setattr(bench, name, value)
     assert bench.bench_command(tmp_path / "bench.json") == 0
     out = json.loads((tmp_path / "bench.json").read_text())
@@ -31,6 +33,11 @@ def test_bench_json_has_the_documented_shape(tmp_path, monkeypatch, capsys):
     assert [row["nv"] for row in out["scaling"]] == [10, 13]
     assert {"cpu", "cpus", "python", "pin"} <= set(out["machine"])
     assert set(out["ratios"]) == {"a/c", "a/d", "b/c"}
+    sweep = out["sweep"]
+    assert sweep["points"] == 2 and sweep["failed"] == 0 and sweep["workers"] == 2
+    assert sweep["speedup"] == pytest.approx(sweep["serial_s"] / sweep["sweep_s"])
+    assert sweep["run_unfold_s"] > 0
     printed = capsys.readouterr().out
-    for label in ("(a) closed-chain", "(c) KKT", "radau", "model size", "targets"):
+    for label in ("(a) closed-chain", "(c) KKT", "radau", "model size", "targets", "speed-up",
+                  "sweep_overhead_s"):
         assert label in printed

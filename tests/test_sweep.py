@@ -15,7 +15,7 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from reconfsim import cli, plots, scenarios
+from reconfsim import ReconfsimError, cli, plots, scenarios
 from reconfsim import study as studies
 from reconfsim import sweep
 
@@ -306,3 +306,56 @@ def test_decimated_lines_keep_every_extreme_and_the_end_points():
     for a in range(0, len(t) - width, width):
         seg = (td >= t[a]) & (td <= t[a + width - 1])
         assert yd[seg].max() == y[a:a + width].max() and yd[seg].min() == y[a:a + width].min()
+
+
+def test_diagnostics_equal_the_per_sample_evaluation_and_pinocchio_energy():
+    """The chunked diagnose against the single-sample path (controller, Eq. (9) with its wrench)
+    and Pinocchio's own kinetic energy (20), on a short unfold with the estimator off."""
+    import pinocchio as pin
+
+    from reconfsim import experiment
+    from reconfsim.constraint import singular_values
+
+    run = experiment.run_scenario("unfold", ["sim.duration=0.5", "sim.dt=0.01"])
+    exp, traj, diag = run.experiment, run.trajectory, run.diagnostics
+    system, arm = exp.system, exp.arm
+    nq, nv = system.nq, system.nv
+    data = arm.model.createData()
+    for i in (0, 1, 17, len(traj.t) - 1):
+        x = traj.x[i]
+        tau = system.control(x)[0]
+        _, lam = system.dynamics.evaluate(x[:nq], x[nq:nq + nv], tau)
+        # same kernels, compiled in another function: equal to round-off (1e-12 of ~100 N)
+        np.testing.assert_allclose(diag["tau"][i], tau, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(diag["wrench"][i], lam, rtol=0, atol=1e-11)
+        K = pin.computeKineticEnergy(arm.model, data, x[:nq], x[nq:nq + nv])
+        assert diag["kinetic_energy"][i] == pytest.approx(K, rel=1e-13, abs=1e-16)
+        s = singular_values(exp.constraint.velocity_jacobian(x[:nq]), arm)
+        np.testing.assert_allclose([diag["sigma_min_A_theta"][i], diag["sigma_min_A_psi"][i]],
+                                   s, rtol=1e-13)
+
+
+def test_expanded_models_are_cached_by_arguments_and_file(tmp_path, monkeypatch):
+    import xacro
+
+    from reconfsim import model
+
+    monkeypatch.setenv("RECONFSIM_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setattr(model, "_EXPANDED", {})
+    path = tmp_path / "arm.urdf.xacro"
+    path.write_text(model.default_model_path().read_text())
+    urdf = model.expand_urdf({"tube_density": 1.5}, path)
+    assert len(list((tmp_path / "cache" / "urdf").glob("*.urdf"))) == 1
+
+    def no_xacro(*a, **k):
+        raise RuntimeError("xacro ran for a cached expansion")
+
+    monkeypatch.setattr(xacro, "process_file", no_xacro)
+    monkeypatch.setattr(model, "_EXPANDED", {})  # a new process: only the disk cache is left
+    assert model.expand_urdf({"tube_density": 1.5}, path) == urdf
+    with pytest.raises(ReconfsimError, match="xacro ran"):  # expand_urdf names xacro's errors
+        model.expand_urdf({"tube_density": 1.6}, path)  # other arguments: expanded again
+    path.write_text(path.read_text().replace('name="d6" default="0.1"',
+                                             'name="d6" default="0.2"'))
+    with pytest.raises(ReconfsimError, match="xacro ran"):
+        model.expand_urdf({"tube_density": 1.5}, path)  # the file changed: expanded again
