@@ -355,7 +355,7 @@ def test_expanded_models_are_cached_by_arguments_and_file(tmp_path, monkeypatch)
     assert model.expand_urdf({"tube_density": 1.5}, path) == urdf
     with pytest.raises(ReconfsimError, match="xacro ran"):  # expand_urdf names xacro's errors
         model.expand_urdf({"tube_density": 1.6}, path)  # other arguments: expanded again
-    path.write_text(path.read_text().replace('name="d6" default="0.1"',
-                                             'name="d6" default="0.2"'))
+    # the file changed (not its arguments): expanded again
+    path.write_text(path.read_text().replace("</robot>", "<!-- edited --></robot>"))
     with pytest.raises(ReconfsimError, match="xacro ran"):
-        model.expand_urdf({"tube_density": 1.5}, path)  # the file changed: expanded again
+        model.expand_urdf({"tube_density": 1.5}, path)
