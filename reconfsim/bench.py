@@ -16,9 +16,10 @@ import pinocchio as pin
 
 from .constraint import DockConstraint
 from .dynamics import ClosedChainDynamics
-from .experiment import prepare
+from .experiment import diagnose, prepare
 from .model import EE_FRAME, Arm, expand_urdf
 from .oracles import ProximalWeld, kkt_acceleration
+from .results import summarize
 from .scenarios import load
 from .simulate import INTEGRATORS, IntegratorSettings, simulate
 
@@ -161,6 +162,16 @@ def sweep_speed() -> dict[str, float]:
         start = time.perf_counter()
         serial = [sweep.run_point(p.scenario) for p in points]
         serial_s = time.perf_counter() - start
+        # CPU time of a point's parts (run_scenario's steps): what a loaded machine cannot hide
+        cpu = []
+        for p in points[:4]:
+            c0 = time.process_time()
+            exp = prepare(p.scenario)
+            c1 = time.process_time()
+            traj = simulate(exp.system, exp.x0, p.scenario.duration, exp.settings)
+            c2 = time.process_time()
+            summarize(exp, traj, diagnose(exp, traj))
+            cpu.append((c2 - c1, (c1 - c0) + (time.process_time() - c2)))
         summary = sweep.sweep(str(spec), out=Path(tmp) / "out", workers=SWEEP_WORKERS,
                               progress=False)
         walls, cpus = [], []
@@ -180,6 +191,8 @@ def sweep_speed() -> dict[str, float]:
             "speedup": serial_s / parallel_s, "mean_simulation_s": simulation_s,
             "overhead_s": parallel_s * SWEEP_WORKERS / n - simulation_s,
             "failed": summary["error"] + summary["partial"],
+            "cpu_simulation_s": float(np.mean([c[0] for c in cpu])),
+            "cpu_rest_s": float(np.mean([c[1] for c in cpu])),
             "run_unfold_s": float(np.median(walls)), "run_unfold_cpu_s": float(np.median(cpus)),
             "load_average": os.getloadavg()[0]}
 
@@ -278,6 +291,8 @@ def bench_command(json_path: Path | None = None, check: bool = False) -> int:
           f"{w['sweep_startup_s']:.1f} s start-up); speed-up {w['speedup']:.2f}x")
     print(f"  per-point overhead                {w['overhead_s']:8.3f} s (sweep wall x workers / "
           f"points - mean simulation wall {w['mean_simulation_s']:.3f} s)")
+    print(f"  per point, CPU time (mean of 4)   {w['cpu_simulation_s']:8.3f} s simulation, "
+          f"{w['cpu_rest_s']:.3f} s the rest (model, diagnostics, summary)")
     print(f"  run --scenario unfold, end to end {w['run_unfold_s']:8.2f} s (median of "
           f"{RUN_REPEATS}, figures included; CPU {w['run_unfold_cpu_s']:.2f} s)")
     print(f"  load average during the sweep bench: {w['load_average']:.2f} on {os.cpu_count()} "

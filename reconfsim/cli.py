@@ -83,8 +83,13 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "sweep":
             from . import sweep
 
-            summary = sweep.sweep(args.spec, out=args.out, scheduler=args.scheduler,
-                                  workers=args.workers, resume=args.resume)
+            try:
+                summary = sweep.sweep(args.spec, out=args.out, scheduler=args.scheduler,
+                                      workers=args.workers, resume=args.resume)
+            except KeyboardInterrupt:
+                print("error: sweep interrupted; finished points are stored in their folder: "
+                      "run the same command again to resume", file=sys.stderr)
+                return EXIT_PARTIAL
             print(sweep.format_summary(summary))
             print(f"results: {summary['out']}/")
             return 0

@@ -50,6 +50,33 @@ def _figure(nrows: int = 1):
     return fig, axes[:, 0]
 
 
+class _Reused:
+    """``_figure(nrows)`` that returns the same Figure for each row count, its axes cleared of
+    the previous plot: the axes and their ticks are built once, ~30 % of a figure's time."""
+
+    def __init__(self):
+        self._figures: dict[int, tuple] = {}
+
+    def __call__(self, nrows: int = 1):
+        if nrows not in self._figures:
+            self._figures[nrows] = _figure(nrows)
+            return self._figures[nrows]
+        fig, axes = self._figures[nrows]
+        for ax in axes:
+            for artist in [*ax.lines, *ax.collections, *ax.texts]:
+                artist.remove()
+            if ax.get_legend() is not None:
+                ax.get_legend().remove()
+            ax.set_title("", fontsize=10, y=1.0)
+            ax.set_xlabel("")
+            ax.set_ylabel("")
+            ax.set_yscale("linear")
+            ax.set_prop_cycle(None)  # colours start again from C0
+            ax.relim()
+            ax.autoscale()
+        return fig, axes
+
+
 def _save(fig, path: Path) -> None:
     # zlib level 1: half the encoding time of the default 6 (15 vs 29 ms), files ~16 % larger
     write_bytes_atomic(path, lambda fh: fig.savefig(fh, format="png", dpi=DPI,
@@ -100,6 +127,7 @@ def reconfiguration_figures(run: dict, folder: Path) -> list[Path]:
     joints = [str(n) for n in run["joint_names"]]
     active = [i for i, n in enumerate(joints) if n.startswith("th")]
     paths = []
+    _figure = _Reused()  # one Figure per row count, cleared between the plots
 
     def coord_figure(kind: str, fname: str, title: str, unit: str):
         idx = [i for i, n in enumerate(names) if n.startswith(kind)]

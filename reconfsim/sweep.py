@@ -202,7 +202,8 @@ def connect(scheduler: str | None, workers: int | None, src: str):
             raise ReconfsimError.at(src, "--scheduler", f"{scheduler} has no worker after 60 s; "
                                     "start one with `dask worker ADDRESS`") from None
         return client, None, len(client.scheduler_info()["workers"])
-    n = workers or len(os.sched_getaffinity(0))
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    n = workers or cores or 1
     # the workers are fresh processes: BLAS and OpenMP read these before numpy loads
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
                 "NUMBA_NUM_THREADS"):
