@@ -129,7 +129,7 @@ def _free_initial_velocity(sc: Scenario, arm: Arm, constraint: DockConstraint,
 
 # Samples per chunk in diagnose: Pinocchio's terms of a chunk are gathered, then one compiled
 # kernel and one batched SVD per block run over it; large enough to amortize the calls, small in
-# memory (~0.3 MB of terms per 100 samples).
+# memory (the terms take ~2 kB per sample: 8 MB per chunk).
 SVD_CHUNK = 4096
 
 
