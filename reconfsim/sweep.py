@@ -360,10 +360,9 @@ def sweep(spec: str, out: Path | None = None, scheduler: str | None = None,
             results[p.key] = {"status": "error", "message": _one_line(p.error), "metrics": {}}
             store_point(out, p, results[p.key])
         if todo:
+            client.run(warm_worker, next(iter(todo.values())).scenario)  # on every worker
             t0 = time.perf_counter()
-            first = next(iter(todo.values())).scenario
-            client.run(warm_worker, first)
-            startup_s = time.perf_counter() - start
+            startup_s = t0 - start
             bar = _Bar(len(todo), reused) if progress else None
             try:
                 results.update(compute(client, list(todo.values()), out, bar))
@@ -377,14 +376,15 @@ def sweep(spec: str, out: Path | None = None, scheduler: str | None = None,
         if cluster is not None:
             cluster.close()
 
-    write_tables(out, table_columns(study, points, results))
+    cols = table_columns(study, points, results)
+    write_tables(out, cols)
     summary = summarize(study, points, results, out, computed=len(todo), reused=reused,
                         workers=n_workers, scheduler=scheduler, startup_s=startup_s,
                         compute_s=compute_s, wall_s=time.perf_counter() - start)
     from . import plots
     from .results import write_json
 
-    plots.sweep_figures(study, table_columns(study, points, results), out / "figures")
+    plots.sweep_figures(study, cols, out / "figures")
     summary["wall_s"] = time.perf_counter() - start
     write_json(out / "summary.json", summary)
     return summary
