@@ -212,8 +212,11 @@ def connect(scheduler: str | None, workers: int | None, src: str):
 
     # the workers' statistical profiler samples every running task's stack each 10 ms: off
     with dask.config.set({"distributed.worker.profile.enabled": False}):
+        # on 127.0.0.1 only; its HTTP endpoints (health, metrics) on a free port, no dashboard
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                               dashboard_address=None, silence_logs=logging.ERROR)
+                               host="127.0.0.1", dashboard_address=None,
+                               scheduler_kwargs={"dashboard_address": ":0"},
+                               silence_logs=logging.ERROR)
     return Client(cluster), cluster, n
 
 

@@ -171,6 +171,7 @@ def test_a_sweep_killed_midway_resumes_with_only_the_missing_points(tmp_path):
     assert json.loads((fresh / "summary.json").read_text())["computed"] == 12
     assert table(out) == table(fresh)
     assert table(out)["status"] == ["ok"] * 12
+    assert (out / "figures" / "scatter_matrix.png").stat().st_size > 5_000  # not a 2-D grid
     # rerunning into a complete folder computes nothing
     summary = sweep.sweep(str(spec), out=fresh, progress=False)
     assert summary["computed"] == 0 and summary["workers"] == 0 and summary["reused"] == 12
