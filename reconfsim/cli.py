@@ -11,27 +11,48 @@ Commands:
   bench [--json FILE] [--check]
       Time the dynamics against Pinocchio's own solvers and the unfold with each integrator.
 
-Exit codes: 0 done; 2 bad input (nothing written); 3 the run stopped early (singularity or
-Ctrl-C; what was computed is written and marked partial in summary.json).
+Exit codes: 0 done; 1 an internal error (one line naming the phase; --debug prints the
+traceback); 2 bad input, checked before anything is simulated (nothing written); 3 the run
+stopped early (Ctrl-C, a non-finite state or a singularity: what was computed is written,
+marked partial in summary.json).
+
+A result folder is complete or absent: it is written beside OUT and swapped into place whole
+(manifest.json, written last, lists every file with its size and SHA-256); replay refuses a
+damaged or incomplete one.
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+import traceback
 from pathlib import Path
 
+from . import checkpoints
 from .errors import ReconfsimError
 
+EXIT_INTERNAL = 1
 EXIT_BAD_INPUT = 2
 EXIT_PARTIAL = 3
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with its usage errors in one line, like every other error."""
+
+    def error(self, message: str):
+        self.exit(EXIT_BAD_INPUT, f"error: {self.prog}: {message} (see --help)\n")
+
+
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m reconfsim", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    sub = p.add_subparsers(dest="command", required=True)
-    run = sub.add_parser("run", help="simulate a scenario")
+    p = _Parser(prog="python -m reconfsim", description=__doc__,
+                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--debug", action="store_true",
+                   help="print the traceback of an internal error")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                        help="print the traceback of an internal error")
+    run = sub.add_parser("run", help="simulate a scenario", parents=[common])
     run.add_argument("--scenario", required=True, help="built-in name or path to a .toml file")
     run.add_argument("--out", type=Path, help="result folder (default: runs/<scenario name>)")
     run.add_argument("--set", action="append", default=[], metavar="TABLE.KEY=VALUE",
@@ -40,13 +61,13 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--viz", action="store_true", help="show the run live in meshcat")
     run.add_argument("--html", type=Path, metavar="FILE",
                      help="write a standalone HTML replay when the run ends")
-    sub.add_parser("scenarios", help="list the built-in scenarios")
-    replay = sub.add_parser("replay", help="replay a result folder in meshcat")
+    sub.add_parser("scenarios", help="list the built-in scenarios", parents=[common])
+    replay = sub.add_parser("replay", help="replay a result folder in meshcat", parents=[common])
     replay.add_argument("run_dir", type=Path, metavar="OUT_DIR")
     replay.add_argument("--speed", type=float, default=1.0, help="playback speed (1 = real time)")
     replay.add_argument("--html", type=Path, metavar="FILE",
                         help="write a standalone HTML replay and exit (no server kept)")
-    bench = sub.add_parser("bench", help="time the dynamics and the unfold")
+    bench = sub.add_parser("bench", help="time the dynamics and the unfold", parents=[common])
     bench.add_argument("--json", type=Path, metavar="FILE", help="also write the numbers as JSON")
     bench.add_argument("--check", action="store_true",
                        help="exit with code 1 if a target of the Speed issue is missed")
@@ -54,8 +75,12 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point; returns the exit code."""
-    args = _parser().parse_args(argv)
+    """Entry point; returns the exit code. Every error is one line on stderr."""
+    checkpoints.reset()
+    try:
+        args = _parser().parse_args(argv)
+    except SystemExit as exc:  # --help, or a usage error already printed in one line
+        return exc.code if isinstance(exc.code, int) else EXIT_BAD_INPUT
     try:
         if args.command == "scenarios":
             return _scenarios()
@@ -69,8 +94,25 @@ def main(argv: list[str] | None = None) -> int:
             return bench.bench_command(json_path=args.json, check=args.check)
         return _run(args)
     except ReconfsimError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"error: {_one_line(exc)}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        phase = checkpoints.phase()
+        kept = " (the previous result, if any, is unchanged)" if phase == "writing" else ""
+        print(f"error: interrupted while {phase}: nothing was written{kept}", file=sys.stderr)
+        return EXIT_PARTIAL
+    except Exception as exc:  # the last resort: a bug, said in one line
+        if args.debug:
+            traceback.print_exc()
+        hint = "" if args.debug else " (run with --debug for the traceback)"
+        print(f"error: internal error while {checkpoints.phase()}: {type(exc).__name__}: "
+              f"{_one_line(exc)}{hint}", file=sys.stderr)
+        return EXIT_INTERNAL
+
+
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    return text if len(text) <= 2000 else text[:2000] + " ..."
 
 
 def _scenarios() -> int:
@@ -83,45 +125,53 @@ def _scenarios() -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from . import experiment, scenarios
+    from . import experiment, pipeline, scenarios, store
 
+    checkpoints.enter("loading")
     sc = scenarios.load(args.scenario, args.set)
-    exp = experiment.prepare(sc)  # every input check happens before anything is written
-    out = args.out if args.out is not None else Path("runs") / sc.name
-    if out.exists() and not out.is_dir():
-        raise ReconfsimError.at(str(out), "--out", "exists and is not a folder")
-
-    from .results import format_summary, summarize, trajectory_arrays, write_run
-    from .simulate import simulate
+    # every input check, the output paths included, happens before anything is simulated
+    out = store.check_out(args.out if args.out is not None
+                          else Path("runs") / store.folder_name(sc.name))
+    html = store.check_file(args.html, "--html") if args.html is not None else None
+    checkpoints.enter("preparing")
+    exp = experiment.prepare(sc)
+    try:
+        staging = store.Staging(out).create()
+    except OSError as exc:
+        raise ReconfsimError.at(str(args.out or out), "--out", "cannot create the result "
+                                f"folder: {exc.strerror or exc}") from None
 
     print(f"reconfsim: {sc.name} ({sc.source}): {sc.duration:g} s, {sc.integrator}, "
           f"dt = {sc.dt:g} s", flush=True)
-    live = None
-    if args.viz:
+    try:
+        live = None
+        if args.viz:
+            from . import viz
+
+            live = viz.LiveView(exp.arm, exp.constraint.oM_dock)  # prints its URL
+        with pipeline.Interrupts() as irq, _progress(sc.duration, live) as progress:
+            result = pipeline.execute(exp, progress, irq)
+            saved = pipeline.save(result, staging, plots=not args.no_plots, interrupts=irq)
+    except BaseException:
+        staging.discard()
+        raise
+    stopped = pipeline.stopped_message(result, saved)
+    if html is not None:
         from . import viz
 
-        live = viz.LiveView(exp.arm, exp.constraint.oM_dock)  # prints its URL
-    with _progress(sc.duration, live) as progress:
-        traj = simulate(exp.system, exp.x0, sc.duration, exp.settings, progress)
-    diag = experiment.diagnose(exp, traj)
-    summary = summarize(exp, traj, diag)
-    arrays = trajectory_arrays(exp, traj, diag)
-    write_run(out, arrays, summary)
-    if not args.no_plots:
-        from . import plots
+        try:
+            checkpoints.enter("html")
+            viz.write_replay_html(out, html)
+            print(f"replay: {html}")
+        except KeyboardInterrupt:
+            stopped = stopped or (f"{sc.source}: interrupted while writing {html}: the result "
+                                  f"is complete in {out}/, the HTML replay was not written")
+    from .results import format_summary
 
-        figures = (plots.energy_figures if sc.mode == "free" else plots.reconfiguration_figures)
-        figures(arrays, out / "figures")
-    if args.html is not None:
-        from . import viz
-
-        viz.write_replay_html(out, args.html)
-        print(f"replay: {args.html}")
-    print(format_summary(summary))
+    print(format_summary(result.summary))
     print(f"results: {out}/")
-    if traj.partial:
-        print(f"error: {sc.source}: run stopped early: {traj.message}; the computed part is "
-              f"in {out}/ (partial)", file=sys.stderr)
+    if stopped:
+        print(f"error: {_one_line(stopped)}", file=sys.stderr)
         return EXIT_PARTIAL
     return 0
 

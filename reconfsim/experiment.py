@@ -2,17 +2,20 @@
 
 ``prepare`` does every check that needs the model (joint ranges, the initial singularity test)
 before anything is written; ``diagnose`` recomputes per-sample quantities (tau, Phi, the docking
-wrench, sigma_min, K) from the saved state, outside the integration loop.
+wrench, sigma_min, K) from the saved state, outside the integration loop. The run itself (simulate,
+diagnose, summarize, write) is orchestrated in :mod:`reconfsim.pipeline`.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
 
-from .constraint import DIRECTIONS, DockConstraint, singular_values, singular_values_batch
+from . import checkpoints
+from .constraint import DockConstraint, singular_values, singular_values_batch
 from .errors import ReconfsimError
 from .estimator import estimator_gain
 from .model import Arm, load_arm
@@ -120,12 +123,18 @@ def _free_initial_velocity(sc: Scenario, arm: Arm, constraint: DockConstraint,
     v[arm.active] = -np.linalg.lstsq(A[:, arm.active], A[:, arm.passive] @ direction,
                                      rcond=None)[0]
     v -= A.T @ np.linalg.solve(A @ A.T, A @ v)  # exactly in null(A)
+    v /= np.abs(v).max()  # psi_rate is a direction: O(1) before K is formed, never underflowing
     K = system.dynamics.kinetic_energy(q0, v)
-    return v * np.sqrt(sc.kinetic_energy / K)
+    if not (math.isfinite(K) and K > 0):
+        raise ReconfsimError.at(sc.source, "free.psi_rate", f"gives no motion of the closed "
+                                f"chain (K = {K:g} J for this direction); choose another")
+    return v * math.sqrt(sc.kinetic_energy / K)
 
 
 # Samples per batched SVD in diagnose: large enough to amortize the call, small in memory.
 SVD_CHUNK = 4096
+# How often (in samples) diagnose passes its checkpoint (the test hook of reconfsim.checkpoints).
+CHECKPOINT_EVERY = 256
 
 
 def diagnose(exp: Experiment, traj: Trajectory) -> dict[str, np.ndarray]:
@@ -134,63 +143,68 @@ def diagnose(exp: Experiment, traj: Trajectory) -> dict[str, np.ndarray]:
     One closed-chain evaluation per sample (``computeAllTerms``) supplies the wrench, the EE
     Jacobian, the EE pose and M for K = 1/2 q'^T M q' (20); the singular values of the stacked
     Jacobian blocks are taken in one batched call.
+
+    Stops early, never raising, on Ctrl-C or at the first sample whose diagnostics fail or are
+    not finite (a state that is finite but no longer physical, e.g. after a gain of 1e308): the
+    per-sample arrays are then NaN from that sample on, ``out["diagnosed"]`` is the number of
+    samples diagnosed and ``out["stop"]`` is ``("interrupted" | "failed", message)``.
     """
     system, arm, c = exp.system, exp.arm, exp.constraint
     model, dyn = arm.model, system.dynamics
     n = len(traj.t)
     nq, nv, rows = system.nq, system.nv, c.rows
-    tau = np.zeros((n, nv))
-    phi = np.zeros((n, 6))
-    wrench = np.zeros((n, 6))
+    tau = np.full((n, nv), np.nan)
+    phi = np.full((n, 6), np.nan)
+    wrench = np.full((n, 6), np.nan)
     A = np.zeros((min(n, SVD_CHUNK), c.r, nv))  # Jacobians of one chunk of samples
-    sigma = np.zeros((n, 2))
-    energy = np.zeros(n)
-    for i, x in enumerate(traj.x):
-        q, v = x[:nq], x[nq:nq + nv]
-        if system.law is not None:
-            tau[i] = system.control(x)[0]
-        _, lam = dyn.evaluate(q, v, tau[i])  # leaves M, the joint Jacobians, oMi at (q, v)
-        wrench[i, rows] = lam
-        A[i % SVD_CHUNK] = pin.getFrameJacobian(model, dyn.data, c.frame, pin.LOCAL)[rows]
-        oM_ee = pin.updateFramePlacement(model, dyn.data, c.frame)
-        phi[i] = pin.log6(c.dockM_o * oM_ee).vector
-        energy[i] = 0.5 * v @ dyn.data.M @ v
-        if i % SVD_CHUNK == SVD_CHUNK - 1 or i == n - 1:
-            first = i - i % SVD_CHUNK
-            sigma[first:i + 1] = singular_values_batch(A[:i + 1 - first], arm)
+    sigma = np.full((n, 2), np.nan)
+    energy = np.full(n, np.nan)
+    done, stop = 0, None
+    try:
+        for i, x in enumerate(traj.x):
+            if i % CHECKPOINT_EVERY == 0:
+                checkpoints.reached("diagnose")
+            q, v = x[:nq], x[nq:nq + nv]
+            tau[i] = system.control(x)[0] if system.law is not None else 0.0
+            _, lam = dyn.evaluate(q, v, tau[i])  # leaves M, the joint Jacobians, oMi at (q, v)
+            wrench[i] = 0.0
+            wrench[i, rows] = lam
+            A[i % SVD_CHUNK] = pin.getFrameJacobian(model, dyn.data, c.frame, pin.LOCAL)[rows]
+            oM_ee = pin.updateFramePlacement(model, dyn.data, c.frame)
+            phi[i] = pin.log6(c.dockM_o * oM_ee).vector
+            energy[i] = 0.5 * v @ dyn.data.M @ v
+            done = i + 1
+            if i % SVD_CHUNK == SVD_CHUNK - 1 or i == n - 1:
+                first = i - i % SVD_CHUNK
+                sigma[first:i + 1] = singular_values_batch(A[:i + 1 - first], arm)
+    except KeyboardInterrupt:
+        stop = ("interrupted", f"interrupted while diagnosing, at t = {traj.t[done - 1]:g} s"
+                if done else "interrupted while diagnosing, before the first sample")
+    except (np.linalg.LinAlgError, ReconfsimError, ArithmeticError, ValueError) as exc:
+        stop = ("failed", f"diagnostics failed at t = {traj.t[min(done, n - 1)]:g} s ({exc})")
+    if stop is not None and done % SVD_CHUNK and np.isnan(sigma[done - 1, 0]):
+        first = (done - 1) - (done - 1) % SVD_CHUNK  # the chunk the loop left unfinished
+        try:
+            sigma[first:done] = singular_values_batch(A[:done - first], arm)
+        except np.linalg.LinAlgError:
+            pass  # left NaN: the finiteness scan below ends the run there
+    # a finite state can still give non-finite diagnostics (K = inf at q' = 1e200): stop there
+    bad = ~(np.isfinite(tau[:done]).all(1) & np.isfinite(phi[:done]).all(1)
+            & np.isfinite(wrench[:done]).all(1) & np.isfinite(sigma[:done]).all(1)
+            & np.isfinite(energy[:done]))
+    if bad.any():
+        done = int(bad.argmax())
+        stop = ("failed", f"the state is no longer physical at t = {traj.t[done]:g} s "
+                "(non-finite torque, wrench, residual or energy)")
+        for arr in (tau, phi, wrench, sigma, energy):
+            arr[done:] = np.nan
     q = traj.x[:, :nq]
     out = {"tau": tau, "phi": phi, "wrench": wrench, "sigma_min_A_theta": sigma[:, 0],
            "sigma_min_A_psi": sigma[:, 1], "kinetic_energy": energy, "psi": q[:, arm.passive]}
     if system.law is not None:
         out["psi_hat"] = traj.x[:, nq + nv:]
     out["phi_norm"] = np.linalg.norm(phi[:, rows], axis=1)
+    out["diagnosed"] = done
+    if stop is not None:
+        out["stop"] = stop
     return out
-
-
-@dataclass
-class RunResult:
-    """Everything one simulation produced: the experiment, its samples, diagnostics and summary."""
-
-    experiment: Experiment
-    trajectory: Trajectory
-    diagnostics: dict
-    summary: dict
-
-
-def run_scenario(scenario: "Scenario | str", overrides: list[str] | None = None,
-                 progress=None) -> RunResult:
-    """Load (if a name or path), prepare, simulate and diagnose a scenario; writes nothing.
-
-    Args:
-        scenario: a :class:`Scenario`, a built-in name or a ``.toml`` path.
-        overrides: ``"table.key=value"`` strings, as the CLI's ``--set``.
-    """
-    from . import scenarios
-    from .results import summarize
-    from .simulate import simulate
-
-    sc = scenario if isinstance(scenario, Scenario) else scenarios.load(scenario, overrides)
-    exp = prepare(sc)
-    traj = simulate(exp.system, exp.x0, sc.duration, exp.settings, progress)
-    diag = diagnose(exp, traj)
-    return RunResult(exp, traj, diag, summarize(exp, traj, diag))

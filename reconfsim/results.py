@@ -1,22 +1,27 @@
-"""Result folders: ``trajectory.npz``, ``summary.json`` and ``figures/``, each written atomically
-(to a temporary name in the same folder, then renamed), plus the figures a run reports.
+"""What a run reports: the arrays of ``trajectory.npz`` and the figures of ``summary.json``.
+
+The result folder as a whole (staged, then swapped into place; its manifest; the reader) is
+:mod:`reconfsim.store`. This module needs no other module of the run at import time, so that
+:mod:`reconfsim.pipeline` can import it and :mod:`reconfsim.experiment` without a cycle.
 """
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import platform
 from importlib import metadata
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .experiment import Experiment
 from .model import EE_FRAME
-from .simulate import Trajectory
+from .store import strict_json
+
+if TYPE_CHECKING:  # annotations only: experiment.py does not import this module either
+    from .experiment import Experiment
+    from .simulate import Trajectory
 
 # Settling band: 1 % of a coordinate's step, or this much [m or rad] for one that does not move.
 SETTLE_FRACTION = 0.01
@@ -40,17 +45,9 @@ def write_bytes_atomic(path: Path, write) -> None:
 
 
 def write_json(path: Path, obj: Any) -> None:
-    """Atomic ``json.dump`` with 2-space indents."""
-    text = json.dumps(obj, indent=2, sort_keys=False, default=_jsonable) + "\n"
+    """Atomic, strict JSON (non-finite numbers as null, listed under ``"non_finite"``)."""
+    text = strict_json(obj)
     write_bytes_atomic(path, lambda fh: fh.write(text.encode()))
-
-
-def _jsonable(x: Any) -> Any:
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    if isinstance(x, np.generic):
-        return x.item()
-    raise TypeError(f"not JSON serializable: {type(x)}")
 
 
 def package_versions() -> dict[str, str]:
@@ -186,11 +183,23 @@ def _decay_rate(t: np.ndarray, e: np.ndarray) -> float | None:
     return float(-np.polyfit(t[window], np.log(e[window]), 1)[0])
 
 
-def write_run(out: Path, arrays: dict[str, np.ndarray], summary: dict[str, Any]) -> None:
-    """Write trajectory.npz then summary.json into ``out`` (created if missing)."""
-    out.mkdir(parents=True, exist_ok=True)
-    write_bytes_atomic(out / "trajectory.npz", lambda fh: np.savez_compressed(fh, **arrays))
-    write_json(out / "summary.json", summary)
+def write_run(out: Path, arrays: dict[str, np.ndarray], summary: dict[str, Any]) -> Path:
+    """Write a result folder (trajectory.npz, summary.json, manifest.json) without figures,
+    replacing ``out`` whole; see :mod:`reconfsim.store` for the protocol.
+
+    Raises:
+        ReconfsimError: ``out`` cannot hold a result (see :func:`reconfsim.store.check_out`).
+    """
+    from .store import Staging, check_out
+
+    staging = Staging(check_out(Path(out), "out")).create()
+    try:
+        staging.write_trajectory(arrays)
+        staging.write_summary(summary)
+        return staging.commit()
+    except BaseException:
+        staging.discard()
+        raise
 
 
 def format_summary(s: dict[str, Any]) -> str:

@@ -15,16 +15,22 @@ Schema (see README.md for the full example)::
                  max_step [s],
                  gravity = [3 x m/s^2], drift_compensation = true
     [dock]       directions = subset of ["x", "y", "z", "rx", "ry", "rz"]
+
+Every value is checked here, once: its structure (a number, an array of strings, a table of
+numbers, ...), finiteness, and the physical bounds of :data:`BOUNDS` and :data:`MODEL_BOUNDS`, so
+that any malformed value becomes one :class:`ReconfsimError` naming the file, the key and what is
+allowed. The joint ranges and the initial singularity test need the model: ``experiment.prepare``.
 """
 
 from __future__ import annotations
 
 import math
+import reprlib
 import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable, NamedTuple
 
 from .constraint import DIRECTIONS, check_counts, direction_rows
 from .errors import ReconfsimError
@@ -34,18 +40,78 @@ from .simulate import INTEGRATORS
 PSI_NAMES = tuple(name for pairs in CYLINDERS.values() for name, _ in pairs)  # L1 alpha1 L2 alpha2
 MODES = ("reconfigure", "free")
 
+
+
+class Kind(NamedTuple):
+    """The structure a scenario value must have: a label for messages and its test."""
+
+    label: str
+    test: Callable[[Any], bool]
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+NUMBER = Kind("number", _is_number)
+STRING = Kind("string", lambda v: isinstance(v, str))
+BOOLEAN = Kind("boolean (true or false)", lambda v: isinstance(v, bool))
+STRINGS = Kind("array of strings", lambda v: isinstance(v, list)
+               and all(isinstance(x, str) for x in v))
+NUMBERS = Kind("array of numbers", lambda v: isinstance(v, list) and all(map(_is_number, v)))
+NUMBER_TABLE = Kind("table of numbers", lambda v: isinstance(v, dict)
+                    and all(map(_is_number, v.values())))
+NUMBER_OR_TABLE = Kind("number or table of numbers",
+                       lambda v: _is_number(v) or NUMBER_TABLE.test(v))
+# plain types in SCHEMA mean the obvious kind
+_PLAIN = {float: NUMBER, str: STRING, bool: BOOLEAN, list: Kind("array", lambda v: isinstance(
+    v, list)), dict: Kind("table", lambda v: isinstance(v, dict))}
+
 SCHEMA: dict[str, Any] = {
-    "name": str, "description": str, "mode": str, "unlock": list,
-    "model": dict,
-    "initial": {"theta": list, "psi": dict},
-    "target": {"psi": dict},
-    "control": {"kp": (float, dict), "kd": (float, dict), "printed_sign": bool},
-    "estimator": {"gain": float, "initial_error": dict},
-    "free": {"kinetic_energy": float, "psi_rate": dict},
-    "sim": {"duration": float, "integrator": str, "dt": float, "rtol": float, "atol": float,
-            "max_step": float, "gravity": list, "drift_compensation": bool},
-    "dock": {"directions": list},
+    "name": STRING, "description": STRING, "mode": STRING, "unlock": STRINGS,
+    "model": NUMBER_TABLE,
+    "initial": {"theta": NUMBERS, "psi": NUMBER_TABLE},
+    "target": {"psi": NUMBER_TABLE},
+    "control": {"kp": NUMBER_OR_TABLE, "kd": NUMBER_OR_TABLE, "printed_sign": BOOLEAN},
+    "estimator": {"gain": NUMBER, "initial_error": NUMBER_TABLE},
+    "free": {"kinetic_energy": NUMBER, "psi_rate": NUMBER_TABLE},
+    "sim": {"duration": NUMBER, "integrator": STRING, "dt": NUMBER, "rtol": NUMBER,
+            "atol": NUMBER, "max_step": NUMBER, "gravity": NUMBERS,
+            "drift_compensation": BOOLEAN},
+    "dock": {"directions": STRINGS},
 }
+
+# Physical bounds (lo, hi) of numeric values, SI units; a per-coordinate table entry takes its
+# table's bounds. They keep every run's arithmetic finite and its meaning physical: gains and
+# rates 1e5 times the paper's (Kp = 5, Kd = 30, K_omega = 10 1/s) are still allowed; a step below
+# 1 us resolves nothing the closed loop has (its fastest pole is about -214 1/s); an absolute
+# tolerance below 1e-15 is below the round-off of the O(1) m, rad, m/s states.
+BOUNDS: dict[str, tuple[float, float]] = {
+    "control.kp": (0.0, 1e6), "control.kd": (0.0, 1e6),   # [N/m, N m/rad], [N s/m, N m s/rad]
+    "estimator.gain": (0.0, 1e6),                         # [1/s]
+    "estimator.initial_error": (-10.0, 10.0),             # [m, rad]; prepare checks ranges
+    "initial.theta": (-100.0, 100.0),                     # [rad]; prepare checks joint ranges
+    "initial.psi": (-100.0, 100.0), "target.psi": (-100.0, 100.0),  # [m, rad]; likewise
+    "free.kinetic_energy": (1e-12, 1e3),                  # [J]; the paper's K0 = 3.2e-2 J
+    "free.psi_rate": (-1e6, 1e6),                         # a direction: only ratios matter
+    "sim.duration": (1e-6, 1e7),                          # [s]
+    "sim.dt": (1e-6, 1e3),                                # [s]; and dt <= duration
+    "sim.atol": (1e-15, 1.0),
+    "sim.max_step": (1e-9, math.inf),                     # [s]; and >= dt / 1000
+    "sim.gravity": (-1e3, 1e3),                           # [m/s^2] per component (~100 g)
+}
+# Bounds of the xacro arguments ([m], [kg/m], [kg], [kg m^2], [rad]): below them the inertia
+# matrix loses its digits (a 1e-300 kg joint makes K = NaN), above them nothing is an arm.
+# ``model.check_model_args`` then checks the construction (length_max reachable, ...).
+MODEL_BOUNDS: dict[str, tuple[float, float]] = {
+    **{k: (0.0, 100.0) for k in ("d1", "d4", "d5", "d6")},
+    **{k: (1e-3, 100.0) for k in ("outer_length", "inner_length", "housing_length",
+                                  "length_min", "length_max", "satellite_size")},
+    "tube_radius": (1e-4, 10.0), "tube_density": (1e-3, 1e5), "joint_mass": (1e-3, 1e5),
+    "joint_inertia": (1e-9, 1e5), "angle_limit": (1e-3, 100.0), "extra_modules": (0, 64),
+}
+MAX_NAME = 100          # characters of a scenario name (it names the result folder)
+MAX_FILE_BYTES = 2**20  # a scenario file is a few hundred bytes; refuse what cannot be one
 
 
 @dataclass(frozen=True)
@@ -120,14 +186,29 @@ def load(name_or_path: str, overrides: list[str] | None = None) -> Scenario:
     path = resolve(name_or_path)
     src = path.name
     try:
-        raw = tomllib.loads(path.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise ReconfsimError.at(src, "toml", f"malformed TOML: {exc}") from None
+        if path.stat().st_size > MAX_FILE_BYTES:
+            raise ReconfsimError.at(src, "file", f"larger than {MAX_FILE_BYTES} bytes: not a "
+                                    "scenario file")
+        raw = _parse_toml(path.read_text(encoding="utf-8"), src, "toml")
     except (OSError, UnicodeDecodeError) as exc:
         raise ReconfsimError.at(src, "file", f"cannot read: {exc}") from None
     for item in overrides or []:
         _apply_override(raw, item, src)
     return from_dict(raw, src, default_name=path.stem)
+
+
+def _parse_toml(text: str, src: str, key: str) -> dict:
+    """tomllib.loads with its other failures (nesting deeper than Python's recursion limit, an
+    integer of more than 4300 digits) turned into the one-line error too."""
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ReconfsimError.at(src, key, f"malformed TOML: {exc}") from None
+    except RecursionError:
+        raise ReconfsimError.at(src, key, "nested too deeply (a scenario nests tables at most "
+                                "2 deep)") from None
+    except ValueError as exc:  # int("1" * 5000): Python's integer-string conversion limit
+        raise ReconfsimError.at(src, key, f"not a usable TOML value: {exc}") from None
 
 
 def _apply_override(raw: dict, item: str, src: str) -> None:
@@ -139,12 +220,14 @@ def _apply_override(raw: dict, item: str, src: str) -> None:
         parsed = tomllib.loads(f"v = {value.strip()}")["v"]
     except tomllib.TOMLDecodeError:
         parsed = value.strip()  # a bare word: take it as a string
+    except (RecursionError, ValueError):
+        _parse_toml(f"v = {value.strip()}", "--set", key.strip())  # raises the one-line error
     node = raw
     *tables, last = key.strip().split(".")
     schema: Any = SCHEMA
     for i, part in enumerate(tables + [last]):
         # a typo on the command line is named there, not blamed on the file
-        if isinstance(schema, dict) and schema is not dict:
+        if isinstance(schema, dict):
             if part not in schema:
                 where = ".".join(tables[:i] + [part])
                 raise ReconfsimError.at("--set", where, "unknown key; allowed: "
@@ -168,18 +251,26 @@ def _check_keys(table: dict, schema: dict, src: str, prefix: str) -> None:
                 raise ReconfsimError.at(src, where, "must be a table")
             _check_keys(value, kind, src, where + ".")
             continue
-        kinds = kind if isinstance(kind, tuple) else (kind,)
-        ok = any(_is(value, k) for k in kinds)
-        if not ok:
-            names = " or ".join("number" if k is float else "table" if k is dict else
-                                "array" if k is list else k.__name__ for k in kinds)
-            raise ReconfsimError.at(src, where, f"must be a {names}, got {value!r}")
+        alternatives = kind if isinstance(kind, tuple) and not isinstance(kind, Kind) \
+            else (kind,)
+        kinds = [_PLAIN.get(k, k) for k in alternatives]
+        if not any(k.test(value) for k in kinds):
+            names = " or ".join(k.label for k in kinds)
+            raise ReconfsimError.at(src, where, f"must be a {names}, got {show(value)}")
 
 
-def _is(value: Any, kind: type) -> bool:
-    if kind is float:
-        return isinstance(value, (int, float)) and not isinstance(value, bool)
-    return isinstance(value, kind)
+_REPR = reprlib.Repr()
+_REPR.maxlevel, _REPR.maxstring, _REPR.maxother, _REPR.maxlong = 3, 40, 40, 40
+
+
+def show(value: Any) -> str:
+    """A short repr for a message: deep or long values are elided, never raise."""
+    if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 130:
+        return f"an integer of about {int(value.bit_length() * 0.30103)} digits"
+    try:
+        return _REPR.repr(value)
+    except (ValueError, RecursionError):
+        return f"a {type(value).__name__}"
 
 
 # Bounds that keep a run finite in memory and time: samples held in memory (states and
@@ -190,12 +281,24 @@ MAX_STEPS_PER_SAMPLE = 1000
 RTOL_RANGE = (100 * 2.220446049250313e-16, 1.0)
 
 
-def _finite(src: str, key: str, value: Any) -> float:
-    if not _is(value, float):
-        raise ReconfsimError.at(src, key, f"must be a number, got {value!r}")
-    if not math.isfinite(value):
+def _finite(src: str, key: str, value: Any, bounds: tuple[float, float] | None = None) -> float:
+    """A finite float within ``bounds`` (default: ``BOUNDS`` of the key or its table)."""
+    if not _is_number(value):
+        raise ReconfsimError.at(src, key, f"must be a number, got {show(value)}")
+    try:
+        x = float(value)
+    except OverflowError:  # a TOML integer beyond the float range
+        raise ReconfsimError.at(src, key, f"must be a number in the float range, got "
+                                f"{show(value)}") from None
+    if not math.isfinite(x):
         raise ReconfsimError.at(src, key, f"must be finite, got {value!r}")
-    return float(value)
+    if bounds is None:
+        bounds = BOUNDS.get(key) or BOUNDS.get(key.rsplit(".", 1)[0]) or \
+            BOUNDS.get(key.split("[", 1)[0])
+    if bounds is not None and not bounds[0] <= x <= bounds[1]:
+        raise ReconfsimError.at(src, key, f"must be in [{bounds[0]:g}, {bounds[1]:g}], "
+                                f"got {x:g}")
+    return x
 
 
 def _psi_table(src: str, key: str, table: dict, allowed: tuple[str, ...]) -> dict:
@@ -223,13 +326,32 @@ def _gains(src: str, key: str, value: Any, names: tuple[str, ...], default: floa
     return gains
 
 
+def _text(src: str, key: str, value: str, longest: int) -> None:
+    """Names and descriptions are printed, and a name names a folder: printable text (a
+    description may hold tabs and newlines) of a sane length."""
+    printable = value.isprintable() if key == "name" else \
+        value.replace("\n", " ").replace("\t", " ").isprintable()
+    if not printable:
+        raise ReconfsimError.at(src, key, "must be printable text (no NUL or control "
+                                "characters)")
+    if len(value) > longest or (key == "name" and not value.strip()):
+        raise ReconfsimError.at(src, key, f"must hold 1 to {longest} characters, got "
+                                f"{len(value)}")
+
+
 def from_dict(raw: dict, src: str, default_name: str = "scenario") -> Scenario:
     """Validate a parsed scenario table (see the module docstring for the schema)."""
     _check_keys(raw, SCHEMA, src, "")
     mode = raw.get("mode", "reconfigure")
     if mode not in MODES:
         raise ReconfsimError.at(src, "mode", f"must be one of {', '.join(MODES)}, got {mode!r}")
+    name = raw.get("name", default_name)
+    _text(src, "name", name, MAX_NAME)
+    _text(src, "description", raw.get("description", ""), 2000)
     unlock = raw.get("unlock", ["cyl1", "cyl2"])
+    if not unlock:
+        raise ReconfsimError.at(src, "unlock", "must name at least one cylinder (there is "
+                                "nothing to move otherwise); allowed: " + ", ".join(CYLINDERS))
     for c in unlock:
         if c not in CYLINDERS:
             raise ReconfsimError.at(src, "unlock", f"unknown cylinder {c!r}; allowed: "
@@ -244,7 +366,7 @@ def from_dict(raw: dict, src: str, default_name: str = "scenario") -> Scenario:
         if k not in allowed_args:
             raise ReconfsimError.at(src, f"model.{k}", "unknown model argument; allowed: "
                                     + ", ".join(sorted(allowed_args)))
-        model_args[k] = _finite(src, f"model.{k}", v)
+        model_args[k] = _finite(src, f"model.{k}", v, MODEL_BOUNDS.get(k))
 
     initial = raw.get("initial", {})
     theta0 = initial.get("theta", list(canonical_theta0()))
@@ -287,6 +409,9 @@ def from_dict(raw: dict, src: str, default_name: str = "scenario") -> Scenario:
         psi_rate.update(_psi_table(src, "free.psi_rate", free["psi_rate"], unlocked))
     if mode == "free" and not any(psi_rate.values()):
         raise ReconfsimError.at(src, "free.psi_rate", "must not be all zero")
+    if any(psi_rate.values()):  # a direction: scaled to max |.| = 1, so 1e-320 is one too
+        largest = max(abs(x) for x in psi_rate.values())
+        psi_rate = {n: x / largest for n, x in psi_rate.items()}
 
     sim = raw.get("sim", {})
     numbers = {}
@@ -296,12 +421,13 @@ def from_dict(raw: dict, src: str, default_name: str = "scenario") -> Scenario:
             numbers[key] = None  # the integrator's own default
             continue
         value = sim.get(key, default)
-        if key == "max_step" and value == math.inf:
+        if key == "max_step" and isinstance(value, float) and value == math.inf:
             numbers[key] = value  # no limit: Radau's default
             continue
-        numbers[key] = _finite(src, f"sim.{key}", value)
-        if not numbers[key] > 0:
-            raise ReconfsimError.at(src, f"sim.{key}", f"must be > 0, got {numbers[key]:g}")
+        if _is_number(value) and not value > 0:  # the usual mistake: say it plainly
+            raise ReconfsimError.at(src, f"sim.{key}", f"must be > 0, got {show(value)}")
+        numbers[key] = _finite(src, f"sim.{key}", value,
+                               RTOL_RANGE if key == "rtol" else None)
     if numbers["dt"] > numbers["duration"]:
         raise ReconfsimError.at(src, "sim.dt", f"must be <= sim.duration = "
                                 f"{numbers['duration']:g} s, got {numbers['dt']:g}")
@@ -324,7 +450,7 @@ def from_dict(raw: dict, src: str, default_name: str = "scenario") -> Scenario:
     if integrator not in INTEGRATORS:
         raise ReconfsimError.at(src, "sim.integrator", f"must be one of "
                                 f"{', '.join(INTEGRATORS)}, got {integrator!r}")
-    gravity = sim.get("gravity", [0.0, 0.0, 0.0])
+    gravity = list(sim.get("gravity", [0.0, 0.0, 0.0]))
     if len(gravity) != 3:
         raise ReconfsimError.at(src, "sim.gravity", f"must hold 3 numbers [m/s^2], got "
                                 f"{len(gravity)}")
@@ -338,7 +464,7 @@ def from_dict(raw: dict, src: str, default_name: str = "scenario") -> Scenario:
     check_counts(6, len(unlock), len(rows), src)
 
     return Scenario(
-        name=raw.get("name", default_name), source=src, description=raw.get("description", ""),
+        name=name, source=src, description=raw.get("description", ""),
         mode=mode, unlock=tuple(c for c in CYLINDERS if c in unlock), model_args=model_args,
         theta0=theta0, psi0=psi0, target=target, kp=kp, kd=kd,
         printed_sign=bool(control.get("printed_sign", False)), estimator_gain=gain,

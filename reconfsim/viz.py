@@ -20,7 +20,6 @@ from __future__ import annotations
 import atexit
 import contextlib
 import io
-import json
 import os
 import signal
 import subprocess
@@ -39,6 +38,7 @@ from pinocchio.visualize import MeshcatVisualizer
 
 from .errors import ReconfsimError
 from .model import CYLINDERS, Arm, load_arm
+from .store import TRAJECTORY, read_result
 
 HOST = "127.0.0.1"
 HTML_FPS = 30.0          # frames per second of sim time kept in an HTML replay / a replay [1/s]
@@ -147,21 +147,15 @@ class Run:
 
 
 def load_run(run_dir: Path) -> Run:
-    """Read ``run_dir/trajectory.npz`` (and ``summary.json`` if present) and rebuild the arm.
+    """Read a result folder (checked by :func:`reconfsim.store.read_result`) and rebuild the arm.
 
     Raises:
-        ReconfsimError: the folder or its trajectory is missing or unreadable.
+        ReconfsimError: the folder is missing, incomplete or damaged (one line naming the file).
     """
     run_dir = Path(run_dir)
-    if not run_dir.is_dir():
-        raise ReconfsimError.at(str(run_dir), "replay", "no such result folder")
-    path = run_dir / "trajectory.npz"
-    if not path.is_file():
-        raise ReconfsimError.at(str(run_dir), "replay", "no trajectory.npz in this folder "
-                                "(write one with: python -m reconfsim run --out DIR)")
+    result = read_result(run_dir, "replay")
+    d, path = result.arrays, run_dir / TRAJECTORY
     try:
-        with np.load(path, allow_pickle=False) as npz:
-            d = {k: npz[k] for k in npz.files}
         joint_names = [str(n) for n in d["joint_names"]]
         t, q = np.asarray(d["t"], float), np.asarray(d["q"], float)
         passive_names = [str(n) for n in d["passive_names"]]
@@ -171,15 +165,13 @@ def load_run(run_dir: Path) -> Run:
         urdf = str(d["model_urdf"])
         locked = dict(zip((str(j) for j in d["locked_joints"]),
                           (float(v) for v in d["locked_values"])))
-    except (OSError, ValueError, KeyError) as exc:
+    except (ValueError, TypeError) as exc:
         raise ReconfsimError.at(str(path), "replay", f"unreadable trajectory: {exc}") from None
-    if len(t) == 0 or q.shape != (len(t), len(joint_names)):
-        raise ReconfsimError.at(str(path), "replay", f"inconsistent arrays: t {t.shape}, "
-                                f"q {q.shape}, {len(joint_names)} joints")
     unlocked = [cyl for cyl, ((_, length), _) in CYLINDERS.items() if length in joint_names]
     psi_of_joint = {joint: name for pairs in CYLINDERS.values() for name, joint in pairs}
     arm = load_arm(urdf=urdf, unlocked=unlocked,
-                   locked_psi={psi_of_joint[j]: v for j, v in locked.items()})
+                   locked_psi={psi_of_joint[j]: v for j, v in locked.items()
+                               if j in psi_of_joint})
     if list(arm.joint_names) != joint_names:
         raise ReconfsimError.at(str(path), "replay", "joint_names do not match the stored URDF")
 
@@ -190,16 +182,8 @@ def load_run(run_dir: Path) -> Run:
         q_hat = q.copy()
         q_hat[:, arm.passive] = psi_hat[:, cols]
         ghost = np.max(np.abs(psi_hat - psi), axis=1) > GHOST_THRESHOLD
-
-    partial, message = False, ""
-    summary = run_dir / "summary.json"
-    if summary.is_file():
-        try:
-            s = json.loads(summary.read_text())
-            partial, message = bool(s.get("partial", False)), str(s.get("message", ""))
-        except (OSError, ValueError):
-            pass
-    return Run(arm, t, q, q_hat, ghost, dock, partial, message)
+    s = result.summary
+    return Run(arm, t, q, q_hat, ghost, dock, bool(s["partial"]), str(s.get("message", "")))
 
 
 def replay_frames(t: np.ndarray, fps: float = HTML_FPS) -> np.ndarray:
