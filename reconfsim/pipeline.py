@@ -179,9 +179,12 @@ def execute(exp: Experiment, progress=None, interrupts: Interrupts | None = None
                        message=message + (f"; then: {traj.message}" if traj.partial else ""))
         diag = {k: v[:done] for k, v in diag.items()}
     if kind == "interrupted":
-        traj = replace(traj, partial=True, message=f"{message} of t = {traj.t[-1]:g} s "
-                       "simulated; the per-sample diagnostics are NaN after it and the "
-                       "summary's figures cover the diagnosed part")
+        t_done = traj.t[done - 1]
+        traj = replace(traj, partial=True, message=(
+            f"interrupted while diagnosing, at t = {t_done:g} s: all {len(traj.t)} samples to "
+            f"t = {traj.t[-1]:g} s are kept; tau, phi, dock_wrench, sigma_min and K are NaN "
+            f"after t = {t_done:g} s and the summary's figures cover t <= {t_done:g} s"
+            + (f"; before: {traj.message}" if traj.partial else "")))
         head = replace(traj, t=traj.t[:done], x=traj.x[:done])
         summary = summarize(exp, head, {k: v[:done] for k, v in diag.items()})
         summary.update(samples=len(traj.t), duration_s=float(traj.t[-1]))

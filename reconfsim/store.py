@@ -65,28 +65,34 @@ def _first_existing(path: Path) -> Path:
     return path
 
 
+def _shown(path) -> str:
+    """A path for a message: long ones shortened in the middle."""
+    text = str(path)
+    return text if len(text) <= 160 else f"{text[:100]}...{text[-40:]}"
+
+
 def _check_path(path: Path, flag: str) -> Path:
     text = str(path)
     if "\0" in text:
-        raise ReconfsimError.at(repr(text), flag, "must not contain a NUL byte")
+        raise ReconfsimError.at(_shown(repr(text)), flag, "must not contain a NUL byte")
     if not text.strip():
-        raise ReconfsimError.at(repr(text), flag, "must not be empty")
+        raise ReconfsimError.at(_shown(repr(text)), flag, "must not be empty")
     resolved = Path(os.path.abspath(path))
     try:
         resolved = resolved.resolve()  # follow symlinks: the staging folder is the target's sibling
     except (OSError, RuntimeError) as exc:  # a symlink loop
-        raise ReconfsimError.at(text, flag, f"cannot be resolved: {exc}") from None
+        raise ReconfsimError.at(_shown(text), flag, f"cannot be resolved: {exc}") from None
     if len(os.fsencode(resolved)) > MAX_PATH:
-        raise ReconfsimError.at(text, flag, f"longer than {MAX_PATH} bytes")
+        raise ReconfsimError.at(_shown(text), flag, f"longer than {MAX_PATH} bytes")
     for part in resolved.parts:
         if len(os.fsencode(part)) > MAX_COMPONENT:
-            raise ReconfsimError.at(text, flag, f"has a component longer than {MAX_COMPONENT} "
+            raise ReconfsimError.at(_shown(text), flag, f"has a component longer than {MAX_COMPONENT} "
                                     f"bytes: {part[:40]}...")
     anchor = _first_existing(resolved.parent)
     if not anchor.is_dir():
-        raise ReconfsimError.at(text, flag, f"{anchor} is a file, not a folder")
+        raise ReconfsimError.at(_shown(text), flag, f"{anchor} is a file, not a folder")
     if not os.access(anchor, os.W_OK | os.X_OK):
-        raise ReconfsimError.at(text, flag, f"no permission to write in {anchor}")
+        raise ReconfsimError.at(_shown(text), flag, f"no permission to write in {anchor}")
     return resolved
 
 
@@ -102,19 +108,19 @@ def check_out(out: Path, flag: str = "--out") -> Path:
     """
     resolved = _check_path(out, flag)
     if resolved == Path.cwd().resolve() or resolved in Path.cwd().resolve().parents:
-        raise ReconfsimError.at(str(out), flag, "is the working folder or holds it; name a "
+        raise ReconfsimError.at(_shown(out), flag, "is the working folder or holds it; name a "
                                 "folder for this result, e.g. runs/NAME")
     if os.path.lexists(resolved):
         if not resolved.is_dir():
-            raise ReconfsimError.at(str(out), flag, "exists and is not a folder")
+            raise ReconfsimError.at(_shown(out), flag, "exists and is not a folder")
         foreign = sorted(e for e in os.listdir(resolved) if e not in RESULT_ENTRIES
                          and not _TEMPORARY.match(e))
         if foreign:
-            raise ReconfsimError.at(str(out), flag, f"holds {foreign[0]!r}, which is not part "
+            raise ReconfsimError.at(_shown(out), flag, f"holds {foreign[0]!r}, which is not part "
                                     "of a result: a run replaces its folder whole; choose "
                                     "another --out or empty it")
         if not os.access(resolved, os.W_OK | os.X_OK):
-            raise ReconfsimError.at(str(out), flag, "no permission to write in it")
+            raise ReconfsimError.at(_shown(out), flag, "no permission to write in it")
     return resolved
 
 
@@ -122,7 +128,7 @@ def check_file(path: Path, flag: str) -> Path:
     """A file to write later (``--html``): creatable, of sane length, not a folder."""
     resolved = _check_path(path, flag)
     if resolved.is_dir():
-        raise ReconfsimError.at(str(path), flag, "is a folder; name a file")
+        raise ReconfsimError.at(_shown(path), flag, "is a folder; name a file")
     return resolved
 
 

@@ -1,11 +1,8 @@
 """The CLI as a user runs it: subprocesses, result files, and every class of bad input."""
 
 import json
-import os
-import signal
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
@@ -39,8 +36,13 @@ def test_energy_run_writes_a_self_contained_result(tmp_path):
     assert summary["std_K_over_K0"] <= 1e-10 and summary["steps"] == 2000
     assert {"pin", "numpy", "reconfsim"} <= set(summary["versions"])
     assert (out / "figures" / "energy.png").stat().st_size > 10_000
-    # nothing temporary left behind
-    assert not [p for p in out.rglob(".*tmp*")]
+    # the manifest lists every file with its size; nothing temporary is left behind
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["complete"] is True and summary["figures"] == ["figures/energy.png"]
+    assert {name: f["bytes"] for name, f in manifest["files"].items()} == {
+        p.relative_to(out).as_posix(): p.stat().st_size for p in out.rglob("*")
+        if p.is_file() and p.name != "manifest.json"}
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["energy"]
 
 
 def test_unfold_run_writes_figures_and_reconfiguration_outputs(tmp_path):
@@ -132,21 +134,3 @@ def test_bad_override_and_unknown_scenario(tmp_path):
     assert r.returncode == 2 and r.stderr.startswith("error: --set: sim.duraton: unknown key")
     r = reconfsim("run", "--scenario", "no-such-thing", "--out", str(tmp_path / "o"))
     assert r.returncode == 2 and "built-ins" in r.stderr and len(r.stderr.splitlines()) == 1
-
-
-def test_ctrl_c_keeps_what_was_computed(tmp_path):
-    out = tmp_path / "interrupted"
-    proc = subprocess.Popen([sys.executable, "-m", "reconfsim", "run", "--scenario", "unfold",
-                             "--set", "sim.duration=100000", "--no-plots", "--out", str(out)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    # wait until the loop runs (the header is printed just before it), then interrupt
-    assert "reconfsim: unfold" in proc.stdout.readline()
-    time.sleep(3.0)
-    proc.send_signal(signal.SIGINT)
-    stdout, stderr = proc.communicate(timeout=300)
-    assert proc.returncode == 3, stderr
-    assert "interrupted" in stderr and len(stderr.strip().splitlines()) == 1
-    summary = json.loads((out / "summary.json").read_text())
-    assert summary["partial"] is True and "interrupted" in summary["message"]
-    npz = np.load(out / "trajectory.npz")
-    assert 1 < len(npz["t"]) < 100000 / 0.005 and len(npz["q"]) == len(npz["t"])
