@@ -471,10 +471,13 @@ def test_fuzz_through_subprocesses(tmp_path, index):
 
 
 # --- kills and interrupts ---------------------------------------------------------------------
+# the suite's kill instants, and the run they hit; the acceptance probe sets more, on the
+# full 80 s unfold (RECONFSIM_KILL_POINTS="a,b,...", RECONFSIM_KILL_DURATION=80)
 KILL_POINTS = ["staged", "progress#40", "diagnosing", "wrote-trajectory", "figures",
                "wrote-manifest"]
 if os.environ.get("RECONFSIM_KILL_POINTS"):
     KILL_POINTS = os.environ["RECONFSIM_KILL_POINTS"].split(",")
+KILL_DURATION = float(os.environ.get("RECONFSIM_KILL_DURATION", "1"))
 
 
 def _folder_state(folder: Path) -> str:
@@ -492,20 +495,25 @@ def test_sigkill_at_any_instant_leaves_complete_or_absent_folders(tmp_path):
     complete result, or becomes the new complete one; anything else is a hidden sibling that
     no reader accepts as OUT and that the next run removes."""
     out = tmp_path / "out"
+    new = f"complete:{round(KILL_DURATION / 0.005) + 1}"
     r = _cli("run", "--scenario", "unfold", "--set", "sim.duration=0.2", "--out", str(out))
     assert r.returncode == 0, r.stderr
+    states = []
     for point in KILL_POINTS:
-        r = _cli("run", "--scenario", "unfold", "--set", "sim.duration=1", "--out", str(out),
-                 env={"RECONFSIM_SIGNAL_AT": f"{point}:KILL"})
+        r = _cli("run", "--scenario", "unfold", "--set", f"sim.duration={KILL_DURATION:g}",
+                 "--out", str(out), env={"RECONFSIM_SIGNAL_AT": f"{point}:KILL"})
         assert r.returncode == -signal.SIGKILL, (point, r.stderr)
-        assert _folder_state(out) in ("complete:41", "complete:201"), point
+        states.append((point, _folder_state(out)))
+        assert states[-1][1] in ("complete:41", new), point
         for sibling in tmp_path.iterdir():
             if sibling != out:
                 assert sibling.name.startswith(".out.staging-"), sibling
                 assert _folder_state(sibling) != "complete:41", (point, sibling)
-    r = _cli("run", "--scenario", "unfold", "--set", "sim.duration=1", "--out", str(out))
+    print("state of OUT after each kill:", states)
+    r = _cli("run", "--scenario", "unfold", "--set", f"sim.duration={KILL_DURATION:g}",
+             "--out", str(out))
     assert r.returncode == 0, r.stderr
-    assert _folder_state(out) == "complete:201"
+    assert _folder_state(out) == new
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]  # no stale staging left
     assert not [p for p in out.rglob(".*")]
 
