@@ -123,7 +123,6 @@ def _free_initial_velocity(sc: Scenario, arm: Arm, constraint: DockConstraint,
     v[arm.active] = -np.linalg.lstsq(A[:, arm.active], A[:, arm.passive] @ direction,
                                      rcond=None)[0]
     v -= A.T @ np.linalg.solve(A @ A.T, A @ v)  # exactly in null(A)
-    v /= np.abs(v).max()  # psi_rate is a direction: O(1) before K is formed, never underflowing
     K = system.dynamics.kinetic_energy(q0, v)
     if not (math.isfinite(K) and K > 0):
         raise ReconfsimError.at(sc.source, "free.psi_rate", f"gives no motion of the closed "
