@@ -29,17 +29,19 @@ def phase() -> str:
     return _state["phase"]
 
 
-def enter(name: str) -> None:
-    """Start phase ``name`` (and pass its checkpoint)."""
+def enter(name: str, checkpoint: bool = True) -> None:
+    """Start (or, with ``checkpoint=False``, return to) phase ``name``; pass its checkpoint."""
     _state["phase"] = name
-    reached(name)
+    if checkpoint:
+        reached(name)
 
 
 def reset() -> None:
     """Forget the phase and the counts (``cli.main`` starts every command with it)."""
     _state["phase"] = "starting"
     _state["counts"] = {}
-    if _spec() and _spec()[0] == "numba-compile":
+    spec = _spec()
+    if spec and spec[0] == "numba-compile":
         _listen_to_numba()
 
 
@@ -49,7 +51,10 @@ def _spec() -> tuple[str, int, int] | None:
         return None
     point, _, sig = text.rpartition(":")
     point, _, nth = point.partition("#")
-    return point, int(nth or 1), getattr(signal, "SIG" + sig)
+    try:
+        return point, int(nth or 1), getattr(signal, "SIG" + sig)
+    except (ValueError, AttributeError):  # a malformed hook is no hook
+        return None
 
 
 def reached(point: str) -> None:

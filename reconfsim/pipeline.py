@@ -215,12 +215,13 @@ def save(result: RunResult, staging: Staging, plots: bool = True,
     Raises:
         KeyboardInterrupt: a second Ctrl-C while writing; the staging folder is left for the
             caller to discard, and the previous result is untouched.
+        Exception: what a figure raised (a bug), after the result was committed without it.
     """
     if interrupts is None:
         with Interrupts() as irq:
             return save(result, staging, plots, irq)
     irq, exp = interrupts, result.experiment
-    saved = Saved(staging.out)
+    saved, failure = Saved(staging.out), None
     irq.hold()  # the first Ctrl-C while writing is held: the write finishes
     checkpoints.enter("writing")
     arrays = trajectory_arrays(exp, result.trajectory, result.diagnostics)
@@ -239,6 +240,8 @@ def save(result: RunResult, staging: Staging, plots: bool = True,
             irq.hold()
         except KeyboardInterrupt:
             saved.interrupted = "figures"
+        except Exception as exc:  # a plotting bug must not lose the result: commit, then raise
+            failure = exc
         irq.hold()
         folder = staging.path / FIGURES
         saved.figures = sorted(f"{FIGURES}/{p.name}" for p in folder.glob("*.png")) \
@@ -246,12 +249,17 @@ def save(result: RunResult, staging: Staging, plots: bool = True,
     summary = dict(result.summary, figures=saved.figures)
     if saved.interrupted:
         summary["interrupted"] = saved.interrupted
+    if failure is not None:
+        summary["figures_error"] = f"{type(failure).__name__}: {failure}"
     checkpoints.enter("writing")
     staging.write_summary(summary)
     staging.commit()
     if irq.pending and saved.interrupted is None:
         saved.interrupted = "writing"
     irq.pending = 0
+    if failure is not None:
+        checkpoints.enter("figures", checkpoint=False)  # the error names where it happened
+        raise failure
     return saved
 
 

@@ -244,6 +244,26 @@ def test_last_resort_handler_names_the_phase(work, capsys, monkeypatch):
     assert rc == 1 and "Traceback" in err and "injected bug" in err
 
 
+def test_a_plotting_bug_does_not_lose_the_result(work, capsys, monkeypatch):
+    """A figure that raises is an internal error (exit 1, naming the phase), but the result is
+    committed first, its summary saying which figure code failed."""
+    from reconfsim import plots
+
+    def broken(run, folder):
+        raise RuntimeError("injected plotting bug")
+
+    monkeypatch.setattr(plots, "reconfiguration_figures", broken)
+    out = work.parent / "out"
+    rc, stdout, err = run_main(["run", "--scenario", "unfold", "--set", "sim.duration=0.1",
+                                "--out", str(out)], capsys)
+    assert rc == 1 and err.strip().splitlines() == [
+        "error: internal error while figures: RuntimeError: injected plotting bug (run with "
+        "--debug for the traceback)"]
+    res = rs.read_result(out)
+    assert res.summary["figures_error"] == "RuntimeError: injected plotting bug"
+    assert len(res.arrays["t"]) == 21 and res.summary["figures"] == []
+
+
 # --- output paths -----------------------------------------------------------------------------
 def _hostile_outs(base: Path) -> list[tuple[str, list[str], str]]:
     afile = base / "afile"
