@@ -34,7 +34,8 @@ import numpy as np
 from . import checkpoints
 from .errors import ReconfsimError
 
-TRAJECTORY, SUMMARY, MANIFEST, FIGURES = "trajectory.npz", "summary.json", "manifest.json", "figures"
+TRAJECTORY, SUMMARY, MANIFEST = "trajectory.npz", "summary.json", "manifest.json"
+FIGURES = "figures"
 FORMAT = "reconfsim-result/1"
 # What a result folder may hold; a run refuses to replace a folder holding anything else.
 RESULT_ENTRIES = {TRAJECTORY, SUMMARY, MANIFEST, FIGURES, "replay.html"}
@@ -86,8 +87,8 @@ def _check_path(path: Path, flag: str) -> Path:
         raise ReconfsimError.at(_shown(text), flag, f"longer than {MAX_PATH} bytes")
     for part in resolved.parts:
         if len(os.fsencode(part)) > MAX_COMPONENT:
-            raise ReconfsimError.at(_shown(text), flag, f"has a component longer than {MAX_COMPONENT} "
-                                    f"bytes: {part[:40]}...")
+            raise ReconfsimError.at(_shown(text), flag, f"has a component longer than "
+                                    f"{MAX_COMPONENT} bytes: {part[:40]}...")
     anchor = _first_existing(resolved.parent)
     if not anchor.is_dir():
         raise ReconfsimError.at(_shown(text), flag, f"{anchor} is a file, not a folder")

@@ -562,7 +562,8 @@ def test_sigint_in_every_phase_saves_the_computed_samples(tmp_path, point, kept)
         strict_json(path)
     if point == "diagnose#2":  # 256 samples diagnosed before the interrupt, 2 checkpoints in
         assert res.summary["diagnosed_samples"] == 256 and res.partial
-        assert np.isnan(res.arrays["tau"][256:]).all() and np.isfinite(res.arrays["tau"][:256]).all()
+        tau = res.arrays["tau"]
+        assert np.isnan(tau[256:]).all() and np.isfinite(tau[:256]).all()
         assert np.isfinite(res.arrays["q"]).all()
     if point == "figures":
         assert res.summary["interrupted"] == "figures" and not res.partial
@@ -596,3 +597,50 @@ def test_a_real_ctrl_c_from_outside(tmp_path):
     assert "interrupted at t = " in stderr and len(stderr.strip().splitlines()) == 1
     res = rs.read_result(out)
     assert res.partial and 1 < len(res.arrays["t"]) < 801
+
+
+# --- structure --------------------------------------------------------------------------------
+def _imports(path: Path) -> set[str]:
+    """The reconfsim modules a module imports, lazily inside functions too (a cycle through a
+    function-level import is still a cycle), but not under ``if TYPE_CHECKING:``."""
+    import ast
+
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    typing_only = {id(sub) for node in ast.walk(tree) if isinstance(node, ast.If)
+                   and "TYPE_CHECKING" in ast.unparse(node.test) for sub in ast.walk(node)}
+    out = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.level == 1 and id(node) not in typing_only:
+            out.update([node.module.split(".")[0]] if node.module else
+                       [a.name for a in node.names])
+    return out
+
+
+def test_no_import_cycles():
+    """experiment.run_scenario imported results, which imported experiment: one orchestration
+    (pipeline.py) now sits above both, and no module reaches itself through its imports."""
+    package = Path(rs.__file__).parent
+    graph = {p.stem: _imports(p) for p in package.glob("*.py")}
+    for start in graph:
+        seen, stack = set(), [start]
+        while stack:
+            for nxt in graph.get(stack.pop(), ()):
+                assert nxt != start, f"import cycle through {start}"
+                if nxt not in seen:
+                    seen.add(nxt)
+                    stack.append(nxt)
+    assert "results" not in graph["experiment"] and "experiment" not in graph["results"]
+
+
+def test_public_api_has_what_the_notebooks_use():
+    import re
+
+    used = set()
+    for nb in (Path(rs.__file__).parents[1] / "notebooks").glob("*.ipynb"):
+        cells = json.loads(nb.read_text(encoding="utf-8"))["cells"]
+        used |= {m for c in cells if c["cell_type"] == "code"
+                 for m in re.findall(r"\brs\.(\w+)", "".join(c["source"]))}
+    assert used and used <= set(rs.__all__), used - set(rs.__all__)
+    for name in ("read_result", "run_scenario", "execute", "write_run", "format_summary",
+                 "ProximalWeld", "kkt_acceleration"):
+        assert name in rs.__all__ and getattr(rs, name)
