@@ -424,7 +424,8 @@ def from_dict(raw: dict, src: str, default_name: str = "scenario") -> Scenario:
         if key == "max_step" and isinstance(value, float) and value == math.inf:
             numbers[key] = value  # no limit: Radau's default
             continue
-        if _is_number(value) and not value > 0:  # the usual mistake: say it plainly
+        # the usual mistake, said plainly (NaN falls through to "must be finite")
+        if _is_number(value) and value == value and not value > 0:
             raise ReconfsimError.at(src, f"sim.{key}", f"must be > 0, got {show(value)}")
         numbers[key] = _finite(src, f"sim.{key}", value,
                                RTOL_RANGE if key == "rtol" else None)
