@@ -165,6 +165,19 @@ def test_tiny_psi_rate_is_a_direction(work, capsys):
     assert np.abs(K - K[0]).max() < 1e-9 * K[0]  # RK4 at 5 ms over 0.1 s: far below this
 
 
+def test_light_arms_at_the_mass_bounds_give_strict_json(work, capsys):
+    """1e-300 kg joints wrote NaN into summary.json; at the bounds (1e-3 kg, 1e-3 kg/m,
+    1e-9 kg m^2) the run is finite and every figure in the summary a number."""
+    out = work.parent / "out"
+    rc, stdout, err = run_main(
+        ["run", "--scenario", "unfold", "--out", str(out), "--no-plots", "--set",
+         "sim.duration=0.1", "--set", "model.joint_mass=1e-3", "--set",
+         "model.tube_density=1e-3", "--set", "model.joint_inertia=1e-9"], capsys)
+    res = check_contract(rc, stdout, err, out, work, [])
+    assert rc == 0 and "non_finite" not in res.summary
+    assert np.isfinite(res.arrays["kinetic_energy"]).all()
+
+
 def test_states_that_diverge_end_in_exit_3_with_strict_json(work, capsys):
     """Gains at the bound with RK4 diverge within a step: exit 3, the samples before are saved,
     every JSON file strict (no NaN), and the message says the run stopped early."""
@@ -341,6 +354,21 @@ def test_a_new_run_replaces_the_folder_whole(work, capsys):
                                                      "trajectory.npz"]
     res = rs.read_result(out)
     assert len(res.arrays["t"]) == res.summary["samples"] == 21
+    assert sorted(p.name for p in out.parent.iterdir()) == ["out", "work"]
+
+
+def test_the_two_rename_fallback_replaces_whole_too(work, monkeypatch):
+    """Where renameat2(RENAME_EXCHANGE) is missing, OUT is moved aside, the staging folder
+    renamed into place and the old one removed: the same end state."""
+    monkeypatch.setattr(store, "_exchange", lambda a, b: False)
+    out = work.parent / "out"
+    arrays = {"t": np.zeros(1), "q": np.zeros((1, 1)), "v": np.zeros((1, 1)),
+              "joint_names": np.array(["j"]), "passive_names": np.array([]),
+              "psi": np.zeros((1, 0)), "dock_pose": np.eye(4), "model_urdf": np.array(""),
+              "locked_joints": np.array([]), "locked_values": np.array([])}
+    rs.write_run(out, arrays, {"partial": False, "samples": 1, "run": 1})
+    rs.write_run(out, arrays, {"partial": False, "samples": 1, "run": 2})
+    assert rs.read_result(out).summary["run"] == 2
     assert sorted(p.name for p in out.parent.iterdir()) == ["out", "work"]
 
 
