@@ -505,6 +505,35 @@ def test_fuzz_in_process(work, capsys):
     print("fuzz outcomes (exit code: count):", outcomes)
 
 
+SET_CASES = ["sim", "sim.", ".dt=1", "sim..dt=1", "=1", "sim.dt", "sim.dt=", "sim.dt=[",
+             "model.x.y.z=1", "sim.dt.x=1", "control.kp.L1.x=1", "unlock.0=1", 'name="\\u0000"',
+             "sim.gravity=[1,2]", "dock=1", "target.psi.L1={a=1}", "target=1", "target.psi=1",
+             "initial.theta.x=1", "sim.duration=1e7", "name=" + "x" * 200, "sim.rtol=nan",
+             "sim.max_step=-inf", "sim.max_step=inf", "control.kp={}", "model={}",
+             "model.extra_modules=1.5", "model.angle_limit=0.01", 'description="a\\nb"',
+             "unlock=[]", 'unlock=["cyl1", "cyl1"]', 'dock.directions=[1]', "free={}",
+             'mode="free"', "sim.dt=0.1", "sim.integrator=rk4", "estimator={gain=1e6}"]
+
+
+def test_hostile_overrides(work, capsys):
+    """--set strings that are not TABLE.KEY=VALUE, reach into values, or carry hostile values:
+    each refused in one line (exit 2, nothing written) or run to a readable result."""
+    base = work.parent
+    for item in SET_CASES:
+        out = base / "o"
+        before = listing(base)
+        rc, stdout, err = run_main(["run", "--scenario", "unfold", "--set", "sim.duration=0.05",
+                                    "--no-plots", "--out", str(out), "--set", item], capsys)
+        try:
+            check_contract(rc, stdout, err, out, base, before)
+        except AssertionError as exc:
+            raise AssertionError(f"--set {item!r}: {exc}") from None
+        if out.exists():
+            import shutil
+
+            shutil.rmtree(out)
+
+
 @pytest.mark.parametrize("index", [0, 1, 2])
 def test_fuzz_through_subprocesses(tmp_path, index):
     """A few mutations as a user runs them (a fresh process each): the same contract."""
@@ -544,8 +573,14 @@ def test_sigkill_at_any_instant_leaves_complete_or_absent_folders(tmp_path):
     no reader accepts as OUT and that the next run removes."""
     out = tmp_path / "out"
     new = f"complete:{round(KILL_DURATION / 0.005) + 1}"
+    # before there is any result: OUT stays absent, the staging folder is hidden beside it
+    r = _cli("run", "--scenario", "unfold", "--set", "sim.duration=0.2", "--out", str(out),
+             env={"RECONFSIM_SIGNAL_AT": "wrote-manifest:KILL"})
+    assert r.returncode == -signal.SIGKILL and _folder_state(out) == "absent"
+    assert [p.name.startswith(".out.staging-") for p in tmp_path.iterdir()] == [True]
     r = _cli("run", "--scenario", "unfold", "--set", "sim.duration=0.2", "--out", str(out))
     assert r.returncode == 0, r.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
     states = []
     for point in KILL_POINTS:
         r = _cli("run", "--scenario", "unfold", "--set", f"sim.duration={KILL_DURATION:g}",
