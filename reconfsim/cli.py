@@ -125,14 +125,14 @@ def _scenarios() -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from . import experiment, pipeline, scenarios, store
+    from . import experiment, outpaths, pipeline, scenarios, store
 
     checkpoints.enter("loading")
     sc = scenarios.load(args.scenario, args.set)
     # every input check, the output paths included, happens before anything is simulated
-    out = store.check_out(args.out if args.out is not None
-                          else Path("runs") / store.folder_name(sc.name))
-    html = store.check_file(args.html, "--html") if args.html is not None else None
+    out = outpaths.check_out(args.out if args.out is not None
+                             else Path("runs") / outpaths.folder_name(sc.name))
+    html = outpaths.check_file(args.html, "--html") if args.html is not None else None
     checkpoints.enter("preparing")
     exp = experiment.prepare(sc)
     try:

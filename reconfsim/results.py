@@ -188,9 +188,10 @@ def write_run(out: Path, arrays: dict[str, np.ndarray], summary: dict[str, Any])
     replacing ``out`` whole; see :mod:`reconfsim.store` for the protocol.
 
     Raises:
-        ReconfsimError: ``out`` cannot hold a result (see :func:`reconfsim.store.check_out`).
+        ReconfsimError: ``out`` cannot hold a result (see :func:`reconfsim.outpaths.check_out`).
     """
-    from .store import Staging, check_out
+    from .outpaths import check_out
+    from .store import Staging
 
     staging = Staging(check_out(Path(out), "out")).create()
     try:

@@ -25,47 +25,22 @@ allowed. The joint ranges and the initial singularity test need the model: ``exp
 from __future__ import annotations
 
 import math
-import reprlib
 import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Any, Callable, NamedTuple
+from typing import Any
 
 from .constraint import DIRECTIONS, check_counts, direction_rows
 from .errors import ReconfsimError
 from .model import CANONICAL_PSI0, CYLINDERS, canonical_theta0, xacro_defaults, default_model_path
 from .simulate import INTEGRATORS
+from .validation import (BOOLEAN, NUMBER, NUMBER_OR_TABLE, NUMBER_TABLE, NUMBERS, STRING,
+                         STRINGS, check_keys, is_number, number, parse_toml, show, text)
 
 PSI_NAMES = tuple(name for pairs in CYLINDERS.values() for name, _ in pairs)  # L1 alpha1 L2 alpha2
 MODES = ("reconfigure", "free")
 
-
-
-class Kind(NamedTuple):
-    """The structure a scenario value must have: a label for messages and its test."""
-
-    label: str
-    test: Callable[[Any], bool]
-
-
-def _is_number(value: Any) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool)
-
-
-NUMBER = Kind("number", _is_number)
-STRING = Kind("string", lambda v: isinstance(v, str))
-BOOLEAN = Kind("boolean (true or false)", lambda v: isinstance(v, bool))
-STRINGS = Kind("array of strings", lambda v: isinstance(v, list)
-               and all(isinstance(x, str) for x in v))
-NUMBERS = Kind("array of numbers", lambda v: isinstance(v, list) and all(map(_is_number, v)))
-NUMBER_TABLE = Kind("table of numbers", lambda v: isinstance(v, dict)
-                    and all(map(_is_number, v.values())))
-NUMBER_OR_TABLE = Kind("number or table of numbers",
-                       lambda v: _is_number(v) or NUMBER_TABLE.test(v))
-# plain types in SCHEMA mean the obvious kind
-_PLAIN = {float: NUMBER, str: STRING, bool: BOOLEAN, list: Kind("array", lambda v: isinstance(
-    v, list)), dict: Kind("table", lambda v: isinstance(v, dict))}
 
 SCHEMA: dict[str, Any] = {
     "name": STRING, "description": STRING, "mode": STRING, "unlock": STRINGS,
@@ -189,26 +164,12 @@ def load(name_or_path: str, overrides: list[str] | None = None) -> Scenario:
         if path.stat().st_size > MAX_FILE_BYTES:
             raise ReconfsimError.at(src, "file", f"larger than {MAX_FILE_BYTES} bytes: not a "
                                     "scenario file")
-        raw = _parse_toml(path.read_text(encoding="utf-8"), src, "toml")
+        raw = parse_toml(path.read_text(encoding="utf-8"), src, "toml")
     except (OSError, UnicodeDecodeError) as exc:
         raise ReconfsimError.at(src, "file", f"cannot read: {exc}") from None
     for item in overrides or []:
         _apply_override(raw, item, src)
     return from_dict(raw, src, default_name=path.stem)
-
-
-def _parse_toml(text: str, src: str, key: str) -> dict:
-    """tomllib.loads with its other failures (nesting deeper than Python's recursion limit, an
-    integer of more than 4300 digits) turned into the one-line error too."""
-    try:
-        return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ReconfsimError.at(src, key, f"malformed TOML: {exc}") from None
-    except RecursionError:
-        raise ReconfsimError.at(src, key, "nested too deeply (a scenario nests tables at most "
-                                "2 deep)") from None
-    except ValueError as exc:  # int("1" * 5000): Python's integer-string conversion limit
-        raise ReconfsimError.at(src, key, f"not a usable TOML value: {exc}") from None
 
 
 def _apply_override(raw: dict, item: str, src: str) -> None:
@@ -221,7 +182,7 @@ def _apply_override(raw: dict, item: str, src: str) -> None:
     except tomllib.TOMLDecodeError:
         parsed = value.strip()  # a bare word: take it as a string
     except (RecursionError, ValueError):
-        _parse_toml(f"v = {value.strip()}", "--set", key.strip())  # raises the one-line error
+        parse_toml(f"v = {value.strip()}", "--set", key.strip())  # raises the one-line error
     node = raw
     *tables, last = key.strip().split(".")
     schema: Any = SCHEMA
@@ -240,39 +201,6 @@ def _apply_override(raw: dict, item: str, src: str) -> None:
     node[last] = parsed
 
 
-def _check_keys(table: dict, schema: dict, src: str, prefix: str) -> None:
-    for key, value in table.items():
-        where = f"{prefix}{key}"
-        if key not in schema:
-            raise ReconfsimError.at(src, where, "unknown key; allowed: " + ", ".join(schema))
-        kind = schema[key]
-        if isinstance(kind, dict):
-            if not isinstance(value, dict):
-                raise ReconfsimError.at(src, where, "must be a table")
-            _check_keys(value, kind, src, where + ".")
-            continue
-        alternatives = kind if isinstance(kind, tuple) and not isinstance(kind, Kind) \
-            else (kind,)
-        kinds = [_PLAIN.get(k, k) for k in alternatives]
-        if not any(k.test(value) for k in kinds):
-            names = " or ".join(k.label for k in kinds)
-            raise ReconfsimError.at(src, where, f"must be a {names}, got {show(value)}")
-
-
-_REPR = reprlib.Repr()
-_REPR.maxlevel, _REPR.maxstring, _REPR.maxother, _REPR.maxlong = 3, 40, 40, 40
-
-
-def show(value: Any) -> str:
-    """A short repr for a message: deep or long values are elided, never raise."""
-    if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 130:
-        return f"an integer of about {int(value.bit_length() * 0.30103)} digits"
-    try:
-        return _REPR.repr(value)
-    except (ValueError, RecursionError):
-        return f"a {type(value).__name__}"
-
-
 # Bounds that keep a run finite in memory and time: samples held in memory (states and
 # diagnostics take ~0.5 kB each), integrator steps between two samples, and relative tolerances
 # (below 100 eps the error control only sees round-off; at 1 or above it controls nothing).
@@ -282,23 +210,11 @@ RTOL_RANGE = (100 * 2.220446049250313e-16, 1.0)
 
 
 def _finite(src: str, key: str, value: Any, bounds: tuple[float, float] | None = None) -> float:
-    """A finite float within ``bounds`` (default: ``BOUNDS`` of the key or its table)."""
-    if not _is_number(value):
-        raise ReconfsimError.at(src, key, f"must be a number, got {show(value)}")
-    try:
-        x = float(value)
-    except OverflowError:  # a TOML integer beyond the float range
-        raise ReconfsimError.at(src, key, f"must be a number in the float range, got "
-                                f"{show(value)}") from None
-    if not math.isfinite(x):
-        raise ReconfsimError.at(src, key, f"must be finite, got {value!r}")
+    """A finite float within ``bounds`` (default: ``BOUNDS`` of the key or of its table)."""
     if bounds is None:
         bounds = BOUNDS.get(key) or BOUNDS.get(key.rsplit(".", 1)[0]) or \
             BOUNDS.get(key.split("[", 1)[0])
-    if bounds is not None and not bounds[0] <= x <= bounds[1]:
-        raise ReconfsimError.at(src, key, f"must be in [{bounds[0]:g}, {bounds[1]:g}], "
-                                f"got {x:g}")
-    return x
+    return number(src, key, value, bounds)
 
 
 def _psi_table(src: str, key: str, table: dict, allowed: tuple[str, ...]) -> dict:
@@ -326,28 +242,15 @@ def _gains(src: str, key: str, value: Any, names: tuple[str, ...], default: floa
     return gains
 
 
-def _text(src: str, key: str, value: str, longest: int) -> None:
-    """Names and descriptions are printed, and a name names a folder: printable text (a
-    description may hold tabs and newlines) of a sane length."""
-    printable = value.isprintable() if key == "name" else \
-        value.replace("\n", " ").replace("\t", " ").isprintable()
-    if not printable:
-        raise ReconfsimError.at(src, key, "must be printable text (no NUL or control "
-                                "characters)")
-    if len(value) > longest or (key == "name" and not value.strip()):
-        raise ReconfsimError.at(src, key, f"must hold 1 to {longest} characters, got "
-                                f"{len(value)}")
-
-
 def from_dict(raw: dict, src: str, default_name: str = "scenario") -> Scenario:
     """Validate a parsed scenario table (see the module docstring for the schema)."""
-    _check_keys(raw, SCHEMA, src, "")
+    check_keys(raw, SCHEMA, src, "")
     mode = raw.get("mode", "reconfigure")
     if mode not in MODES:
         raise ReconfsimError.at(src, "mode", f"must be one of {', '.join(MODES)}, got {mode!r}")
     name = raw.get("name", default_name)
-    _text(src, "name", name, MAX_NAME)
-    _text(src, "description", raw.get("description", ""), 2000)
+    text(src, "name", name, MAX_NAME)
+    text(src, "description", raw.get("description", ""), 2000)
     unlock = raw.get("unlock", ["cyl1", "cyl2"])
     if not unlock:
         raise ReconfsimError.at(src, "unlock", "must name at least one cylinder (there is "
@@ -425,7 +328,7 @@ def from_dict(raw: dict, src: str, default_name: str = "scenario") -> Scenario:
             numbers[key] = value  # no limit: Radau's default
             continue
         # the usual mistake, said plainly (NaN falls through to "must be finite")
-        if _is_number(value) and value == value and not value > 0:
+        if is_number(value) and value == value and not value > 0:
             raise ReconfsimError.at(src, f"sim.{key}", f"must be > 0, got {show(value)}")
         numbers[key] = _finite(src, f"sim.{key}", value,
                                RTOL_RANGE if key == "rtol" else None)

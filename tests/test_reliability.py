@@ -26,7 +26,7 @@ import numpy as np
 import pytest
 
 import reconfsim as rs
-from reconfsim import cli, store
+from reconfsim import cli, outpaths, store
 
 FUZZ_CASES = int(os.environ.get("RECONFSIM_FUZZ_CASES", "40"))
 FUZZ_SEED = int(os.environ.get("RECONFSIM_FUZZ_SEED", "11"))
@@ -321,7 +321,7 @@ def test_scenario_names_are_sanitised_as_folder_names(work, capsys):
                               "runs/_.._escape/summary.json",
                               "runs/_.._escape/trajectory.npz"])])
     for name in ("..", ".", "a/b", "a\\b", "", "x" * 500, "a\0b"):
-        safe = store.folder_name(name)
+        safe = outpaths.folder_name(name)
         assert safe and "/" not in safe and "\\" not in safe and "\0" not in safe
         assert not safe.startswith(".") and len(safe) <= 100
 

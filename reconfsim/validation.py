@@ -1,0 +1,122 @@
+"""The structural checks of configuration values: each malformed value one line naming the file,
+the key and what is allowed (:class:`ReconfsimError`), whatever its type, size or depth.
+
+A :class:`Kind` is the structure a value must have (a number, an array of strings, a table of
+numbers, ...); :func:`check_keys` walks a table against a schema of kinds (plain ``float``,
+``str``, ``bool``, ``list``, ``dict`` mean the obvious kind); :func:`number` turns a value into a
+finite float within bounds (a TOML integer beyond the float range included); :func:`parse_toml`
+turns tomllib's other failures (nesting deeper than Python's recursion limit, integers of more
+than 4300 digits) into the same one-line error.
+"""
+
+from __future__ import annotations
+
+import math
+import reprlib
+import tomllib
+from typing import Any, Callable, NamedTuple
+
+from .errors import ReconfsimError
+
+
+class Kind(NamedTuple):
+    """The structure a scenario value must have: a label for messages and its test."""
+
+    label: str
+    test: Callable[[Any], bool]
+
+
+def is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+NUMBER = Kind("number", is_number)
+STRING = Kind("string", lambda v: isinstance(v, str))
+BOOLEAN = Kind("boolean (true or false)", lambda v: isinstance(v, bool))
+STRINGS = Kind("array of strings", lambda v: isinstance(v, list)
+               and all(isinstance(x, str) for x in v))
+NUMBERS = Kind("array of numbers", lambda v: isinstance(v, list) and all(map(is_number, v)))
+NUMBER_TABLE = Kind("table of numbers", lambda v: isinstance(v, dict)
+                    and all(map(is_number, v.values())))
+NUMBER_OR_TABLE = Kind("number or table of numbers",
+                       lambda v: is_number(v) or NUMBER_TABLE.test(v))
+# plain types in SCHEMA mean the obvious kind
+PLAIN = {float: NUMBER, str: STRING, bool: BOOLEAN, list: Kind("array", lambda v: isinstance(
+    v, list)), dict: Kind("table", lambda v: isinstance(v, dict))}
+
+
+def parse_toml(text: str, src: str, key: str) -> dict:
+    """tomllib.loads with its other failures (nesting deeper than Python's recursion limit, an
+    integer of more than 4300 digits) turned into the one-line error too."""
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ReconfsimError.at(src, key, f"malformed TOML: {exc}") from None
+    except RecursionError:
+        raise ReconfsimError.at(src, key, "nested too deeply (a scenario nests tables at most "
+                                "2 deep)") from None
+    except ValueError as exc:  # int("1" * 5000): Python's integer-string conversion limit
+        raise ReconfsimError.at(src, key, f"not a usable TOML value: {exc}") from None
+
+
+def check_keys(table: dict, schema: dict, src: str, prefix: str) -> None:
+    for key, value in table.items():
+        where = f"{prefix}{key}"
+        if key not in schema:
+            raise ReconfsimError.at(src, where, "unknown key; allowed: " + ", ".join(schema))
+        kind = schema[key]
+        if isinstance(kind, dict):
+            if not isinstance(value, dict):
+                raise ReconfsimError.at(src, where, "must be a table")
+            check_keys(value, kind, src, where + ".")
+            continue
+        alternatives = kind if isinstance(kind, tuple) and not isinstance(kind, Kind) \
+            else (kind,)
+        kinds = [PLAIN.get(k, k) for k in alternatives]
+        if not any(k.test(value) for k in kinds):
+            names = " or ".join(k.label for k in kinds)
+            raise ReconfsimError.at(src, where, f"must be a {names}, got {show(value)}")
+
+
+_REPR = reprlib.Repr()
+_REPR.maxlevel, _REPR.maxstring, _REPR.maxother, _REPR.maxlong = 3, 40, 40, 40
+
+
+def show(value: Any) -> str:
+    """A short repr for a message: deep or long values are elided, never raise."""
+    if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 130:
+        return f"an integer of about {int(value.bit_length() * 0.30103)} digits"
+    try:
+        return _REPR.repr(value)
+    except (ValueError, RecursionError):
+        return f"a {type(value).__name__}"
+
+
+def number(src: str, key: str, value: Any, bounds: tuple[float, float] | None = None) -> float:
+    """A finite float, within ``bounds`` [lo, hi] if given; else the one-line error."""
+    if not is_number(value):
+        raise ReconfsimError.at(src, key, f"must be a number, got {show(value)}")
+    try:
+        x = float(value)
+    except OverflowError:  # a TOML integer beyond the float range
+        raise ReconfsimError.at(src, key, f"must be a number in the float range, got "
+                                f"{show(value)}") from None
+    if not math.isfinite(x):
+        raise ReconfsimError.at(src, key, f"must be finite, got {value!r}")
+    if bounds is not None and not bounds[0] <= x <= bounds[1]:
+        raise ReconfsimError.at(src, key, f"must be in [{bounds[0]:g}, {bounds[1]:g}], "
+                                f"got {x:g}")
+    return x
+
+
+def text(src: str, key: str, value: str, longest: int) -> None:
+    """Names and descriptions are printed, and a name names a folder: printable text (a
+    description may hold tabs and newlines) of a sane length."""
+    printable = value.isprintable() if key == "name" else \
+        value.replace("\n", " ").replace("\t", " ").isprintable()
+    if not printable:
+        raise ReconfsimError.at(src, key, "must be printable text (no NUL or control "
+                                "characters)")
+    if len(value) > longest or (key == "name" and not value.strip()):
+        raise ReconfsimError.at(src, key, f"must hold 1 to {longest} characters, got "
+                                f"{len(value)}")
