@@ -1,7 +1,7 @@
 """The reconfiguration law, Eqs. (11)-(12), in the corrected form of PHYSICS.md section 1, with the
 derivative on the measured kinematic rate and motor torque limits.
 
-u = -K_p (psi_hat - psi_d) - K_d Q(theta, psi_hat) theta' + g_psi,
+u = -K_p (psi_hat - psi_d(t)) - K_d (Q(theta, psi_hat) theta' - psi_d'(t)) + g_psi,
 tau_theta = sat(pinv(P_aa) P_ap u + g_theta),   tau_psi = 0,
 
 with P (7), Q = -pinv(A_psi) A_theta and g evaluated at the estimate q_hat = (theta, psi_hat):
@@ -38,9 +38,9 @@ def reconfiguration_torque(A_hat, psi_hat, psi_rate, psi_d, kp, kd, g_hat, activ
     Args:
         A_hat: constraint Jacobian at q_hat (r x nv).
         psi_hat: the estimated passive coordinates (k,) [m, rad].
-        psi_rate: the measured kinematic passive rate Q(theta, psi_hat) theta' (k,)
-            [m/s, rad/s], the derivative term's input.
-        psi_d: target (k,) [m, rad].
+        psi_rate: the derivative term's input: the measured kinematic passive rate
+            Q(theta, psi_hat) theta' less the setpoint's rate psi_d'(t) (k,) [m/s, rad/s].
+        psi_d: the setpoint psi_d(t) (k,) [m, rad].
         kp, kd: gains per passive coordinate (k,) [N/m or N m/rad], [N s/m or N m s/rad].
         g_hat: gravity torques G(q_hat) (nv,) [N, N m].
         active, passive: index arrays of theta and psi in v.
@@ -60,8 +60,13 @@ def reconfiguration_torque(A_hat, psi_hat, psi_rate, psi_d, kp, kd, g_hat, activ
         tau_theta = _pinv_form(A_hat, u, active, passive, rcond)
     tau = np.zeros(A_hat.shape[1])
     for i in range(active.shape[0]):
-        # motor saturation at the URDF effort
-        tau[active[i]] = min(effort[i], max(-effort[i], tau_theta[i] + g_hat[active[i]]))
+        value = tau_theta[i] + g_hat[active[i]]
+        # motor saturation at the URDF effort; a NaN passes (clipped it would look finite)
+        if value > effort[i]:
+            value = effort[i]
+        elif value < -effort[i]:
+            value = -effort[i]
+        tau[active[i]] = value
     return tau
 
 

@@ -2,20 +2,27 @@
 
 ``prepare`` does every check that needs the model (joint ranges, the initial singularity test)
 before anything is written; ``diagnose`` recomputes per-sample quantities (tau, Phi, the docking
-wrench, sigma_min, K) from the saved state, outside the integration loop.
+wrench, sigma_min, K) from the saved state, outside the integration loop. The run itself (simulate,
+diagnose, summarize, write) is orchestrated in :mod:`reconfsim.pipeline`.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
+from numba import njit
 
-from .constraint import DIRECTIONS, DockConstraint, singular_values, singular_values_batch
+from . import checkpoints
+from .collision import Clearance
+from .constraint import DockConstraint, singular_values, singular_values_batch
+from .dynamics import projected_acceleration
 from .errors import ReconfsimError
 from .estimator import estimator_gain
 from .model import Arm, load_arm
+from .rates import control_rates
 from .scenarios import Scenario
 from .simulate import SINGULAR_SIGMA, ClosedLoop, ControlLaw, IntegratorSettings, Trajectory
 from .stability import check_initial_step
@@ -31,6 +38,7 @@ class Experiment:
     system: ClosedLoop
     x0: np.ndarray
     settings: IntegratorSettings
+    clearance: Clearance | None = None
 
     @property
     def psi_target(self) -> np.ndarray:
@@ -64,6 +72,10 @@ def prepare(sc: Scenario) -> Experiment:
         _in_range(src, f"target.psi.{name}", value, *full_limits[name], unit)
         est = sc.psi0[name] + sc.initial_error.get(name, 0.0)
         _in_range(src, f"estimator.initial_error.{name}", est, *full_limits[name], unit)
+    for i, point in enumerate(sc.waypoints):
+        for name, value in point.items():
+            unit = "m" if name.startswith("L") else "rad"
+            _in_range(src, f"target.waypoints[{i}].{name}", value, *full_limits[name], unit)
 
     q0 = arm.q_from(sc.theta0, [sc.psi0[n] for n in arm.passive_names])
     data = model.createData()
@@ -85,11 +97,18 @@ def prepare(sc: Scenario) -> Experiment:
         x0 = np.concatenate((q0, v0))
     else:
         names = arm.passive_names
+        path = None
+        if sc.speed_limit:  # a quintic setpoint from psi0 through the waypoints to the target
+            from .setpoint import QuinticPath
+
+            points = [sc.psi0] + list(sc.waypoints) + [sc.target]
+            path = QuinticPath.through(np.array([[p[n] for n in names] for p in points]),
+                                       np.array([sc.speed_limit[n] for n in names]))
         law = ControlLaw(
             psi_d=np.array([sc.target[n] for n in names]),
             kp=np.array([sc.kp[n] for n in names]), kd=np.array([sc.kd[n] for n in names]),
             K_omega=estimator_gain(sc.estimator_gain, constraint.r),
-            printed_sign=sc.printed_sign,
+            printed_sign=sc.printed_sign, path=path,
             effort=model.effortLimit[arm.active].copy() if sc.saturate else None)
         system = ClosedLoop(arm, constraint, law)
         psi_hat0 = np.array([sc.psi0[n] + sc.initial_error[n] for n in names])
@@ -99,7 +118,10 @@ def prepare(sc: Scenario) -> Experiment:
                                   drift_compensation=sc.drift_compensation)
     if sc.integrator == "rk4":  # a step unstable from the start is bad input, not a run
         check_initial_step(src, system, x0, sc.dt)
-    return Experiment(sc, arm, constraint, system, x0, settings)
+    clearance = Clearance(arm)
+    if sc.on_collision == "stop":
+        system.monitor = clearance.monitor
+    return Experiment(sc, arm, constraint, system, x0, settings, clearance)
 
 
 def _passive_limits(arm: Arm) -> dict[str, tuple[float, float]]:
@@ -127,76 +149,160 @@ def _free_initial_velocity(sc: Scenario, arm: Arm, constraint: DockConstraint,
                                      rcond=None)[0]
     v -= A.T @ np.linalg.solve(A @ A.T, A @ v)  # exactly in null(A)
     K = system.dynamics.kinetic_energy(q0, v)
-    return v * np.sqrt(sc.kinetic_energy / K)
+    if not (math.isfinite(K) and K > 0):
+        raise ReconfsimError.at(sc.source, "free.psi_rate", f"gives no motion of the closed "
+                                f"chain (K = {K:g} J for this direction); choose another")
+    return v * math.sqrt(sc.kinetic_energy / K)
 
 
-# Samples per batched SVD in diagnose: large enough to amortize the call, small in memory.
+# Samples per chunk in diagnose: Pinocchio's terms of a chunk are gathered, then one compiled
+# kernel and one batched SVD per block run over it; large enough to amortize the calls, small in
+# memory (the terms take ~2 kB per sample: 8 MB per chunk).
 SVD_CHUNK = 4096
+# What a non-physical state makes the diagnostics raise (a factorization or an SVD of non-finite
+# numbers): the run is cut there, it is not an internal error.
+NUMERIC = (np.linalg.LinAlgError, ReconfsimError, ArithmeticError, ValueError)
+# How often (in samples) diagnose passes its checkpoint (the test hook of reconfsim.checkpoints).
+CHECKPOINT_EVERY = 256
+
+
+@njit(cache=True)
+def _chunk_terms(X, M, V, J, gamma, J_hat, phi_hat, g_hat, rows, law, active, passive, psi_d,
+                 psi_d_dot, kp, kd, K_omega, rcond, effort, tau, wrench, energy):
+    """tau, the docking wrench and K = 1/2 q'^T M q' (20) for a chunk of samples, in place.
+
+    The same kernels as the right-hand side (:func:`reconfsim.rates.control_rates`, Eq. (12)
+    corrected, and :func:`reconfsim.dynamics.projected_acceleration`, Eq. (9)), so one sample's
+    tau and wrench are what the integrator saw there; law = False: tau = 0 (free mode).
+    psi_d, psi_d_dot: the setpoint at each sample of the chunk (N, k) [m, rad], [m/s, rad/s].
+    """
+    nv = M.shape[1]
+    for i in range(M.shape[0]):
+        v = X[i, nv:2 * nv]
+        if law:
+            tau[i] = control_rates(v, X[i, 2 * nv:], J_hat[i], phi_hat[i], g_hat[i], rows,
+                                   active, passive, psi_d[i], psi_d_dot[i], kp, kd, K_omega,
+                                   rcond, effort)[0]
+        else:
+            tau[i] = 0.0
+        lam = projected_acceleration(M[i], V[i], J[i][rows], gamma[i][rows], tau[i])[1]
+        wrench[i] = 0.0
+        for j in range(rows.shape[0]):
+            wrench[i, rows[j]] = lam[j]
+        energy[i] = 0.5 * (v @ (M[i] @ v))
 
 
 def diagnose(exp: Experiment, traj: Trajectory) -> dict[str, np.ndarray]:
-    """Per-sample tau, Phi (all 6 directions), docking wrench, sigma_min, K and psi, psi_hat.
+    """Per-sample tau, Phi (all 6 directions), docking wrench, sigma_min, K, psi, psi_hat and
+    the clearances (:mod:`reconfsim.collision`).
 
-    One closed-chain evaluation per sample (``computeAllTerms``) supplies the wrench, the EE
-    Jacobian, the EE pose and M for K = 1/2 q'^T M q' (20); the singular values of the stacked
-    Jacobian blocks are taken in one batched call.
+    Per sample, Pinocchio's passes only (the controller's at q_hat, ``computeAllTerms`` at q);
+    per chunk of samples, one compiled kernel (tau, wrench, K) and one batched SVD per block.
+
+    Stops early, never raising, on Ctrl-C or at the first sample whose diagnostics fail or are
+    not finite (a state that is finite but no longer physical, e.g. after a gain of 1e308): the
+    per-sample arrays are then NaN from that sample on (and the clearances are left out),
+    ``out["diagnosed"]`` is the number of samples diagnosed and ``out["stop"]`` is
+    ``("interrupted" | "failed", message)``.
     """
     system, arm, c = exp.system, exp.arm, exp.constraint
-    model, dyn = arm.model, system.dynamics
+    model, data = arm.model, system.dynamics.data
     n = len(traj.t)
-    nq, nv, rows = system.nq, system.nv, c.rows
-    tau = np.zeros((n, nv))
-    phi = np.zeros((n, 6))
-    wrench = np.zeros((n, 6))
-    A = np.zeros((min(n, SVD_CHUNK), c.r, nv))  # Jacobians of one chunk of samples
-    sigma = np.zeros((n, 2))
-    energy = np.zeros(n)
-    for i, x in enumerate(traj.x):
-        q, v = x[:nq], x[nq:nq + nv]
-        if system.law is not None:
-            tau[i] = system.control(x)[0]
-        _, lam = dyn.evaluate(q, v, tau[i])  # leaves M, the joint Jacobians, oMi at (q, v)
-        wrench[i, rows] = lam
-        A[i % SVD_CHUNK] = pin.getFrameJacobian(model, dyn.data, c.frame, pin.LOCAL)[rows]
-        oM_ee = pin.updateFramePlacement(model, dyn.data, c.frame)
-        phi[i] = pin.log6(c.dockM_o * oM_ee).vector
-        energy[i] = 0.5 * v @ dyn.data.M @ v
-        if i % SVD_CHUNK == SVD_CHUNK - 1 or i == n - 1:
-            first = i - i % SVD_CHUNK
-            sigma[first:i + 1] = singular_values_batch(A[:i + 1 - first], arm)
+    nq, nv, rows, frame = system.nq, system.nv, c.rows, c.frame
+    law = system.law is not None
+    if law:  # the controller's arguments, and its setpoint at every sample
+        gains = system._gains
+        if system.timed:
+            psi_d, psi_d_dot = system.law.path.sample(traj.t)
+        else:
+            psi_d, psi_d_dot = (np.broadcast_to(a, (n, len(a))) for a in system._step)
+    else:
+        gains = (np.zeros(0), np.zeros(0), np.zeros((0, 0)), 0.0, np.zeros(0))
+        psi_d = psi_d_dot = np.zeros((n, 0))
+    tau = np.full((n, nv), np.nan)
+    phi = np.full((n, 6), np.nan)
+    wrench = np.full((n, 6), np.nan)
+    sigma = np.full((n, 2), np.nan)
+    energy = np.full(n, np.nan)
+    size = min(n, SVD_CHUNK)  # Pinocchio's terms of one chunk
+    M, V, J = np.zeros((size, nv, nv)), np.zeros((size, nv)), np.zeros((size, 6, nv))
+    gamma, J_hat = np.zeros((size, 6)), np.zeros((size if law else 1, 6, nv))
+    phi_hat, g_hat = np.zeros((len(J_hat), 6)), np.zeros((len(J_hat), nv))
+
+    def finish(first: int, lo: int, hi: int) -> None:
+        """The compiled kernel and the SVDs for rows lo:hi of the chunk at sample ``first``."""
+        chunk, rows_ = slice(first + lo, first + hi), slice(lo, hi)
+        hat = rows_ if law else slice(None)  # free mode: the kernel reads no estimate terms
+        _chunk_terms(X[rows_], M[rows_], V[rows_], J[rows_], gamma[rows_], J_hat[hat],
+                     phi_hat[hat], g_hat[hat], rows, law, arm.active, arm.passive,
+                     np.ascontiguousarray(psi_d[chunk]), np.ascontiguousarray(psi_d_dot[chunk]),
+                     *gains, tau[chunk], wrench[chunk], energy[chunk])
+        sigma[chunk] = singular_values_batch(J[rows_][:, rows], arm)
+
+    def salvage(first: int, k: int) -> int:
+        """After a failure in the chunk at ``first``: its first k gathered samples one by one,
+        up to the first that fails; how many succeeded."""
+        for i in range(k):
+            try:
+                finish(first, i, i + 1)
+            except NUMERIC:
+                return i
+        return k
+
+    done, stop, first, j = 0, None, 0, 0
+    try:
+        for first in range(0, n, size):
+            X = np.ascontiguousarray(traj.x[first:first + size])
+            for j, x in enumerate(X):
+                if (first + j) % CHECKPOINT_EVERY == 0:
+                    checkpoints.reached("diagnose")
+                if law:
+                    J_hat[j], phi_hat[j], g_hat[j] = system._estimate_terms(x)
+                pin.computeAllTerms(model, data, x[:nq], x[nq:nq + nv])
+                M[j], V[j] = data.M, data.nle
+                J[j] = pin.getFrameJacobian(model, data, frame, pin.LOCAL)
+                gamma[j] = pin.getFrameAcceleration(model, data, frame, pin.LOCAL).vector
+                phi[first + j] = pin.log6(c.dockM_o * pin.updateFramePlacement(model, data,
+                                                                               frame)).vector
+            j = len(X)
+            finish(first, 0, j)
+            done, j = first + len(X), 0
+    except KeyboardInterrupt:
+        stop = "interrupted"
+    except NUMERIC as exc:
+        stop = exc
+    if stop is not None and j > 0 and done == first:  # the chunk the loop left unfinished
+        done = first + salvage(first, j)
+    if isinstance(stop, Exception):
+        stop = ("failed", f"diagnostics failed at t = {traj.t[min(done, n - 1)]:g} s ({stop})")
+    if stop == "interrupted":
+        stop = ("interrupted", f"interrupted while diagnosing, at t = {traj.t[done - 1]:g} s"
+                if done else "interrupted while diagnosing, before the first sample")
+    # a finite state can still give non-finite diagnostics (K = inf at q' = 1e200): stop there
+    bad = ~(np.isfinite(tau[:done]).all(1) & np.isfinite(phi[:done]).all(1)
+            & np.isfinite(wrench[:done]).all(1) & np.isfinite(sigma[:done]).all(1)
+            & np.isfinite(energy[:done]))
+    if bad.any():
+        done = int(bad.argmax())
+        stop = ("failed", f"the state is no longer physical at t = {traj.t[done]:g} s "
+                "(non-finite torque, wrench, residual or energy)")
+    for arr in (tau, phi, wrench, sigma, energy):
+        arr[done:] = np.nan
     q = traj.x[:, :nq]
     out = {"tau": tau, "phi": phi, "wrench": wrench, "sigma_min_A_theta": sigma[:, 0],
            "sigma_min_A_psi": sigma[:, 1], "kinetic_energy": energy, "psi": q[:, arm.passive]}
-    if system.law is not None:
+    if law:
         out["psi_hat"] = traj.x[:, nq + nv:]
+        if system.timed:
+            out["psi_setpoint"] = psi_d
     out["phi_norm"] = np.linalg.norm(phi[:, rows], axis=1)
+    out["diagnosed"] = done
+    if stop is None and exp.clearance is not None:
+        try:  # signed distances by coal, per sample
+            out["clearance"] = exp.clearance.along(traj.x[:, :nq])
+        except KeyboardInterrupt:
+            stop = ("interrupted", "interrupted while computing the clearances: every sample's "
+                    "other diagnostics are kept, the clearances are left out")
+    if stop is not None:
+        out["stop"] = stop
     return out
-
-
-@dataclass
-class RunResult:
-    """Everything one simulation produced: the experiment, its samples, diagnostics and summary."""
-
-    experiment: Experiment
-    trajectory: Trajectory
-    diagnostics: dict
-    summary: dict
-
-
-def run_scenario(scenario: "Scenario | str", overrides: list[str] | None = None,
-                 progress=None) -> RunResult:
-    """Load (if a name or path), prepare, simulate and diagnose a scenario; writes nothing.
-
-    Args:
-        scenario: a :class:`Scenario`, a built-in name or a ``.toml`` path.
-        overrides: ``"table.key=value"`` strings, as the CLI's ``--set``.
-    """
-    from . import scenarios
-    from .results import summarize
-    from .simulate import simulate
-
-    sc = scenario if isinstance(scenario, Scenario) else scenarios.load(scenario, overrides)
-    exp = prepare(sc)
-    traj = simulate(exp.system, exp.x0, sc.duration, exp.settings, progress)
-    diag = diagnose(exp, traj)
-    return RunResult(exp, traj, diag, summarize(exp, traj, diag))

@@ -20,34 +20,28 @@ from __future__ import annotations
 import atexit
 import contextlib
 import io
-import json
 import os
 import signal
 import subprocess
 import sys
 import tempfile
 import time
-from dataclasses import dataclass
 from pathlib import Path
 
 import meshcat
 import meshcat.animation
-import meshcat.geometry as mg
 import numpy as np
 import pinocchio as pin
-from pinocchio.visualize import MeshcatVisualizer
 
 from .errors import ReconfsimError
-from .model import CYLINDERS, Arm, load_arm
+from .model import Arm
+from .scene import CAMERA_OFFSET, HTML_FPS, VIEW_CENTER, Run, _Scene, load_run, replay_frames
+
+__all__ = ["CAMERA_OFFSET", "VIEW_CENTER", "LiveView", "MeshcatServer", "Run", "load_run",
+           "replay_command", "replay_frames", "write_replay_html"]
 
 HOST = "127.0.0.1"
-HTML_FPS = 30.0          # frames per second of sim time kept in an HTML replay / a replay [1/s]
-MAX_FRAMES = 1200        # fewer keyframes per second of sim time beyond this (file size)
 LIVE_FPS = 30.0          # at most this many live updates per wall-clock second [1/s]
-GHOST_THRESHOLD = 1e-3   # show the estimate while max |psi_hat - psi| exceeds this [m, rad]
-GHOST_RGBA = (0.55, 0.8, 1.0, 0.35)
-VIEW_CENTER = np.array([1.0, 0.2, 0.05])    # point of B the camera orbits around [m]
-CAMERA_OFFSET = np.array([0.7, -1.9, 0.9])  # camera position relative to VIEW_CENTER, in B [m]
 
 # Run meshcat's own server, but with its HTTP port bound to 127.0.0.1: meshcat 0.3.2 binds
 # ZMQ to its ``host`` (127.0.0.1) yet calls ``app.listen(port)``, i.e. on every interface.
@@ -121,159 +115,14 @@ class MeshcatServer:
         atexit.unregister(self.close)
 
 
-@dataclass
-class Run:
-    """A result folder read back for display.
+def _scene_for(vis: meshcat.Visualizer, run: Run, run_dir: Path) -> _Scene:
+    """The scene of a result folder; a mission's (issue 13) also shows the dock only while
+    docked and the cylinders coloured by lock state."""
+    from .mission_viz import MissionScene, is_mission
 
-    Attributes:
-        arm: the arm rebuilt from the stored URDF (same reduction as the run).
-        t: sample times (N,) [s].
-        q: configurations (N, nq) in Pinocchio order [rad, m].
-        q_hat: q with psi replaced by psi_hat (N, nq), or None (no estimator in "free" runs).
-        ghost: (N,) True where max |psi_hat - psi| > GHOST_THRESHOLD.
-        dock: dock pose D in B (4, 4).
-        partial: the run stopped early.
-        message: the run's final message.
-    """
-
-    arm: Arm
-    t: np.ndarray
-    q: np.ndarray
-    q_hat: np.ndarray | None
-    ghost: np.ndarray
-    dock: np.ndarray
-    partial: bool
-    message: str
-
-
-def load_run(run_dir: Path) -> Run:
-    """Read ``run_dir/trajectory.npz`` (and ``summary.json`` if present) and rebuild the arm.
-
-    Raises:
-        ReconfsimError: the folder or its trajectory is missing or unreadable.
-    """
-    run_dir = Path(run_dir)
-    if not run_dir.is_dir():
-        raise ReconfsimError.at(str(run_dir), "replay", "no such result folder")
-    path = run_dir / "trajectory.npz"
-    if not path.is_file():
-        raise ReconfsimError.at(str(run_dir), "replay", "no trajectory.npz in this folder "
-                                "(write one with: python -m reconfsim run --out DIR)")
-    try:
-        with np.load(path, allow_pickle=False) as npz:
-            d = {k: npz[k] for k in npz.files}
-        joint_names = [str(n) for n in d["joint_names"]]
-        t, q = np.asarray(d["t"], float), np.asarray(d["q"], float)
-        passive_names = [str(n) for n in d["passive_names"]]
-        psi = np.asarray(d["psi"], float)
-        psi_hat = d.get("psi_hat")
-        dock = np.asarray(d["dock_pose"], float)
-        urdf = str(d["model_urdf"])
-        locked = dict(zip((str(j) for j in d["locked_joints"]),
-                          (float(v) for v in d["locked_values"])))
-    except (OSError, ValueError, KeyError) as exc:
-        raise ReconfsimError.at(str(path), "replay", f"unreadable trajectory: {exc}") from None
-    if len(t) == 0 or q.shape != (len(t), len(joint_names)):
-        raise ReconfsimError.at(str(path), "replay", f"inconsistent arrays: t {t.shape}, "
-                                f"q {q.shape}, {len(joint_names)} joints")
-    unlocked = [cyl for cyl, ((_, length), _) in CYLINDERS.items() if length in joint_names]
-    psi_of_joint = {joint: name for pairs in CYLINDERS.values() for name, joint in pairs}
-    arm = load_arm(urdf=urdf, unlocked=unlocked,
-                   locked_psi={psi_of_joint[j]: v for j, v in locked.items()})
-    if list(arm.joint_names) != joint_names:
-        raise ReconfsimError.at(str(path), "replay", "joint_names do not match the stored URDF")
-
-    q_hat, ghost = None, np.zeros(len(t), bool)
-    if psi_hat is not None and len(passive_names):
-        psi_hat = np.asarray(psi_hat, float)
-        cols = [passive_names.index(n) for n in arm.passive_names]
-        q_hat = q.copy()
-        q_hat[:, arm.passive] = psi_hat[:, cols]
-        ghost = np.max(np.abs(psi_hat - psi), axis=1) > GHOST_THRESHOLD
-
-    partial, message = False, ""
-    summary = run_dir / "summary.json"
-    if summary.is_file():
-        try:
-            s = json.loads(summary.read_text())
-            partial, message = bool(s.get("partial", False)), str(s.get("message", ""))
-        except (OSError, ValueError):
-            pass
-    return Run(arm, t, q, q_hat, ghost, dock, partial, message)
-
-
-def replay_frames(t: np.ndarray, fps: float = HTML_FPS) -> np.ndarray:
-    """Indices of the samples shown: the first sample at or after each 1/fps tick of sim time,
-    plus the last sample (fps is lowered so that there are at most about MAX_FRAMES).
-
-    Args:
-        t: sample times (N,), increasing [s].
-        fps: frames per second of sim time [1/s].
-    """
-    if t[-1] > 0:
-        fps = min(fps, MAX_FRAMES / t[-1])
-    ticks = np.arange(0.0, t[-1], 1.0 / fps)
-    idx = np.searchsorted(t, ticks - 1e-12)
-    return np.unique(np.concatenate([idx[idx < len(t)], [len(t) - 1]]))
-
-
-class _Scene:
-    """The arm, the ghost, the base and dock triads in one meshcat visualizer."""
-
-    def __init__(self, vis: meshcat.Visualizer, arm: Arm, oM_dock: np.ndarray,
-                 with_ghost: bool):
-        self.vis, self.arm = vis, arm
-        vis.delete()
-        self.robot = MeshcatVisualizer(arm.model, None, arm.visual_model)
-        self.robot.initViewer(viewer=vis)
-        self.robot.loadViewerModel(rootNodeName="arm")
-        self.ghost = None
-        if with_ghost:
-            self.ghost = MeshcatVisualizer(arm.model, None, arm.visual_model.copy())
-            self.ghost.initViewer(viewer=vis)
-            self.ghost.loadViewerModel(rootNodeName="estimate", visual_color=list(GHOST_RGBA))
-            vis["estimate"].set_property("visible", False)
-        vis["B"].set_object(mg.triad(0.4))
-        vis["dock"].set_object(mg.triad(0.3))
-        vis["dock"].set_transform(np.asarray(oM_dock, float))
-        # The camera orbits around the origin of the viewer, so shift the scene to put
-        # VIEW_CENTER there; the grid and meshcat's own axes are hidden (B has its triad).
-        shift = np.eye(4)
-        shift[:3, 3] = -VIEW_CENTER
-        vis.set_transform(shift)
-        vis["/Grid"].set_property("visible", False)
-        vis["/Axes"].set_property("visible", False)
-        dx, dy, dz = CAMERA_OFFSET  # the camera node is rotated: (x, y, z)_B -> (x, z, -y)
-        vis["/Cameras/default/rotated/<object>"].set_property("position", [dx, dz, -dy])
-
-    def placements(self, q: np.ndarray) -> dict[str, np.ndarray]:
-        """Node path (relative to ``arm/visuals``) -> pose in B (4, 4) of each geometry at q."""
-        m, gm = self.arm.model, self.arm.visual_model
-        data, gdata = self.robot.data, self.robot.visual_data
-        pin.forwardKinematics(m, data, q)
-        pin.updateGeometryPlacements(m, data, gm, gdata)
-        return {g.name: gdata.oMg[i].homogeneous for i, g in enumerate(gm.geometryObjects)}
-
-    def show(self, q: np.ndarray, q_hat: np.ndarray | None = None, ghost: bool = False):
-        """Place the arm at q and, when ``ghost``, the estimate at q_hat [rad, m]."""
-        self.robot.display(q)
-        if self.ghost is not None:
-            if ghost and q_hat is not None:
-                self.ghost.display(q_hat)
-            self.vis["estimate"].set_property("visible", bool(ghost))
-
-    def animation(self, run: Run, idx: np.ndarray, speed: float) -> meshcat.animation.Animation:
-        """The keyframes of samples ``idx``; keyframe time t [s] plays at t / speed."""
-        anim = meshcat.animation.Animation(default_framerate=speed)
-        for i in idx:
-            frame = anim.at_frame(self.vis, float(run.t[i]))
-            for name, T in self.placements(run.q[i]).items():
-                frame["arm/visuals/" + name].set_transform(T)
-            if self.ghost is not None and run.q_hat is not None:
-                for name, T in self.placements(run.q_hat[i]).items():
-                    frame["estimate/visuals/" + name].set_transform(T)
-                frame["estimate"].set_property("visible", "boolean", bool(run.ghost[i]))
-        return anim
+    if is_mission(run_dir):
+        return MissionScene(vis, run, run_dir)
+    return _Scene(vis, run.arm, run.dock, run.q_hat is not None)
 
 
 def write_replay_html(run_dir: Path, html_path: Path, speed: float = 1.0,
@@ -291,7 +140,7 @@ def write_replay_html(run_dir: Path, html_path: Path, speed: float = 1.0,
     _check_speed(speed, html_path)
     server = MeshcatServer()
     try:
-        scene = _Scene(server.vis, run.arm, run.dock, run.q_hat is not None)
+        scene = _scene_for(server.vis, run, run_dir)
         scene.show(run.q[0], None if run.q_hat is None else run.q_hat[0], bool(run.ghost[0]))
         idx = replay_frames(run.t, fps)
         server.vis.set_animation(scene.animation(run, idx, speed), play=True, repetitions=1)
@@ -342,7 +191,7 @@ def replay_command(run_dir: Path, speed: float = 1.0, html: Path | None = None) 
     previous = signal.signal(signal.SIGTERM, _interrupt)
     server = MeshcatServer()
     try:
-        scene = _Scene(server.vis, run.arm, run.dock, run.q_hat is not None)
+        scene = _scene_for(server.vis, run, run_dir)
         scene.show(run.q[0], None if run.q_hat is None else run.q_hat[0], bool(run.ghost[0]))
         # The server sends the scene and its animation to each page that connects; the page
         # plays it at `speed` (and replays it from meshcat's Animations panel).
