@@ -120,7 +120,8 @@ def resolve(name_or_path: str) -> Path:
 
 
 def load(name_or_path: str, overrides: list[str] | None = None) -> Scenario:
-    """Read and validate a scenario; ``overrides`` are ``"table.key=TOML value"`` strings."""
+    """Read and validate a scenario; ``overrides`` are ``"table.key=TOML value"`` strings.
+    A ``mode = "mechanism"`` file gives a :class:`reconfsim.mechanism_scenarios.MechanismScenario`."""
     path = resolve(name_or_path)
     src = path.name
     try:
@@ -129,12 +130,16 @@ def load(name_or_path: str, overrides: list[str] | None = None) -> Scenario:
         raise ReconfsimError.at(src, "toml", f"malformed TOML: {exc}") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise ReconfsimError.at(src, "file", f"cannot read: {exc}") from None
+    if raw.get("mode") == "mechanism":  # a closed-chain mechanism: its own schema and loader
+        from . import mechanism_scenarios
+
+        return mechanism_scenarios.load_raw(raw, path, overrides)
     for item in overrides or []:
         _apply_override(raw, item, src)
     return from_dict(raw, src, default_name=path.stem)
 
 
-def _apply_override(raw: dict, item: str, src: str) -> None:
+def _apply_override(raw: dict, item: str, src: str, schema: dict | None = None) -> None:
     key, sep, value = item.partition("=")
     if not sep or not key.strip():
         raise ReconfsimError.at(src, f"--set {item}", "expected TABLE.KEY=VALUE, e.g. "
@@ -145,7 +150,7 @@ def _apply_override(raw: dict, item: str, src: str) -> None:
         parsed = value.strip()  # a bare word: take it as a string
     node = raw
     *tables, last = key.strip().split(".")
-    schema: Any = SCHEMA
+    schema: Any = SCHEMA if schema is None else schema
     for i, part in enumerate(tables + [last]):
         # a typo on the command line is named there, not blamed on the file
         if isinstance(schema, dict) and schema is not dict:
@@ -232,7 +237,8 @@ def from_dict(raw: dict, src: str, default_name: str = "scenario") -> Scenario:
     _check_keys(raw, SCHEMA, src, "")
     mode = raw.get("mode", "reconfigure")
     if mode not in MODES:
-        raise ReconfsimError.at(src, "mode", f"must be one of {', '.join(MODES)}, got {mode!r}")
+        raise ReconfsimError.at(src, "mode", f"must be one of {', '.join(MODES)}, mechanism; "
+                                f"got {mode!r}")
     unlock = raw.get("unlock", ["cyl1", "cyl2"])
     for c in unlock:
         if c not in CYLINDERS:
