@@ -90,6 +90,10 @@ def _run(args: argparse.Namespace) -> int:
         from .mechanism_run import run_command
 
         return run_command(sc, args, _progress)
+    if sc.mode == "mission":  # a [[phase]] list: the whole cycle of Fig. 1 (issue 13)
+        from .mission_results import run_command
+
+        return run_command(sc, args)
     exp = experiment.prepare(sc)  # every input check happens before anything is written
     out = args.out if args.out is not None else Path("runs") / sc.name
     if out.exists() and not out.is_dir():

@@ -136,6 +136,10 @@ def load(name_or_path: str, overrides: list[str] | None = None) -> Scenario:
         return mechanism_scenarios.load_raw(raw, path, overrides)
     for item in overrides or []:
         _apply_override(raw, item, src)
+    if "phase" in raw:  # a whole cycle (issue 13): the phase list has its own loader
+        from .phases import from_dict as mission_from_dict
+
+        return mission_from_dict(raw, src, default_name=path.stem)
     return from_dict(raw, src, default_name=path.stem)
 
 
