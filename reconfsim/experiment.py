@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
+from .collision import Clearance
 from .constraint import DIRECTIONS, DockConstraint, singular_values, singular_values_batch
 from .errors import ReconfsimError
 from .estimator import estimator_gain
@@ -31,6 +32,7 @@ class Experiment:
     system: ClosedLoop
     x0: np.ndarray
     settings: IntegratorSettings
+    clearance: Clearance | None = None
 
     @property
     def psi_target(self) -> np.ndarray:
@@ -64,6 +66,10 @@ def prepare(sc: Scenario) -> Experiment:
         _in_range(src, f"target.psi.{name}", value, *full_limits[name], unit)
         est = sc.psi0[name] + sc.initial_error.get(name, 0.0)
         _in_range(src, f"estimator.initial_error.{name}", est, *full_limits[name], unit)
+    for i, point in enumerate(sc.waypoints):
+        for name, value in point.items():
+            unit = "m" if name.startswith("L") else "rad"
+            _in_range(src, f"target.waypoints[{i}].{name}", value, *full_limits[name], unit)
 
     q0 = arm.q_from(sc.theta0, [sc.psi0[n] for n in arm.passive_names])
     data = model.createData()
@@ -85,11 +91,18 @@ def prepare(sc: Scenario) -> Experiment:
         x0 = np.concatenate((q0, v0))
     else:
         names = arm.passive_names
+        path = None
+        if sc.speed_limit:  # a quintic setpoint from psi0 through the waypoints to the target
+            from .setpoint import QuinticPath
+
+            points = [sc.psi0] + list(sc.waypoints) + [sc.target]
+            path = QuinticPath.through(np.array([[p[n] for n in names] for p in points]),
+                                       np.array([sc.speed_limit[n] for n in names]))
         law = ControlLaw(
             psi_d=np.array([sc.target[n] for n in names]),
             kp=np.array([sc.kp[n] for n in names]), kd=np.array([sc.kd[n] for n in names]),
             K_omega=estimator_gain(sc.estimator_gain, constraint.r),
-            printed_sign=sc.printed_sign,
+            printed_sign=sc.printed_sign, path=path,
             effort=model.effortLimit[arm.active].copy() if sc.saturate else None)
         system = ClosedLoop(arm, constraint, law)
         psi_hat0 = np.array([sc.psi0[n] + sc.initial_error[n] for n in names])
@@ -99,7 +112,10 @@ def prepare(sc: Scenario) -> Experiment:
                                   drift_compensation=sc.drift_compensation)
     if sc.integrator == "rk4":  # a step unstable from the start is bad input, not a run
         check_initial_step(src, system, x0, sc.dt)
-    return Experiment(sc, arm, constraint, system, x0, settings)
+    clearance = Clearance(arm)
+    if sc.on_collision == "stop":
+        system.monitor = clearance.monitor
+    return Experiment(sc, arm, constraint, system, x0, settings, clearance)
 
 
 def _passive_limits(arm: Arm) -> dict[str, tuple[float, float]]:
@@ -135,7 +151,8 @@ SVD_CHUNK = 4096
 
 
 def diagnose(exp: Experiment, traj: Trajectory) -> dict[str, np.ndarray]:
-    """Per-sample tau, Phi (all 6 directions), docking wrench, sigma_min, K and psi, psi_hat.
+    """Per-sample tau, Phi (all 6 directions), docking wrench, sigma_min, K, psi, psi_hat and
+    the clearances (:mod:`reconfsim.collision`).
 
     One closed-chain evaluation per sample (``computeAllTerms``) supplies the wrench, the EE
     Jacobian, the EE pose and M for K = 1/2 q'^T M q' (20); the singular values of the stacked
@@ -154,7 +171,7 @@ def diagnose(exp: Experiment, traj: Trajectory) -> dict[str, np.ndarray]:
     for i, x in enumerate(traj.x):
         q, v = x[:nq], x[nq:nq + nv]
         if system.law is not None:
-            tau[i] = system.control(x)[0]
+            tau[i] = system.control(x, traj.t[i])[0]
         _, lam = dyn.evaluate(q, v, tau[i])  # leaves M, the joint Jacobians, oMi at (q, v)
         wrench[i, rows] = lam
         A[i % SVD_CHUNK] = pin.getFrameJacobian(model, dyn.data, c.frame, pin.LOCAL)[rows]
@@ -169,7 +186,11 @@ def diagnose(exp: Experiment, traj: Trajectory) -> dict[str, np.ndarray]:
            "sigma_min_A_psi": sigma[:, 1], "kinetic_energy": energy, "psi": q[:, arm.passive]}
     if system.law is not None:
         out["psi_hat"] = traj.x[:, nq + nv:]
+        if system.timed:
+            out["psi_setpoint"] = system.law.path.sample(traj.t)[0]
     out["phi_norm"] = np.linalg.norm(phi[:, rows], axis=1)
+    if exp.clearance is not None:
+        out["clearance"] = exp.clearance.along(q)  # signed distances by coal, per sample
     return out
 
 

@@ -80,9 +80,17 @@ def trajectory_arrays(exp: Experiment, traj: Trajectory, diag: dict) -> dict[str
         "locked_joints": np.array(list(arm.locked_q)),
         "locked_values": np.array(list(arm.locked_q.values()), dtype=float),
     }
+    if "clearance" in diag:
+        cl, pairs = diag["clearance"], exp.clearance.pairs
+        arrays.update({"clearance_satellite": cl.satellite, "clearance_self": cl.self,
+                       "clearance_satellite_pair": cl.satellite_pair,
+                       "clearance_self_pair": cl.self_pair,
+                       "clearance_pairs": np.array([p.label for p in pairs])})
     if "psi_hat" in diag:
         arrays["psi_hat"] = diag["psi_hat"]
         arrays["psi_target"] = exp.psi_target
+    if "psi_setpoint" in diag:
+        arrays["psi_setpoint"] = diag["psi_setpoint"]  # psi_d(t) of the setpoint path
     return arrays
 
 
@@ -129,6 +137,10 @@ def summarize(exp: Experiment, traj: Trajectory, diag: dict) -> dict[str, Any]:
         "end_stop": traj.extra.get("end_stop"),
         "step_size_limit": traj.extra.get("step_size"),
     }
+    if "clearance" in diag:
+        from .collision import clearance_summary
+
+        out["clearance"] = clearance_summary(t, diag["clearance"], exp.clearance)
     K = diag["kinetic_energy"]
     if sc.mode == "free":
         out.update({"K0_J": float(K[0]), "std_K_J": float(K.std()),
@@ -147,6 +159,9 @@ def summarize(exp: Experiment, traj: Trajectory, diag: dict) -> dict[str, Any]:
             "final_error": dict(zip(names, err.tolist())),
             "max_abs_final_error": float(np.abs(err).max()),
             "settling_time_s": settling_time(t, psi, psi[0], psi_d),
+            "path": None if "psi_setpoint" not in diag else {
+                "duration_s": exp.system.law.path.duration,
+                "max_abs_tracking_error": float(np.abs(psi - diag["psi_setpoint"]).max())},
             "peak_torque_Nm": float(tau_act.max()),
             "peak_torque_joint": arm.joint_names[arm.active[int(tau_act.max(axis=0).argmax())]],
             "max_abs_passive_torque": float(np.abs(diag["tau"][:, arm.passive]).max()),
@@ -226,6 +241,32 @@ def write_run(out: Path, arrays: dict[str, np.ndarray], summary: dict[str, Any])
     write_json(out / "summary.json", summary)
 
 
+# Contact intervals listed one per line in the printed summary; the rest are counted.
+PRINTED_CONTACTS = 4
+
+
+def _clearance_rows(c: dict | None) -> list[tuple[str, str]]:
+    """Clearance minima with their pairs, and a warning line per contact interval."""
+    if not c:
+        return []
+
+    def cm(entry):
+        if entry["min_m"] is None:
+            return "none checked"
+        return (f"{entry['min_m'] * 100:.1f} cm ({' / '.join(entry['pair'])}, "
+                f"t = {entry['at_s']:.2f} s)")
+
+    rows = [("clearance", f"satellite {cm(c['satellite'])}; self {cm(c['self'])}")]
+    for contact in c["contacts"][:PRINTED_CONTACTS]:
+        rows.append(("CONTACT", f"{' / '.join(contact['bodies'])} from {contact['start_s']:.2f} "
+                     f"s to {contact['end_s']:.2f} s, {contact['max_depth_m'] * 100:.1f} cm deep "
+                     f"at {contact['deepest_at_s']:.2f} s"))
+    if len(c["contacts"]) > PRINTED_CONTACTS:
+        rows.append(("CONTACT", f"and {len(c['contacts']) - PRINTED_CONTACTS} more intervals "
+                     "(summary.json: clearance.contacts)"))
+    return rows
+
+
 def format_summary(s: dict[str, Any]) -> str:
     """A short plain-text table of a summary."""
     rows = [("scenario", s["scenario"]), ("simulated", f"{s['duration_s']:g} s, "
@@ -247,12 +288,15 @@ def format_summary(s: dict[str, Any]) -> str:
                   f"passive {s['max_abs_passive_torque']:g}"),
                  ("saturation", _saturation_text(s["saturation"])),
                  ("peak speed", f"{s['peak_active_speed_rad_s']:.3f} rad/s (active)"),
+                 *([("path", f"{s['path']['duration_s']:.2f} s, max |psi - psi_d(t)| "
+                    f"{s['path']['max_abs_tracking_error']:.2e}")] if s.get("path") else []),
                  ("estimator |e|", f"{est['initial_error']:.2e} -> {est['final_error']:.2e}"),
                  ("min sigma", f"A_theta {s['min_sigma_A_theta']:.3f}, "
                   f"A_psi {s['min_sigma_A_psi']:.3f}")]
     if s.get("limit_excursions"):
         rows.append(("JOINT LIMITS", "passed (active joints have no end stops): " + ", ".join(
             f"{k} by {v:.3g}" for k, v in s["limit_excursions"].items())))
+    rows += _clearance_rows(s.get("clearance"))
     if s["partial"]:
         rows.append(("PARTIAL", s["message"]))
     width = max(len(k) for k, _ in rows)
