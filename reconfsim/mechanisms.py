@@ -204,6 +204,35 @@ class MechanismSystem:
         self.project(x)
         self.evaluations = 0
 
+    def velocity_jacobian(self, q: np.ndarray) -> np.ndarray:
+        """A(q) (m x nv), possibly rank-deficient: its null space is the tangent space."""
+        return self.jacobian(q)
+
+    # The integration loop's other hooks (reconfsim.simulate): the mechanism carries its own
+    # clock in x, so the stepper passes no t; no contact monitor.
+    timed = False
+    monitor = None
+
+    def end_stops(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(indices into x, lower, upper): every joint's URDF range [m, rad]; a run that leaves
+        one stops there (no end-stop impact is modelled), as the arm's passive joints do."""
+        index = np.arange(self.nq, dtype=np.intp)
+        return (index, self.model.lowerPositionLimit.copy(),
+                self.model.upperPositionLimit.copy())
+
+    def end_stop(self, x: np.ndarray, t: float):
+        """The :class:`reconfsim.simulate.EndStopError` naming the joint of x past its range."""
+        from .simulate import EndStopError
+
+        index, lower, upper = self.end_stops()
+        k = int(np.flatnonzero((x[index] < lower) | (x[index] > upper))[0])
+        name, value = self.model.names[k + 1], float(x[k])
+        limit = float(upper[k] if value > upper[k] else lower[k])
+        return EndStopError(f"end stop: joint {name} = {value:.6g} passed its limit {limit:g} "
+                            f"at t = {t:g} s; end-stop impacts are not modelled, so the run "
+                            "stops here", {"joint": name, "value": value, "limit": limit,
+                                           "t_s": t})
+
     def sigma_min(self, x: np.ndarray) -> tuple[float, float]:
         """(inf, inf): a mechanism has no active/passive split, and its rank drops are handled
         by the rank-revealing projector (reported per sample), so the loop's singularity check

@@ -186,6 +186,10 @@ class ClosedLoop:
             f"({name} = {value:.6g} {unit}); end-stop impacts are not modelled, so the run "
             "stops here", {"joint": name, "value": value, "limit": float(limit), "t_s": t})
 
+    def velocity_jacobian(self, q: np.ndarray) -> np.ndarray:
+        """A(q) (r x nv), Eq. (8): its null space is the tangent space (step-size checks)."""
+        return self.constraint.velocity_jacobian(q)
+
     def sigma_min(self, x: np.ndarray) -> tuple[float, float]:
         """(sigma_min(A_theta), sigma_min(A_psi)) at the true configuration; in free mode (no
         estimator or controller, whose solves need those blocks) sigma_min(A) twice: only the
@@ -301,7 +305,7 @@ def simulate(system: ClosedLoop, x0: np.ndarray, duration: float,
     traj = Trajectory(t=t, x=X)
     check_every = max(1, int(round(SINGULAR_CHECK_PERIOD / dt)))
     report_every = max(1, n // 200)
-    monitor = StepSizeMonitor(system.rhs, dt) if settings.method == "rk4" else None
+    monitor = StepSizeMonitor(system.rhs, dt, system) if settings.method == "rk4" else None
     stops = system.end_stops()
     start = time.perf_counter()
     filled = 1

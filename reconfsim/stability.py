@@ -44,16 +44,44 @@ def rk4_amplification(z: complex) -> float:
     return abs(1.0 + z * (1.0 + z * (0.5 + z * (1.0 / 6.0 + z / 24.0))))
 
 
-def rhs_eigenvalues(rhs: Callable[[np.ndarray], np.ndarray], x: np.ndarray) -> np.ndarray:
-    """Eigenvalues [1/s] of d rhs / dx at x, from a forward-difference Jacobian (nx + 1 calls)."""
+def rhs_eigenvalues(rhs: Callable[[np.ndarray], np.ndarray], x: np.ndarray,
+                    basis: np.ndarray | None = None) -> np.ndarray:
+    """Eigenvalues [1/s] of d rhs / dx at x, from a forward-difference Jacobian.
+
+    Args:
+        basis: an orthonormal basis B (nx x d) of the directions the solution can move in
+            (the tangent space of the constraint manifold, for a closed chain); the eigenvalues
+            are then those of B^T J B (d + 1 calls). Directions off the manifold are not modes of
+            the projected dynamics: the drift compensation removes them after every step, and
+            with a redundant closure their FD "poles" (~-6000 1/s) are artefacts of the rank cut.
+            None: all of x (nx + 1 calls).
+    """
     f0 = rhs(x)
-    J = np.empty((len(f0), len(x)))
-    for j in range(len(x)):
-        h = FD_STEP * max(1.0, abs(x[j]))
-        xp = x.copy()
-        xp[j] += h
-        J[:, j] = (rhs(xp) - f0) / h
-    return np.linalg.eigvals(J)
+    B = np.eye(len(x)) if basis is None else basis
+    JB = np.empty((len(f0), B.shape[1]))
+    for j in range(B.shape[1]):
+        h = FD_STEP * max(1.0, float(np.abs(x[B[:, j] != 0]).max(initial=0.0)))
+        JB[:, j] = (rhs(x + h * B[:, j]) - f0) / h
+    return np.linalg.eigvals(JB if basis is None else B.T @ JB)
+
+
+def tangent_basis(system, x: np.ndarray) -> np.ndarray | None:
+    """Orthonormal basis of the state's tangent directions for a system with a closure:
+    (dq, dv) in null(A(q)) x null(A(q)), every other state (estimate, clock) free; None for a
+    system without ``velocity_jacobian``."""
+    jacobian = getattr(system, "velocity_jacobian", None)
+    if jacobian is None:
+        return None
+    from scipy.linalg import null_space
+
+    nq, nv = system.nq, system.nv
+    N = null_space(jacobian(x[:nq]))
+    rest = len(x) - nq - nv
+    B = np.zeros((len(x), 2 * N.shape[1] + rest))
+    B[:nq, :N.shape[1]] = N
+    B[nq:nq + nv, N.shape[1]:2 * N.shape[1]] = N
+    B[nq + nv:, 2 * N.shape[1]:] = np.eye(rest)
+    return B
 
 
 def stable_step(lam: complex) -> float:
@@ -91,7 +119,7 @@ def check_initial_step(source: str, system, x0: np.ndarray, dt: float) -> None:
         system: the closed loop (its ``rhs`` is evaluated nx + 1 times; its count is restored).
     """
     evaluations = system.evaluations
-    h_max, pole = step_bound(rhs_eigenvalues(system.rhs, x0))
+    h_max, pole = step_bound(rhs_eigenvalues(system.rhs, x0, tangent_basis(system, x0)))
     system.evaluations = evaluations
     if dt > h_max:
         raise ReconfsimError.at(source, "sim.dt", f"{dt:g} s is outside RK4's stability region "
@@ -111,17 +139,18 @@ class StepSizeMonitor:
     Args:
         rhs: the right-hand side x' = f(x) (counts as evaluations like any other call).
         dt: the RK4 step [s].
+        system: the system, for its tangent space (:func:`tangent_basis`); None: all of x.
     """
 
-    def __init__(self, rhs: Callable[[np.ndarray], np.ndarray], dt: float):
-        self.rhs, self.dt = rhs, dt
+    def __init__(self, rhs: Callable[[np.ndarray], np.ndarray], dt: float, system=None):
+        self.rhs, self.dt, self.system = rhs, dt, system
         self.next_t = 0.0
         self.checks = 0
         self.h_max, self.pole, self.t_checked = math.inf, 0j, 0.0
 
     def bound(self, x: np.ndarray) -> tuple[float, complex]:
         """(h_max [s], limiting pole [1/s]) at state x."""
-        return step_bound(rhs_eigenvalues(self.rhs, x))
+        return step_bound(rhs_eigenvalues(self.rhs, x, tangent_basis(self.system, x)))
 
     def error(self, t: float, h_max: float, pole: complex,
               diverged: bool = False) -> StepSizeError:
