@@ -137,13 +137,15 @@ def test_unfold_reports_link1_in_the_satellite(tmp_path):
     and the shoulder drum into link 1 later; the summary says so, the arrays agree."""
     r, out = _run(tmp_path, "--set", "sim.duration=12")
     assert r.returncode == 0, r.stderr
-    assert "CONTACT         link1_outer_tube / base_link from 5.2" in r.stdout
+    # about 5.2 s as the issue measured it with the derivative on psi_hat'; 5.33 s with it on the
+    # measured rate Q theta' (issue 10), which moves the early transient slightly
+    assert "CONTACT         link1_outer_tube / base_link from 5.3" in r.stdout
     s = json.loads((out / "summary.json").read_text())
     c = s["clearance"]
     first = c["contacts"][0]
     assert first["bodies"] == ["link1_outer_tube", "base_link"] and first["satellite"]
-    assert 5.1 <= first["start_s"] <= 5.3
-    assert any(x["bodies"] == ["link1_outer_tube", "shoulder_yaw"] and 9.0 < x["start_s"] < 9.4
+    assert 5.1 <= first["start_s"] <= 5.4
+    assert any(x["bodies"] == ["link1_outer_tube", "shoulder_yaw"] and 8.7 < x["start_s"] < 9.4
                for x in c["contacts"])
     with np.load(out / "trajectory.npz") as npz:
         t, sat, q = npz["t"], npz["clearance_satellite"], npz["q"]
