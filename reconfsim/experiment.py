@@ -2,19 +2,22 @@
 
 ``prepare`` does every check that needs the model (joint ranges, the initial singularity test)
 before anything is written; ``diagnose`` recomputes per-sample quantities (tau, Phi, the docking
-wrench, sigma_min, K) from the saved state, outside the integration loop.
+wrench, sigma_min, K) from the saved state, outside the integration loop. The run itself (simulate,
+diagnose, summarize, write) is orchestrated in :mod:`reconfsim.pipeline`.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
 from numba import njit
 
+from . import checkpoints
 from .collision import Clearance
-from .constraint import DIRECTIONS, DockConstraint, singular_values, singular_values_batch
+from .constraint import DockConstraint, singular_values, singular_values_batch
 from .dynamics import projected_acceleration
 from .errors import ReconfsimError
 from .estimator import estimator_gain
@@ -146,13 +149,18 @@ def _free_initial_velocity(sc: Scenario, arm: Arm, constraint: DockConstraint,
                                      rcond=None)[0]
     v -= A.T @ np.linalg.solve(A @ A.T, A @ v)  # exactly in null(A)
     K = system.dynamics.kinetic_energy(q0, v)
-    return v * np.sqrt(sc.kinetic_energy / K)
+    if not (math.isfinite(K) and K > 0):
+        raise ReconfsimError.at(sc.source, "free.psi_rate", f"gives no motion of the closed "
+                                f"chain (K = {K:g} J for this direction); choose another")
+    return v * math.sqrt(sc.kinetic_energy / K)
 
 
 # Samples per chunk in diagnose: Pinocchio's terms of a chunk are gathered, then one compiled
 # kernel and one batched SVD per block run over it; large enough to amortize the calls, small in
 # memory (the terms take ~2 kB per sample: 8 MB per chunk).
 SVD_CHUNK = 4096
+# How often (in samples) diagnose passes its checkpoint (the test hook of reconfsim.checkpoints).
+CHECKPOINT_EVERY = 256
 
 
 @njit(cache=True)
@@ -172,7 +180,10 @@ def _chunk_terms(X, M, V, J, gamma, J_hat, phi_hat, g_hat, rows, law, active, pa
             tau[i] = control_rates(v, X[i, 2 * nv:], J_hat[i], phi_hat[i], g_hat[i], rows,
                                    active, passive, psi_d[i], psi_d_dot[i], kp, kd, K_omega,
                                    rcond, effort)[0]
+        else:
+            tau[i] = 0.0
         lam = projected_acceleration(M[i], V[i], J[i][rows], gamma[i][rows], tau[i])[1]
+        wrench[i] = 0.0
         for j in range(rows.shape[0]):
             wrench[i, rows[j]] = lam[j]
         energy[i] = 0.5 * (v @ (M[i] @ v))
@@ -184,6 +195,12 @@ def diagnose(exp: Experiment, traj: Trajectory) -> dict[str, np.ndarray]:
 
     Per sample, Pinocchio's passes only (the controller's at q_hat, ``computeAllTerms`` at q);
     per chunk of samples, one compiled kernel (tau, wrench, K) and one batched SVD per block.
+
+    Stops early, never raising, on Ctrl-C or at the first sample whose diagnostics fail or are
+    not finite (a state that is finite but no longer physical, e.g. after a gain of 1e308): the
+    per-sample arrays are then NaN from that sample on (and the clearances are left out),
+    ``out["diagnosed"]`` is the number of samples diagnosed and ``out["stop"]`` is
+    ``("interrupted" | "failed", message)``.
     """
     system, arm, c = exp.system, exp.arm, exp.constraint
     model, data = arm.model, system.dynamics.data
@@ -199,33 +216,67 @@ def diagnose(exp: Experiment, traj: Trajectory) -> dict[str, np.ndarray]:
     else:
         gains = (np.zeros(0), np.zeros(0), np.zeros((0, 0)), 0.0, np.zeros(0))
         psi_d = psi_d_dot = np.zeros((n, 0))
-    tau = np.zeros((n, nv))
-    phi = np.zeros((n, 6))
-    wrench = np.zeros((n, 6))
-    sigma = np.zeros((n, 2))
-    energy = np.zeros(n)
+    tau = np.full((n, nv), np.nan)
+    phi = np.full((n, 6), np.nan)
+    wrench = np.full((n, 6), np.nan)
+    sigma = np.full((n, 2), np.nan)
+    energy = np.full(n, np.nan)
     size = min(n, SVD_CHUNK)  # Pinocchio's terms of one chunk
     M, V, J = np.zeros((size, nv, nv)), np.zeros((size, nv)), np.zeros((size, 6, nv))
     gamma, J_hat = np.zeros((size, 6)), np.zeros((size if law else 1, 6, nv))
     phi_hat, g_hat = np.zeros((len(J_hat), 6)), np.zeros((len(J_hat), nv))
-    for first in range(0, n, size):
-        X = np.ascontiguousarray(traj.x[first:first + size])
-        for j, x in enumerate(X):
-            if law:
-                J_hat[j], phi_hat[j], g_hat[j] = system._estimate_terms(x)
-            pin.computeAllTerms(model, data, x[:nq], x[nq:nq + nv])
-            M[j], V[j] = data.M, data.nle
-            J[j] = pin.getFrameJacobian(model, data, frame, pin.LOCAL)
-            gamma[j] = pin.getFrameAcceleration(model, data, frame, pin.LOCAL).vector
-            phi[first + j] = pin.log6(c.dockM_o * pin.updateFramePlacement(model, data,
-                                                                           frame)).vector
-        k = len(X)
+
+    def finish(first: int, k: int) -> None:
+        """The compiled kernel and the SVDs for the k gathered samples of the chunk at first."""
         chunk = slice(first, first + k)
-        _chunk_terms(X, M[:k], V[:k], J[:k], gamma[:k], J_hat, phi_hat, g_hat, rows, law,
+        _chunk_terms(X[:k], M[:k], V[:k], J[:k], gamma[:k], J_hat, phi_hat, g_hat, rows, law,
                      arm.active, arm.passive, np.ascontiguousarray(psi_d[chunk]),
                      np.ascontiguousarray(psi_d_dot[chunk]), *gains, tau[chunk], wrench[chunk],
                      energy[chunk])
         sigma[chunk] = singular_values_batch(J[:k][:, rows], arm)
+
+    done, stop, first, j = 0, None, 0, 0
+    try:
+        for first in range(0, n, size):
+            X = np.ascontiguousarray(traj.x[first:first + size])
+            for j, x in enumerate(X):
+                if (first + j) % CHECKPOINT_EVERY == 0:
+                    checkpoints.reached("diagnose")
+                if law:
+                    J_hat[j], phi_hat[j], g_hat[j] = system._estimate_terms(x)
+                pin.computeAllTerms(model, data, x[:nq], x[nq:nq + nv])
+                M[j], V[j] = data.M, data.nle
+                J[j] = pin.getFrameJacobian(model, data, frame, pin.LOCAL)
+                gamma[j] = pin.getFrameAcceleration(model, data, frame, pin.LOCAL).vector
+                phi[first + j] = pin.log6(c.dockM_o * pin.updateFramePlacement(model, data,
+                                                                               frame)).vector
+            j = len(X)
+            finish(first, j)
+            done, j = first + len(X), 0
+    except KeyboardInterrupt:
+        stop = "interrupted"
+    except (np.linalg.LinAlgError, ReconfsimError, ArithmeticError, ValueError) as exc:
+        stop = ("failed", f"diagnostics failed at t = {traj.t[min(done + j, n - 1)]:g} s "
+                f"({exc})")
+    if stop is not None and j > 0 and done == first:  # the chunk the loop left unfinished
+        try:
+            finish(first, j)
+            done = first + j
+        except (np.linalg.LinAlgError, ArithmeticError, ValueError):
+            pass  # left NaN: the finiteness scan below ends the run there
+    if stop == "interrupted":
+        stop = ("interrupted", f"interrupted while diagnosing, at t = {traj.t[done - 1]:g} s"
+                if done else "interrupted while diagnosing, before the first sample")
+    # a finite state can still give non-finite diagnostics (K = inf at q' = 1e200): stop there
+    bad = ~(np.isfinite(tau[:done]).all(1) & np.isfinite(phi[:done]).all(1)
+            & np.isfinite(wrench[:done]).all(1) & np.isfinite(sigma[:done]).all(1)
+            & np.isfinite(energy[:done]))
+    if bad.any():
+        done = int(bad.argmax())
+        stop = ("failed", f"the state is no longer physical at t = {traj.t[done]:g} s "
+                "(non-finite torque, wrench, residual or energy)")
+    for arr in (tau, phi, wrench, sigma, energy):
+        arr[done:] = np.nan
     q = traj.x[:, :nq]
     out = {"tau": tau, "phi": phi, "wrench": wrench, "sigma_min_A_theta": sigma[:, 0],
            "sigma_min_A_psi": sigma[:, 1], "kinetic_energy": energy, "psi": q[:, arm.passive]}
@@ -234,35 +285,13 @@ def diagnose(exp: Experiment, traj: Trajectory) -> dict[str, np.ndarray]:
         if system.timed:
             out["psi_setpoint"] = psi_d
     out["phi_norm"] = np.linalg.norm(phi[:, rows], axis=1)
-    if exp.clearance is not None:
-        out["clearance"] = exp.clearance.along(q)  # signed distances by coal, per sample
+    out["diagnosed"] = done
+    if stop is None and exp.clearance is not None:
+        try:  # signed distances by coal, per sample
+            out["clearance"] = exp.clearance.along(traj.x[:, :nq])
+        except KeyboardInterrupt:
+            stop = ("interrupted", "interrupted while computing the clearances: every sample's "
+                    "other diagnostics are kept, the clearances are left out")
+    if stop is not None:
+        out["stop"] = stop
     return out
-
-
-@dataclass
-class RunResult:
-    """Everything one simulation produced: the experiment, its samples, diagnostics and summary."""
-
-    experiment: Experiment
-    trajectory: Trajectory
-    diagnostics: dict
-    summary: dict
-
-
-def run_scenario(scenario: "Scenario | str", overrides: list[str] | None = None,
-                 progress=None) -> RunResult:
-    """Load (if a name or path), prepare, simulate and diagnose a scenario; writes nothing.
-
-    Args:
-        scenario: a :class:`Scenario`, a built-in name or a ``.toml`` path.
-        overrides: ``"table.key=value"`` strings, as the CLI's ``--set``.
-    """
-    from . import scenarios
-    from .results import summarize
-    from .simulate import simulate
-
-    sc = scenario if isinstance(scenario, Scenario) else scenarios.load(scenario, overrides)
-    exp = prepare(sc)
-    traj = simulate(exp.system, exp.x0, sc.duration, exp.settings, progress)
-    diag = diagnose(exp, traj)
-    return RunResult(exp, traj, diag, summarize(exp, traj, diag))

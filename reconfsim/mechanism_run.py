@@ -192,10 +192,11 @@ def run_command(sc: MechanismScenario, args, progress_factory) -> int:
     if args.viz or args.html is not None:
         raise ReconfsimError.at(sc.source, "--viz/--html", "not available for mechanism "
                                 "scenarios (the meshcat replay knows the arm only)")
-    exp = prepare(sc)  # every input check before anything is written
-    out = args.out if args.out is not None else Path("runs") / sc.name
-    if out.exists() and not out.is_dir():
-        raise ReconfsimError.at(str(out), "--out", "exists and is not a folder")
+    from .outpaths import check_out, folder_name
+
+    # every input check, the output path included, before anything is simulated
+    out = check_out(args.out if args.out is not None else Path("runs") / folder_name(sc.name))
+    exp = prepare(sc)
     print(f"reconfsim: {sc.name} ({sc.source}): {sc.duration:g} s, {sc.integrator}, "
           f"dt = {sc.dt:g} s", flush=True)
     with progress_factory(sc.duration) as progress:
@@ -203,9 +204,8 @@ def run_command(sc: MechanismScenario, args, progress_factory) -> int:
     diag = diagnose(exp, traj)
     summary = summarize(exp, traj, diag)
     arrays = trajectory_arrays(exp, traj, diag)
-    write_run(out, arrays, summary)
-    if not args.no_plots:
-        from .mechanism_plots import mechanism_figures
+    from .mechanism_plots import mechanism_figures
 
-        mechanism_figures(arrays, out / "figures")
+    write_run(out, arrays, summary,
+              None if args.no_plots else lambda folder: mechanism_figures(arrays, folder))
     return _finish(format_summary(summary), out, traj, sc.source)

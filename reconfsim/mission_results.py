@@ -145,22 +145,24 @@ def run_command(mission: Mission, args) -> int:
     if args.viz:
         raise ReconfsimError.at(mission.source, "--viz", "no live view of a mission; write a "
                                 "replay with --html FILE or run: python -m reconfsim replay DIR")
-    out = args.out if args.out is not None else Path("runs") / mission.name
-    if out.exists() and not out.is_dir():
-        raise ReconfsimError.at(str(out), "--out", "exists and is not a folder")
+    from .outpaths import check_file, check_out, folder_name
+
+    # the output paths are checked before anything is simulated
+    out = check_out(args.out if args.out is not None
+                    else Path("runs") / folder_name(mission.name))
+    html = check_file(args.html, "--html") if args.html is not None else None
     print(f"reconfsim: {mission.name} ({mission.source}): {len(mission.phases)} phases, "
           f"dt = {mission.dt:g} s", flush=True)
     result = run_mission(mission)
-    write_run(out, result.arrays, result.summary)
-    if not args.no_plots:
-        from .mission_plots import timeline
+    from .mission_plots import timeline
 
-        timeline(result.arrays, result.summary, out / "figures")
-    if args.html is not None:
+    write_run(out, result.arrays, result.summary, None if args.no_plots else
+              lambda folder: timeline(result.arrays, result.summary, folder))
+    if html is not None:
         from .viz import write_replay_html
 
-        write_replay_html(out, args.html)
-        print(f"replay: {args.html}")
+        write_replay_html(out, html)
+        print(f"replay: {html}")
     print(format_summary(result.summary))
     print(f"results: {out}/")
     if result.partial:

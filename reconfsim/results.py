@@ -1,22 +1,27 @@
-"""Result folders: ``trajectory.npz``, ``summary.json`` and ``figures/``, each written atomically
-(to a temporary name in the same folder, then renamed), plus the figures a run reports.
+"""What a run reports: the arrays of ``trajectory.npz`` and the figures of ``summary.json``.
+
+The result folder as a whole (staged, then swapped into place; its manifest; the reader) is
+:mod:`reconfsim.store`. This module needs no other module of the run at import time, so that
+:mod:`reconfsim.pipeline` can import it and :mod:`reconfsim.experiment` without a cycle.
 """
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import platform
 from importlib import metadata
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .experiment import Experiment
 from .model import EE_FRAME
-from .simulate import Trajectory
+from .store import strict_json
+
+if TYPE_CHECKING:  # annotations only: experiment.py does not import this module either
+    from .experiment import Experiment
+    from .simulate import Trajectory
 
 # Settling band: 1 % of a coordinate's step, or this much [m or rad] for one that does not move.
 SETTLE_FRACTION = 0.01
@@ -40,17 +45,9 @@ def write_bytes_atomic(path: Path, write) -> None:
 
 
 def write_json(path: Path, obj: Any) -> None:
-    """Atomic ``json.dump`` with 2-space indents."""
-    text = json.dumps(obj, indent=2, sort_keys=False, default=_jsonable) + "\n"
+    """Atomic, strict JSON (non-finite numbers as null, listed under ``"non_finite"``)."""
+    text = strict_json(obj)
     write_bytes_atomic(path, lambda fh: fh.write(text.encode()))
-
-
-def _jsonable(x: Any) -> Any:
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    if isinstance(x, np.generic):
-        return x.item()
-    raise TypeError(f"not JSON serializable: {type(x)}")
 
 
 def package_versions() -> dict[str, str]:
@@ -234,37 +231,34 @@ def _saturation_text(sat: dict[str, Any]) -> str:
             f"({sat['samples']} samples)")
 
 
-def write_run(out: Path, arrays: dict[str, np.ndarray], summary: dict[str, Any]) -> None:
-    """Write trajectory.npz then summary.json into ``out`` (created if missing)."""
-    out.mkdir(parents=True, exist_ok=True)
-    write_bytes_atomic(out / "trajectory.npz", lambda fh: np.savez_compressed(fh, **arrays))
-    write_json(out / "summary.json", summary)
+def write_run(out: Path, arrays: dict[str, np.ndarray], summary: dict[str, Any],
+              figures=None) -> Path:
+    """Write a result folder (trajectory.npz, figures/, summary.json, manifest.json), replacing
+    ``out`` whole; see :mod:`reconfsim.store` for the protocol.
 
+    Args:
+        figures: None, or ``figures(folder)`` drawing the figures into ``folder`` (inside the
+            staged result, so that they are committed with it); summary.json lists them.
 
-# Contact intervals listed one per line in the printed summary; the rest are counted.
-PRINTED_CONTACTS = 4
+    Raises:
+        ReconfsimError: ``out`` cannot hold a result (see :func:`reconfsim.outpaths.check_out`).
+    """
+    from .outpaths import check_out
+    from .store import FIGURES, Staging
 
-
-def _clearance_rows(c: dict | None) -> list[tuple[str, str]]:
-    """Clearance minima with their pairs, and a warning line per contact interval."""
-    if not c:
-        return []
-
-    def cm(entry):
-        if entry["min_m"] is None:
-            return "none checked"
-        return (f"{entry['min_m'] * 100:.1f} cm ({' / '.join(entry['pair'])}, "
-                f"t = {entry['at_s']:.2f} s)")
-
-    rows = [("clearance", f"satellite {cm(c['satellite'])}; self {cm(c['self'])}")]
-    for contact in c["contacts"][:PRINTED_CONTACTS]:
-        rows.append(("CONTACT", f"{' / '.join(contact['bodies'])} from {contact['start_s']:.2f} "
-                     f"s to {contact['end_s']:.2f} s, {contact['max_depth_m'] * 100:.1f} cm deep "
-                     f"at {contact['deepest_at_s']:.2f} s"))
-    if len(c["contacts"]) > PRINTED_CONTACTS:
-        rows.append(("CONTACT", f"and {len(c['contacts']) - PRINTED_CONTACTS} more intervals "
-                     "(summary.json: clearance.contacts)"))
-    return rows
+    staging = Staging(check_out(Path(out), "out")).create()
+    try:
+        staging.write_trajectory(arrays)
+        if figures is not None:
+            figures(staging.path / FIGURES)
+            drawn = staging.path / FIGURES
+            summary = dict(summary, figures=sorted(f"{FIGURES}/{p.name}" for p in
+                                                   drawn.glob("*.png")) if drawn.is_dir() else [])
+        staging.write_summary(summary)
+        return staging.commit()
+    except BaseException:
+        staging.discard()
+        raise
 
 
 def format_summary(s: dict[str, Any]) -> str:
