@@ -261,6 +261,32 @@ def write_run(out: Path, arrays: dict[str, np.ndarray], summary: dict[str, Any],
         raise
 
 
+# Contact intervals listed one per line in the printed summary; the rest are counted.
+PRINTED_CONTACTS = 4
+
+
+def _clearance_rows(c: dict | None) -> list[tuple[str, str]]:
+    """Clearance minima with their pairs, and a warning line per contact interval."""
+    if not c:
+        return []
+
+    def cm(entry):
+        if entry["min_m"] is None:
+            return "none checked"
+        return (f"{entry['min_m'] * 100:.1f} cm ({' / '.join(entry['pair'])}, "
+                f"t = {entry['at_s']:.2f} s)")
+
+    rows = [("clearance", f"satellite {cm(c['satellite'])}; self {cm(c['self'])}")]
+    for contact in c["contacts"][:PRINTED_CONTACTS]:
+        rows.append(("CONTACT", f"{' / '.join(contact['bodies'])} from {contact['start_s']:.2f} "
+                     f"s to {contact['end_s']:.2f} s, {contact['max_depth_m'] * 100:.1f} cm deep "
+                     f"at {contact['deepest_at_s']:.2f} s"))
+    if len(c["contacts"]) > PRINTED_CONTACTS:
+        rows.append(("CONTACT", f"and {len(c['contacts']) - PRINTED_CONTACTS} more intervals "
+                     "(summary.json: clearance.contacts)"))
+    return rows
+
+
 def format_summary(s: dict[str, Any]) -> str:
     """A short plain-text table of a summary."""
     rows = [("scenario", s["scenario"]), ("simulated", f"{s['duration_s']:g} s, "
