@@ -184,8 +184,9 @@ def test_on_collision_stop_ends_the_run_partial(tmp_path):
     assert s["partial"] and "contact at t = " in s["message"]
     assert "link1_outer_tube / base_link" in s["message"]
     # checked every 0.1 s (and at every Radau step): stops within a few tenths of the contact
-    assert 5.2 <= s["duration_s"] <= 5.2 + 0.5
-    assert s["clearance"]["contacts"][0]["start_s"] == pytest.approx(5.2, abs=0.1)
+    # the contact starts at 5.33 s (5.2 s with the derivative on psi_hat', before issue 10)
+    assert 5.3 <= s["duration_s"] <= 5.3 + 0.5
+    assert s["clearance"]["contacts"][0]["start_s"] == pytest.approx(5.33, abs=0.1)
 
 
 def test_on_collision_bad_value(tmp_path):

@@ -48,9 +48,10 @@ def _tracking(duration=1.0, integrator="rk4", **target):
 
 
 def test_tracking_torque_is_the_pd_on_the_setpoint_error():
-    """tau = pinv(P_aa) P_ap u + g_theta with u = -Kp (psi_hat - psi_d(t)) - Kd (psi_hat' -
-    psi_d'(t)): its projection P [tau; 0] equals P [0; u] (G = 0), Eq. (12) corrected, with
-    psi_hat' from Eq. (13) in numpy and psi_d(t) from the path."""
+    """tau = pinv(P_aa) P_ap u + g_theta with u = -Kp (psi_hat - psi_d(t)) - Kd (Q theta' -
+    psi_d'(t)): its projection P [tau; 0] equals P [0; u] (G = 0), Eq. (12) corrected with the
+    derivative on the measured kinematic rate Q theta' = -pinv(A_psi) A_theta theta' (numpy), and
+    psi_d(t) from the path."""
     exp = _tracking()
     system, arm, c = exp.system, exp.arm, exp.constraint
     law, th, ps = system.law, arm.active, arm.passive
@@ -63,14 +64,11 @@ def test_tracking_torque_is_the_pd_on_the_setpoint_error():
         q_hat = q.copy()
         q_hat[ps] = psi_hat
         A = c.velocity_jacobian(q_hat)
-        data = arm.model.createData()
-        pin.framesForwardKinematics(arm.model, data, q_hat)
-        phi = pin.log6(c.dockM_o * data.oMf[c.frame]).vector
-        psi_hat_dot = -np.linalg.pinv(A[:, ps]) @ A[:, th] @ v[th] - A[:, ps].T @ law.K_omega @ phi
+        rate = -np.linalg.pinv(A[:, ps]) @ A[:, th] @ v[th]  # Q theta', the measured rate
         psi_d, rate_d = law.path(t)
         assert np.abs(rate_d).max() > 0.05  # mid-path: the rate term matters
         u = np.zeros(system.nv)
-        u[ps] = -law.kp * (psi_hat - psi_d) - law.kd * (psi_hat_dot - rate_d)
+        u[ps] = -law.kp * (psi_hat - psi_d) - law.kd * (rate - rate_d)
         tau, _ = system.control(x, t)
         P = rs.projector(A)
         assert np.abs(P @ tau - P @ u).max() < 1e-9 * np.abs(u).max()
