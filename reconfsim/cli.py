@@ -232,19 +232,6 @@ def _run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _finish(summary_text: str, out: Path, traj, source: str) -> int:
-    """Print a mechanism or mission run's summary and where it went; exit code 3 if it stopped
-    early."""
-    print(summary_text)
-    print(f"results: {out}/")
-    if traj.partial:
-        line = (f"{source}: run stopped early: {traj.message}; the computed part is in {out}/ "
-                "(partial)")
-        print(f"error: {_one_line(line)}", file=sys.stderr)
-        return EXIT_PARTIAL
-    return 0
-
-
 class _progress:
     """A tqdm bar on a terminal and/or a live meshcat view; called with (t [s], state x)."""
 

@@ -13,20 +13,27 @@ scd = -log10 max_i |q_i - q_ref,i| / (1 + |q_ref,i|).
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from . import checkpoints
 from .errors import ReconfsimError
 from .mechanism_scenarios import MechanismExperiment, MechanismScenario, prepare
-from .results import package_versions, write_run
+from .results import package_versions
 from .simulate import Trajectory, simulate
 
 
-def diagnose(exp: MechanismExperiment, traj: Trajectory) -> dict[str, np.ndarray]:
+def diagnose(exp: MechanismExperiment, traj: Trajectory,
+             done: list[int] | None = None) -> dict[str, np.ndarray]:
     """Per sample: q'', multipliers, rank and singular values of A, residual g, tau of the
-    force elements, K, U, W, D and the energy balance E - E(0)."""
+    force elements, K, U, W, D and the energy balance E - E(0).
+
+    Args:
+        done: if given, ``done[0]`` counts the samples diagnosed (for a Ctrl-C midway).
+    """
     system = exp.system
     nv, m, n = system.nv, system.m, len(traj.t)
     out = {k: np.zeros((n, nv)) for k in ("qdd", "tau")}
@@ -49,6 +56,10 @@ def diagnose(exp: MechanismExperiment, traj: Trajectory) -> dict[str, np.ndarray
         out["constant_work"][i] = forces.constant_torque_work(q, q0)
         out["kinetic_energy"][i] = system.kinetic_energy(q, v)
         out["potential_energy"][i] = system.potential_energy(q)
+        if done is not None:
+            done[0] = i + 1
+            if i % 256 == 255:
+                checkpoints.reached("diagnose")
     t = traj.t
     # the sinusoidal torques' power and the dampers' loss, by the trapezoidal rule
     varying = out["torque_power"] - np.array([sum(tq.value * v[j] for j, tq in zip(
@@ -185,9 +196,55 @@ def format_summary(s: dict[str, Any]) -> str:
     return "\n".join(f"  {k:<{width}}  {v}" for k, v in rows)
 
 
+# what a Ctrl-C interrupted, for the one-line message
+WHILE = {"writing": "writing", "figures": "drawing the figures"}
+
+
+def _interruptible(exp: MechanismExperiment, progress_factory, irq) -> tuple[Trajectory, dict]:
+    """Integrate and diagnose under Ctrl-C (:class:`reconfsim.pipeline.Interrupts`): the
+    samples integrated before it (``simulate`` stops itself) or, in the diagnostics, the samples
+    diagnosed before it (at least the first), marked partial."""
+    sc = exp.scenario
+    try:
+        irq.arm()
+        checkpoints.enter("integrating")
+
+        with progress_factory(sc.duration) as progress:
+            def report(t: float, x: np.ndarray) -> None:
+                checkpoints.reached("progress")
+                if progress is not None:
+                    progress(t, x)
+
+            traj = simulate(exp.system, exp.x0, sc.duration, exp.settings, report)
+        irq.hold()
+    except KeyboardInterrupt:  # before simulate's own handler was in place
+        irq.hold()
+        traj = Trajectory(t=np.zeros(1), x=exp.x0[None, :].copy(), partial=True,
+                          message="interrupted at t = 0 s")
+    done = [0]
+    try:
+        irq.arm()
+        checkpoints.enter("diagnosing")
+        diag = diagnose(exp, traj, done)
+        irq.hold()
+        return traj, diag
+    except KeyboardInterrupt:
+        irq.hold()
+    k = max(done[0], 1)
+    message = (f"interrupted while diagnosing, at t = {traj.t[k - 1]:g} s: the {k} samples "
+               f"diagnosed are kept of {len(traj.t)} integrated"
+               + (f"; before: {traj.message}" if traj.partial else ""))
+    head = replace(traj, t=traj.t[:k], x=traj.x[:k], partial=True, message=message)
+    return head, diagnose(exp, head)
+
+
 def run_command(sc: MechanismScenario, args, progress_factory) -> int:
-    """``run`` for a mechanism scenario (called by :mod:`reconfsim.cli`); returns the exit code."""
-    from .cli import _finish
+    """``run`` for a mechanism scenario (called by :mod:`reconfsim.cli`); returns the exit code:
+    0 done, 3 stopped early (Ctrl-C, a singularity, a non-finite state: the computed samples are
+    written, ``partial`` in summary.json; or a Ctrl-C while writing: the result is complete)."""
+    import sys
+
+    from .pipeline import Interrupts, write_arrays
 
     if args.viz or args.html is not None:
         raise ReconfsimError.at(sc.source, "--viz/--html", "not available for mechanism "
@@ -196,16 +253,28 @@ def run_command(sc: MechanismScenario, args, progress_factory) -> int:
 
     # every input check, the output path included, before anything is simulated
     out = check_out(args.out if args.out is not None else Path("runs") / folder_name(sc.name))
-    exp = prepare(sc)
-    print(f"reconfsim: {sc.name} ({sc.source}): {sc.duration:g} s, {sc.integrator}, "
-          f"dt = {sc.dt:g} s", flush=True)
-    with progress_factory(sc.duration) as progress:
-        traj = simulate(exp.system, exp.x0, sc.duration, exp.settings, progress)
-    diag = diagnose(exp, traj)
-    summary = summarize(exp, traj, diag)
-    arrays = trajectory_arrays(exp, traj, diag)
-    from .mechanism_plots import mechanism_figures
+    with Interrupts() as irq:
+        checkpoints.enter("preparing")
+        exp = prepare(sc)  # a Ctrl-C here is held: the run then keeps the initial state
+        print(f"reconfsim: {sc.name} ({sc.source}): {sc.duration:g} s, {sc.integrator}, "
+              f"dt = {sc.dt:g} s", flush=True)
+        traj, diag = _interruptible(exp, progress_factory, irq)
+        summary = summarize(exp, traj, diag)
+        arrays = trajectory_arrays(exp, traj, diag)
+        from .mechanism_plots import mechanism_figures
 
-    write_run(out, arrays, summary,
-              None if args.no_plots else lambda folder: mechanism_figures(arrays, folder))
-    return _finish(format_summary(summary), out, traj, sc.source)
+        interrupted = write_arrays(out, arrays, summary, None if args.no_plots else
+                                   lambda folder: mechanism_figures(arrays, folder), irq)
+    print(format_summary(summary))
+    print(f"results: {out}/")
+    line = None
+    if traj.partial:
+        line = (f"{sc.source}: run stopped early: {traj.message}; the computed part is in "
+                f"{out}/ (partial)")
+    elif interrupted:
+        line = (f"{sc.source}: interrupted while {WHILE[interrupted]}: the result is complete "
+                f"in {out}/" + (" without all its figures" if interrupted == "figures" else ""))
+    if line:
+        print("error: " + " ".join(line.split()), file=sys.stderr)
+        return 3
+    return 0

@@ -28,36 +28,65 @@ Schema (every key optional unless noted; unknown keys are errors; SI units, radi
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pinocchio as pin
 
-from . import scenarios
 from .closures import POINT_DIRECTIONS, WELD_DIRECTIONS, Closure
 from .errors import ReconfsimError
 from .forces import JointTorque, Spring
 from .mechanisms import Mechanism, MechanismSystem, initial_state
 from .model import check_urdf, expand_urdf
 from .simulate import IntegratorSettings
+from .validation import (NUMBER, NUMBER_TABLE, NUMBERS, SIM_SCHEMA, STRING, STRINGS, TABLES,
+                         check_keys, number, show, text)
 
-CLOSURE_KEYS = {"name": str, "frame": str, "to": str, "kind": str, "directions": list,
-                "position": list, "rpy": list}
-SPRING_KEYS = {"a": str, "b": str, "stiffness": float, "rest_length": float, "damping": float}
-TORQUE_KEYS = {"joint": str, "value": float, "amplitude": float, "frequency": float,
-               "phase": float}
+if TYPE_CHECKING:  # annotations only: scenarios.load imports this module
+    from . import scenarios
+
+CLOSURE_KEYS = {"name": STRING, "frame": STRING, "to": STRING, "kind": STRING,
+                "directions": STRINGS, "position": NUMBERS, "rpy": NUMBERS}
+SPRING_KEYS = {"a": STRING, "b": STRING, "stiffness": NUMBER, "rest_length": NUMBER,
+               "damping": NUMBER}
+TORQUE_KEYS = {"joint": STRING, "value": NUMBER, "amplitude": NUMBER, "frequency": NUMBER,
+               "phase": NUMBER}
 SCHEMA: dict[str, Any] = {
-    "name": str, "description": str, "mode": str,
-    "model": {"file": str, "args": dict},
-    "closure": list, "spring": list, "torque": list,
-    "initial": {"q": dict, "v": dict, "testset_q": list},
-    "testset": {"names": list, "joints": list, "offsets": list, "t": float, "q": list,
-                "qdd0": list, "lambda0": list, "lambda_sign": float, "source": str},
-    "sim": dict(scenarios.SCHEMA["sim"]),
+    "name": STRING, "description": STRING, "mode": STRING,
+    "model": {"file": STRING, "args": NUMBER_TABLE},
+    "closure": TABLES, "spring": TABLES, "torque": TABLES,
+    "initial": {"q": NUMBER_TABLE, "v": NUMBER_TABLE, "testset_q": NUMBERS},
+    "testset": {"names": STRINGS, "joints": STRINGS, "offsets": NUMBERS, "t": NUMBER,
+                "q": NUMBERS, "qdd0": NUMBERS, "lambda0": NUMBERS, "lambda_sign": NUMBER,
+                "source": STRING},
+    "sim": SIM_SCHEMA,
 }
+# Physical bounds (lo, hi) of a mechanism's numbers, SI units, by key without its index: they
+# keep the arithmetic finite (a 1e308 N/m spring overflows its energy) and admit every
+# laboratory mechanism (Andrews': c0 = 4530 N/m, mom = 0.033 N m, q''(0) ~ 1.4e4 rad/s^2).
+BOUNDS: dict[str, tuple[float, float]] = {
+    "closure.position": (-1e3, 1e3), "closure.rpy": (-100.0, 100.0),        # [m], [rad]
+    "spring.stiffness": (0.0, 1e9), "spring.rest_length": (0.0, 1e3),       # [N/m], [m]
+    "spring.damping": (0.0, 1e9),                                           # [N s/m]
+    "torque.value": (-1e6, 1e6), "torque.amplitude": (-1e6, 1e6),           # [N m]
+    "torque.frequency": (0.0, 1e4), "torque.phase": (-100.0, 100.0),        # [Hz], [rad]
+    "initial.q": (-100.0, 100.0), "initial.v": (-1e3, 1e3),                 # [rad or m](/s)
+    "initial.testset_q": (-100.0, 100.0), "testset.offsets": (-100.0, 100.0),
+    "testset.t": (0.0, 1e7), "testset.q": (-1e6, 1e6),                      # [s], reference
+    "testset.qdd0": (-1e12, 1e12), "testset.lambda0": (-1e12, 1e12),
+    "testset.lambda_sign": (-1.0, 1.0),
+}
+MAX_NAME = 100  # characters of a name (it names the result folder), as the arm's
+
+
+def _finite(src: str, key: str, value: Any) -> float:
+    """A finite float within :data:`BOUNDS` of ``key`` (its indices dropped) or of its table."""
+    plain = re.sub(r"\[\d+\]", "", key)
+    return number(src, key, value, BOUNDS.get(plain) or BOUNDS.get(plain.rsplit(".", 1)[0]))
 
 
 @dataclass(frozen=True)
@@ -115,18 +144,11 @@ class MechanismScenario:
         return self.sim.integrator
 
 
-def load_raw(raw: dict, path: Path, overrides: list[str] | None) -> MechanismScenario:
-    """Validate a parsed mechanism scenario read from ``path``; apply ``--set`` overrides."""
-    for item in overrides or []:
-        scenarios._apply_override(raw, item, path.name, SCHEMA)
-    return from_dict(raw, path.name, path.parent, default_name=path.stem)
-
-
 def _numbers(src: str, key: str, value: Any, n: int | None = None) -> tuple[float, ...]:
     if not isinstance(value, list) or (n is not None and len(value) != n):
         raise ReconfsimError.at(src, key, f"must be an array of {n or 'some'} numbers, got "
-                                f"{value!r}")
-    return tuple(scenarios._finite(src, f"{key}[{i}]", x) for i, x in enumerate(value))
+                                f"{show(value)}")
+    return tuple(_finite(src, f"{key}[{i}]", x) for i, x in enumerate(value))
 
 
 def _table_list(raw: dict, key: str, keys: dict, src: str) -> list[dict]:
@@ -134,7 +156,7 @@ def _table_list(raw: dict, key: str, keys: dict, src: str) -> list[dict]:
     if not isinstance(items, list) or not all(isinstance(x, dict) for x in items):
         raise ReconfsimError.at(src, key, f"must be an array of tables ([[{key}]])")
     for i, item in enumerate(items):
-        scenarios._check_keys(item, keys, src, f"{key}[{i}].")
+        check_keys(item, keys, src, f"{key}[{i}].")
     return items
 
 
@@ -175,20 +197,25 @@ def _testset(src: str, table: dict) -> TestSet | None:
     offsets = _numbers(src, "testset.offsets", table["offsets"], n)
     if ("t" in table) != ("q" in table):
         raise ReconfsimError.at(src, "testset.t", "testset.t and testset.q go together")
-    t = scenarios._finite(src, "testset.t", table["t"]) if "t" in table else None
+    t = _finite(src, "testset.t", table["t"]) if "t" in table else None
     vectors = {k: _numbers(src, f"testset.{k}", table[k], n if k != "lambda0" else None)
                if k in table else None for k in ("q", "qdd0", "lambda0")}
-    sign = scenarios._finite(src, "testset.lambda_sign", table.get("lambda_sign", 1.0))
+    sign = _finite(src, "testset.lambda_sign", table.get("lambda_sign", 1.0))
     if sign not in (1.0, -1.0):
         raise ReconfsimError.at(src, "testset.lambda_sign", f"must be 1 or -1, got {sign:g}")
     return TestSet(tuple(names), tuple(joints), offsets, t, vectors["q"], vectors["qdd0"],
                    vectors["lambda0"], sign, str(table.get("source", "")))
 
 
-def from_dict(raw: dict, src: str, folder: Path = Path("."),
-              default_name: str = "scenario") -> MechanismScenario:
-    """Validate a parsed mechanism scenario (see the module docstring)."""
-    scenarios._check_keys(raw, SCHEMA, src, "")
+def from_dict(raw: dict, src: str, folder: Path, default_name: str,
+              settings: "scenarios.Scenario") -> MechanismScenario:
+    """Validate a parsed mechanism scenario (see the module docstring) whose keys
+    :func:`reconfsim.scenarios.load` checked against :data:`SCHEMA` and whose ``[sim]`` it
+    validated into ``settings``."""
+    check_keys(raw, SCHEMA, src, "")
+    name = raw.get("name", default_name)
+    text(src, "name", name, MAX_NAME)
+    text(src, "description", raw.get("description", ""), 2000)
     urdf, model_file = _model_urdf(src, folder, raw.get("model", {}))
     model = pin.buildModelFromXML(urdf)
     joint_names = list(model.names)[1:]
@@ -210,7 +237,7 @@ def from_dict(raw: dict, src: str, folder: Path = Path("."),
         for key in ("a", "b"):
             if key not in s:
                 raise ReconfsimError.at(src, f"spring[{i}].{key}", "required: a frame name")
-        values = {k: scenarios._finite(src, f"spring[{i}].{k}", s.get(k, 0.0))
+        values = {k: _finite(src, f"spring[{i}].{k}", s.get(k, 0.0))
                   for k in ("stiffness", "rest_length", "damping")}
         for k, x in values.items():
             if x < 0:
@@ -221,7 +248,7 @@ def from_dict(raw: dict, src: str, folder: Path = Path("."),
         if tq.get("joint") not in joint_names:
             raise ReconfsimError.at(src, f"torque[{i}].joint", "required, one of "
                                     + ", ".join(joint_names))
-        values = {k: scenarios._finite(src, f"torque[{i}].{k}", tq.get(k, 0.0))
+        values = {k: _finite(src, f"torque[{i}].{k}", tq.get(k, 0.0))
                   for k in ("value", "amplitude", "frequency", "phase")}
         torques.append(JointTorque(tq["joint"], **values))
 
@@ -238,7 +265,7 @@ def from_dict(raw: dict, src: str, folder: Path = Path("."),
             if j not in joint_names:
                 raise ReconfsimError.at(src, f"initial.{key}.{j}", "unknown joint; allowed: "
                                         + ", ".join(joint_names))
-            out[j] = scenarios._finite(src, f"initial.{key}.{j}", x)
+            out[j] = _finite(src, f"initial.{key}.{j}", x)
     testset_q0 = None
     if "testset_q" in initial:
         if testset is None or q0:
@@ -247,9 +274,6 @@ def from_dict(raw: dict, src: str, folder: Path = Path("."),
         testset_q0 = _numbers(src, "initial.testset_q", initial["testset_q"],
                               len(testset.names))
 
-    sim = dict(raw.get("sim", {}))
-    sim.setdefault("integrator", "radau")  # closed chains are stiff in general
-    settings = scenarios.from_dict({"mode": "free", "sim": sim}, src)
     if testset is not None and testset.t is not None:
         k = round(testset.t / settings.dt)
         if not (abs(k * settings.dt - testset.t) <= 1e-9 * testset.t
@@ -257,7 +281,7 @@ def from_dict(raw: dict, src: str, folder: Path = Path("."),
             raise ReconfsimError.at(src, "testset.t", f"{testset.t:g} s must be a sample time "
                                     f"(a multiple of sim.dt) within sim.duration")
     return MechanismScenario(
-        name=raw.get("name", default_name), source=src, description=raw.get("description", ""),
+        name=name, source=src, description=raw.get("description", ""),
         urdf=urdf, closures=tuple(closures), springs=tuple(springs), torques=tuple(torques),
         q0=q0, v0=v0, testset_q0=testset_q0, testset=testset, sim=settings,
         model_file=model_file)

@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
-from . import events, motion
+from . import checkpoints, events, motion
 from .constraint import DockConstraint
 from .errors import ReconfsimError
 from .estimator import estimator_gain
@@ -75,7 +75,7 @@ class Runner:
         docked, locked: the mode; oM_dock: the port pose D in B.
     """
 
-    def __init__(self, mission: Mission):
+    def __init__(self, mission: Mission, warm_up: bool = True):
         m = self.mission = mission
         self.full = load_arm(m.model_args, ("cyl1", "cyl2"), gravity=m.gravity)
         self.names = self.full.joint_names
@@ -100,7 +100,9 @@ class Runner:
         self.t = 0.0
         self.reconf = None  # (arm, constraint, system, psi_d) of the last reconfigure
         self.sim_wall = 0.0
-        self._warm_up()
+        self.current = 0  # the index of the phase running
+        if warm_up:
+            self._warm_up()
 
     def _warm_up(self) -> None:
         """Load (or compile) the numba kernels of the docked loop once, before any clock runs:
@@ -147,11 +149,21 @@ class Runner:
                          self.psi_hat.copy())
 
     # --- phases ---------------------------------------------------------------------------
+    def keep_initial(self) -> None:
+        """A run stopped before its first sample keeps the state it is in as one."""
+        if not self.log.t:
+            self.log.add(self.t, self.q.copy(), self.v.copy(), np.zeros_like(self.v),
+                         self.current, self.docked, tuple(self.locked[c] for c in CYLINDERS),
+                         self.psi_hat.copy())
+
     def run(self) -> tuple[bool, str]:
-        """Run every phase; (partial, message)."""
+        """Run every phase; (partial, message). A Ctrl-C or a stop keeps the samples recorded
+        (every phase before the one running; in a docked phase, its samples too)."""
         first = True
         try:
             for p in self.mission.phases:
+                self.current = p.index
+                checkpoints.reached("phase")  # the test hook: a signal at a phase's start
                 t0 = self.t
                 start = time.perf_counter()
                 getattr(self, "_" + p.kind)(p, first)
@@ -161,9 +173,13 @@ class Runner:
                 self.log.spans.append({"index": p.index, "name": p.name, "kind": p.kind,
                                        "t_start_s": t0, "t_end_s": self.t})
         except MissionStopped as exc:
+            self.keep_initial()
             return True, str(exc)
         except KeyboardInterrupt:
-            return True, f"interrupted at t = {self.t:g} s"
+            self.keep_initial()
+            p = self.mission.phases[self.current]
+            return True, (f"interrupted in phase[{p.index}] ({p.kind}) {p.name}, at t = "
+                          f"{self.log.t[-1]:g} s")
         return False, ""
 
     def _full_samples(self, arm: Arm, Q, V):
@@ -279,7 +295,8 @@ class Runner:
         hat_idx = np.array([PSI_NAMES.index(n) for n in arm.passive_names])
         x0 = np.concatenate((events.to_model(arm, self.names, self.q),
                              events.to_model(arm, self.names, self.v), self.psi_hat[hat_idx]))
-        traj = simulate(system, x0, duration, self.settings)
+        traj = simulate(system, x0, duration, self.settings,
+                        lambda t, x: checkpoints.reached("progress"))
         nq, nv = system.nq, system.nv
         controls = [system.control(x) for x in traj.x]
         tau_arm = np.array([u[0] for u in controls])
@@ -296,7 +313,8 @@ class Runner:
         self.q, self.v, self.t = q[k - 1].copy(), v[k - 1].copy(), self.t + traj.t[k - 1]
         self.psi_hat[hat_idx] = traj.x[k - 1, nq + nv:]
         if traj.partial:
-            raise MissionStopped(f"{self._where(p)}: {traj.message}")
+            raise MissionStopped(f"{self._where(p)}: {traj.message} of the phase (t = "
+                                 f"{self.t:g} s of the mission)")
         return end, traj, rates
 
     def _reconfigure(self, p: Phase, first: bool) -> None:
@@ -348,19 +366,56 @@ class Runner:
         self.log.events.append(ev)
 
 
-def run_mission(mission: Mission) -> "MissionResult":
+def run_mission(mission: Mission, interrupts=None, on_start=None) -> "MissionResult":
     """Run every phase and gather the arrays and the summary; writes nothing.
+
+    A Ctrl-C (SIGINT, under ``interrupts``, a :class:`reconfsim.pipeline.Interrupts`) ends the
+    run with the samples recorded so far, partial; while the models are built it is held, and
+    the run keeps the initial state alone.
+
+    Args:
+        on_start: called once the model is built and the initial state checked, before the
+            first phase (the CLI prints its header line there).
 
     Raises:
         ReconfsimError: bad input found while running (an unreachable goal, a missed
             capture): nothing is returned, nothing written.
     """
     from .mission_results import gather
+    from .pipeline import NUMERIC_ERRORS, Interrupts
 
+    if interrupts is None:
+        with Interrupts() as irq:
+            return run_mission(mission, irq, on_start)
+    irq, partial, message = interrupts, False, ""
     setup = time.perf_counter()
-    runner = Runner(mission)
+    irq.hold()
+    checkpoints.enter("preparing")
+    runner = Runner(mission, warm_up=False)
+    if on_start is not None:
+        on_start()
+    try:
+        irq.arm()
+        checkpoints.enter("compiling")
+        runner._warm_up()
+        irq.hold()
+    except KeyboardInterrupt:
+        irq.hold()
+        partial, message = True, "interrupted while compiling, at t = 0 s"
+    except NUMERIC_ERRORS:  # a warm-up only (e.g. a singular start): kernels compile on first use
+        irq.hold()
     setup = time.perf_counter() - setup
-    partial, message = runner.run()
+    if not partial:
+        try:
+            irq.arm()
+            checkpoints.enter("integrating")
+            partial, message = runner.run()
+            irq.hold()
+        except KeyboardInterrupt:  # between two checks of run's own handler
+            irq.hold()
+            partial, message = True, f"interrupted at t = {runner.t:g} s"
+    runner.keep_initial()
+    checkpoints.enter("diagnosing")
     return gather(runner, partial, message, setup)
 
 

@@ -7,11 +7,15 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from . import checkpoints
 from .errors import ReconfsimError
 from .mission import PSI_NAMES, MissionResult, Runner, run_mission
 from .model import CYLINDERS, EE_FRAME
 from .phases import Mission
 from .results import package_versions
+
+# what a Ctrl-C interrupted, for the one-line message
+WHILE = {"writing": "writing", "figures": "drawing the figures"}
 
 
 def gather(runner, partial: bool, message: str, setup_s: float) -> MissionResult:
@@ -140,8 +144,6 @@ def run_command(mission: Mission, args) -> int:
     import sys
     from pathlib import Path
 
-    from .results import write_run
-
     if args.viz:
         raise ReconfsimError.at(mission.source, "--viz", "no live view of a mission; write a "
                                 "replay with --html FILE or run: python -m reconfsim replay DIR")
@@ -151,23 +153,40 @@ def run_command(mission: Mission, args) -> int:
     out = check_out(args.out if args.out is not None
                     else Path("runs") / folder_name(mission.name))
     html = check_file(args.html, "--html") if args.html is not None else None
-    print(f"reconfsim: {mission.name} ({mission.source}): {len(mission.phases)} phases, "
-          f"dt = {mission.dt:g} s", flush=True)
-    result = run_mission(mission)
     from .mission_plots import timeline
+    from .pipeline import Interrupts, write_arrays
 
-    write_run(out, result.arrays, result.summary, None if args.no_plots else
-              lambda folder: timeline(result.arrays, result.summary, folder))
-    if html is not None:
-        from .viz import write_replay_html
+    with Interrupts() as irq:
+        result = run_mission(mission, irq, lambda: print(
+            f"reconfsim: {mission.name} ({mission.source}): {len(mission.phases)} phases, "
+            f"dt = {mission.dt:g} s", flush=True))
+        interrupted = write_arrays(out, result.arrays, result.summary, None if args.no_plots
+                                   else lambda folder: timeline(result.arrays, result.summary,
+                                                                folder), irq)
+        stopped = None
+        if result.partial:
+            stopped = (f"{mission.source}: run stopped early: {result.message}; the computed "
+                       f"part is in {out}/ (partial)")
+        elif interrupted:
+            stopped = (f"{mission.source}: interrupted while {WHILE[interrupted]}: the result "
+                       f"is complete in {out}/")
+        if html is not None:
+            from .viz import write_replay_html
 
-        write_replay_html(out, html)
-        print(f"replay: {html}")
+            try:
+                irq.arm()
+                checkpoints.enter("html")
+                write_replay_html(out, html)
+                irq.hold()
+                print(f"replay: {html}")
+            except KeyboardInterrupt:
+                stopped = stopped or (f"{mission.source}: interrupted while writing {html}: "
+                                      f"the result is complete in {out}/, the HTML replay was "
+                                      "not written")
     print(format_summary(result.summary))
     print(f"results: {out}/")
-    if result.partial:
-        print(f"error: {mission.source}: run stopped early: {result.message}; the computed "
-              f"part is in {out}/ (partial)", file=sys.stderr)
+    if stopped:
+        print("error: " + " ".join(stopped.split()), file=sys.stderr)
         return 3
     return 0
 

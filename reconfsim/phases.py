@@ -33,7 +33,6 @@ cylinder unlocked, ``lock`` right after a ``reconfigure``, ``undock`` docked and
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -42,6 +41,8 @@ from .errors import ReconfsimError
 from .events import Envelope
 from .model import CANONICAL_PSI0, CYLINDERS, default_model_path, xacro_defaults
 from .simulate import INTEGRATORS
+from .validation import BOUNDS as ARM_BOUNDS
+from .validation import MODEL_BOUNDS, RTOL_RANGE, number, parse_override, show, text
 
 PHASE_KINDS = ("move", "dock", "unlock", "reconfigure", "lock", "undock", "hold")
 PSI_NAMES = tuple(n for pairs in CYLINDERS.values() for n, _ in pairs)
@@ -60,6 +61,30 @@ PHASE_KEYS = {
 # Computed-torque gains: double pole at -sqrt(kp) = -10 1/s (critically damped with kd = 20).
 MOVE_KP, MOVE_KD, MOVE_SETTLE = 100.0, 20.0, 1.0
 MAX_SAMPLES = 2e7
+MAX_NAME = 100  # characters of a name (it names the result folder), as the arm's
+# Physical bounds (lo, hi) by key, SI units: the arm's (validation.BOUNDS) where the key means
+# the same, else ranges that keep the arithmetic finite and admit any sensible mission (a phase
+# key is named without its index: "phase.duration", "phase.goal.position").
+_DURATION = ARM_BOUNDS["sim.duration"]
+BOUNDS: dict[str, tuple[float, float]] = {
+    **{f"sim.{k}": ARM_BOUNDS[f"sim.{k}"] for k in ("dt", "atol", "max_step", "gravity")},
+    "sim.rtol": RTOL_RANGE,
+    "initial.theta": ARM_BOUNDS["initial.theta"], "initial.psi": ARM_BOUNDS["initial.psi"],
+    "initial.psi_hat_error": ARM_BOUNDS["estimator.initial_error"],
+    "dock.position": (-1e3, 1e3), "dock.rpy": (-100.0, 100.0),             # [m], [rad]
+    "dock.capture": (0.0, 1e3),                      # [m], [rad], [m/s], [rad/s]; and > 0
+    "phase.duration": _DURATION, "phase.settle": (0.0, _DURATION[1]),      # [s]
+    "phase.dwell": _DURATION, "phase.timeout": _DURATION,                  # [s]
+    "phase.kp": ARM_BOUNDS["control.kp"], "phase.kd": ARM_BOUNDS["control.kd"],
+    "phase.estimator_gain": ARM_BOUNDS["estimator.gain"],                  # [1/s]
+    "phase.target": ARM_BOUNDS["target.psi"],                              # [m, rad]
+    "phase.psi_tolerance": (0.0, 100.0), "phase.rate_tolerance": (0.0, 1e3),
+    "phase.goal.theta": ARM_BOUNDS["initial.theta"], "phase.goal.seed": ARM_BOUNDS["initial.theta"],
+    "phase.goal.position": (-1e3, 1e3), "phase.goal.rpy": (-100.0, 100.0),
+}
+# RK4 (the motion phases) is stable for a real pole s with |s| dt < 2.78 and along the
+# imaginary axis up to 2.83; computed torque's poles are the roots of s^2 + kd s + kp
+RK4_REACH = 2.5
 
 
 @dataclass(frozen=True)
@@ -124,14 +149,17 @@ class Mission:
 class _Reader:
     """Typed reads from one table with errors ``file: key: what is allowed``."""
 
-    def __init__(self, src: str, prefix: str, table: Any, allowed: set[str]):
+    def __init__(self, src: str, prefix: str, table: Any, allowed: set[str],
+                 family: str | None = None):
         if not isinstance(table, dict):
-            raise ReconfsimError.at(src, prefix.rstrip(".") or "toml", "must be a table")
+            raise ReconfsimError.at(src, prefix.rstrip(".") or "toml", "must be a table, got "
+                                    + show(table))
         for key in table:
             if key not in allowed:
                 raise ReconfsimError.at(src, prefix + key, "unknown key; allowed: "
                                         + (", ".join(sorted(allowed)) or "none"))
         self.src, self.prefix, self.table = src, prefix, table
+        self.family = prefix if family is None else family  # the key in BOUNDS, indices dropped
 
     def where(self, key: str) -> str:
         return self.prefix + key
@@ -140,13 +168,11 @@ class _Reader:
         value = self.table.get(key, default)
         if value is None:
             raise ReconfsimError.at(self.src, self.where(key), "required: a number")
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ReconfsimError.at(self.src, self.where(key), f"must be a number, got {value!r}")
-        if not math.isfinite(value):
-            raise ReconfsimError.at(self.src, self.where(key), f"must be finite, got {value!r}")
-        if positive and not value > 0:
-            raise ReconfsimError.at(self.src, self.where(key), f"must be > 0, got {value!r}")
-        return float(value)
+        bounds = BOUNDS.get(self.family + key) or BOUNDS.get(self.family.rstrip("."))
+        x = number(self.src, self.where(key), value, bounds)
+        if positive and not x > 0:
+            raise ReconfsimError.at(self.src, self.where(key), f"must be > 0, got {x:g}")
+        return x
 
     def vector(self, key: str, n: int, default: Any = None) -> tuple[float, ...] | None:
         value = self.table.get(key, default)
@@ -154,23 +180,25 @@ class _Reader:
             return None
         if not isinstance(value, list) or len(value) != n:
             raise ReconfsimError.at(self.src, self.where(key), f"must be an array of {n} "
-                                    f"numbers, got {value!r}")
+                                    f"numbers, got {show(value)}")
         sub = _Reader(self.src, self.where(key), {f"[{i}]": x for i, x in enumerate(value)},
-                      {f"[{i}]" for i in range(n)})
+                      {f"[{i}]" for i in range(n)}, self.family + key + ".")
         return tuple(sub.number(f"[{i}]") for i in range(n))
 
     def psi(self, key: str, allowed: tuple[str, ...], default: dict | None = None) -> dict:
         table = self.table.get(key, default if default is not None else {})
-        sub = _Reader(self.src, self.where(key) + ".", table, set(allowed))
+        sub = _Reader(self.src, self.where(key) + ".", table, set(allowed),
+                      self.family + key + ".")
         return {n: sub.number(n) for n in table}
 
     def cylinders(self, key: str) -> tuple[str, ...]:
         value = self.table.get(key, list(CYLINDERS))
-        if (not isinstance(value, list) or not value or len(set(value)) != len(value)
-                or any(c not in CYLINDERS for c in value)):
+        if (not isinstance(value, list) or not value
+                or not all(isinstance(c, str) and c in CYLINDERS for c in value)
+                or len(set(value)) != len(value)):
             raise ReconfsimError.at(self.src, self.where(key), "must be a non-empty list of "
                                     "distinct cylinders from " + ", ".join(CYLINDERS)
-                                    + f", got {value!r}")
+                                    + f", got {show(value)}")
         return tuple(c for c in CYLINDERS if c in value)
 
 
@@ -192,10 +220,13 @@ def from_dict(raw: dict, src: str, default_name: str = "mission") -> Mission:
     top = _Reader(src, "", raw, TOP_KEYS)
     for key in ("name", "description"):
         if key in raw and not isinstance(raw[key], str):
-            raise ReconfsimError.at(src, key, f"must be a string, got {raw[key]!r}")
+            raise ReconfsimError.at(src, key, f"must be a string, got {show(raw[key])}")
+    text(src, "name", raw.get("name", default_name), MAX_NAME)
+    text(src, "description", raw.get("description", ""), 2000)
     allowed_args = xacro_defaults(default_model_path())
     model = _Reader(src, "model.", raw.get("model", {}), set(allowed_args))
-    model_args = {k: model.number(k) for k in model.table}
+    model_args = {k: number(src, f"model.{k}", v, MODEL_BOUNDS.get(k))
+                  for k, v in model.table.items()}
 
     ini = _Reader(src, "initial.", raw.get("initial", {}), TABLE_KEYS["initial"])
     theta0 = ini.vector("theta", 6)
@@ -207,15 +238,16 @@ def from_dict(raw: dict, src: str, default_name: str = "mission") -> Mission:
     psi_hat_error.update(ini.psi("psi_hat_error", PSI_NAMES))
     docked0 = ini.table.get("docked", False)
     if not isinstance(docked0, bool):
-        raise ReconfsimError.at(src, "initial.docked", f"must be true or false, got {docked0!r}")
+        raise ReconfsimError.at(src, "initial.docked", f"must be true or false, got "
+                                f"{show(docked0)}")
 
     sim = _Reader(src, "sim.", raw.get("sim", {}), TABLE_KEYS["sim"])
     dt = sim.number("dt", 0.005, positive=True)
     gravity = sim.vector("gravity", 3, [0.0, 0.0, 0.0])
     integrator = sim.table.get("integrator", "radau")
-    if integrator not in INTEGRATORS:
+    if not isinstance(integrator, str) or integrator not in INTEGRATORS:
         raise ReconfsimError.at(src, "sim.integrator", f"must be one of {', '.join(INTEGRATORS)}"
-                                f", got {integrator!r}")
+                                f", got {show(integrator)}")
     tols = {k: sim.number(k, positive=True) if k in sim.table else None
             for k in ("rtol", "atol", "max_step")}
 
@@ -239,7 +271,7 @@ def from_dict(raw: dict, src: str, default_name: str = "mission") -> Mission:
     phase_list = raw.get("phase")
     if not isinstance(phase_list, list) or not phase_list:
         raise ReconfsimError.at(src, "phase", "must be a non-empty array of tables [[phase]]")
-    phases = _phases(src, phase_list, docked0, position is not None, len(rows))
+    phases = _phases(src, phase_list, docked0, position is not None, len(rows), dt)
     total = sum(p.duration + (p.settle if p.kind == "move" else 0.0)
                 + (p.timeout if p.kind == "lock" else 0.0) for p in phases)
     if total / dt > MAX_SAMPLES:
@@ -253,7 +285,8 @@ def from_dict(raw: dict, src: str, default_name: str = "mission") -> Mission:
         gravity=gravity, integrator=integrator, phases=phases, **tols)
 
 
-def _phases(src: str, items: list, docked: bool, has_port: bool, r: int) -> tuple[Phase, ...]:
+def _phases(src: str, items: list, docked: bool, has_port: bool, r: int,
+            dt: float) -> tuple[Phase, ...]:
     """Read every phase and run the sequence through the state machine."""
     locked = set(CYLINDERS)
     counts = {k: sum(1 for t in items if isinstance(t, dict) and t.get("kind") == k)
@@ -262,15 +295,16 @@ def _phases(src: str, items: list, docked: bool, has_port: bool, r: int) -> tupl
     out: list[Phase] = []
     for i, item in enumerate(items):
         kind = item.get("kind") if isinstance(item, dict) else None
-        if kind not in PHASE_KINDS:
+        if not isinstance(kind, str) or kind not in PHASE_KINDS:
             raise ReconfsimError.at(src, f"phase[{i}].kind", f"must be one of "
-                                    f"{', '.join(PHASE_KINDS)}, got {kind!r}")
+                                    f"{', '.join(PHASE_KINDS)}, got {show(kind)}")
         here = f"phase[{i}] ({kind})"
-        rd = _Reader(src, here + ".", item, PHASE_KEYS[kind] | {"kind", "name"})
+        rd = _Reader(src, here + ".", item, PHASE_KEYS[kind] | {"kind", "name"}, "phase.")
         seen[kind] += 1
         name = item.get("name", kind if counts[kind] == 1 else f"{kind}-{seen[kind]}")
         if not isinstance(name, str):
-            raise ReconfsimError.at(src, here + ".name", f"must be a string, got {name!r}")
+            raise ReconfsimError.at(src, here + ".name", f"must be a string, got {show(name)}")
+        text(src, here + ".name", name, MAX_NAME)
 
         def need(ok: bool, why: str) -> None:
             if not ok:
@@ -287,6 +321,7 @@ def _phases(src: str, items: list, docked: bool, has_port: bool, r: int) -> tupl
             kw["kd"] = rd.number("kd", MOVE_KD, positive=True)
             kw["settle"] = rd.number("settle", MOVE_SETTLE)
             need(kw["settle"] >= 0, "settle must be >= 0 [s]")
+
         elif kind == "dock":
             need(not docked, "already docked")
             need(not unlocked, "docking needs both cylinders locked")
@@ -328,8 +363,65 @@ def _phases(src: str, items: list, docked: bool, has_port: bool, r: int) -> tupl
         elif kind == "hold":
             need(not unlocked, "hold needs both cylinders locked")
             kw["duration"] = rd.number("duration", positive=True)
+        if kind == "move" or (kind == "hold" and not docked):  # RK4 on the free arm
+            kp, kd = kw.get("kp", MOVE_KP), kw.get("kd", MOVE_KD)
+            reach = max(abs(s) for s in _poles(kp, kd)) * dt
+            need(reach <= RK4_REACH, f"kp = {kp:g}, kd = {kd:g} put a pole of the motion loop "
+                 f"at |s| dt = {reach:.3g}: RK4 at sim.dt = {dt:g} s needs <= {RK4_REACH}; "
+                 "lower kp and kd or sim.dt")
+        for key in ("duration", "dwell", "timeout"):
+            if key in kw:
+                need(kw[key] >= dt, f"{key} must be >= sim.dt = {dt:g} s, got {kw[key]:g}")
         out.append(Phase(index=i, kind=kind, name=name, **kw))
     return tuple(out)
+
+
+def _poles(kp: float, kd: float) -> tuple[complex, complex]:
+    """The roots of s^2 + kd s + kp [1/s]: the computed-torque loop's poles."""
+    root = (complex(kd * kd - 4.0 * kp)) ** 0.5
+    return (-kd + root) / 2.0, (-kd - root) / 2.0
+
+
+def apply_override(raw: dict, item: str, src: str) -> None:
+    """Apply one ``--set`` to a mission's parsed table: ``TABLE.KEY=VALUE`` for its tables
+    (``sim.dt=0.01``, ``dock.capture.position=0.01``, ``initial.docked=true``, ``model.ARG=...``)
+    and ``phase[N].KEY=VALUE`` for phase N of the file (counted from 0), e.g.
+    ``phase[3].duration=40`` or ``phase[3].target.L1=1.5``. A key the mission does not have is
+    the one-line error, naming ``--set``; the values are checked as the file's."""
+    parts, value = parse_override(item, src)
+    head, key = parts[0], ".".join(parts)
+    phases = raw.get("phase") if isinstance(raw.get("phase"), list) else []
+    indices = f"phase[0] .. phase[{len(phases) - 1}]"
+    if head.startswith("phase"):
+        index = head[len("phase"):]
+        if not (index.startswith("[") and index.endswith("]") and index[1:-1].isdigit()):
+            raise ReconfsimError.at("--set", key, f"name a phase by its index: phase[N].KEY "
+                                    f"with {indices}, e.g. phase[0].duration=8")
+        n = int(index[1:-1])
+        if n >= len(phases) or not isinstance(phases[n], dict):
+            raise ReconfsimError.at("--set", head, f"no such phase in {src}; allowed: {indices}")
+        kind = phases[n].get("kind")
+        allowed = (PHASE_KEYS.get(kind, set()) if isinstance(kind, str) else set()) | {"name"}
+        if len(parts) < 2 or parts[1] not in allowed:
+            raise ReconfsimError.at("--set", key, f"phase[{n}] is a {show(kind)} phase: its "
+                                    "keys are " + ", ".join(sorted(allowed)))
+        node, rest = phases[n], parts[1:]
+    else:
+        top = sorted(TOP_KEYS - {"phase"})
+        if head not in top:
+            raise ReconfsimError.at("--set", head, "unknown key; allowed: " + ", ".join(top)
+                                    + f", {indices}")
+        inner = (set(xacro_defaults(default_model_path())) if head == "model"
+                 else TABLE_KEYS.get(head))
+        if inner is not None and len(parts) > 1 and parts[1] not in inner:
+            raise ReconfsimError.at("--set", ".".join(parts[:2]), "unknown key; allowed: "
+                                    + ", ".join(sorted(inner)))
+        node, rest = raw, parts
+    for part in rest[:-1]:
+        node = node.setdefault(part, {})
+        if not isinstance(node, dict):
+            raise ReconfsimError.at(src, key, "is not a table")
+    node[rest[-1]] = value
 
 
 def _goal(rd: _Reader, has_port: bool) -> tuple:
@@ -343,7 +435,8 @@ def _goal(rd: _Reader, has_port: bool) -> tuple:
     if not isinstance(goal, dict):
         raise ReconfsimError.at(rd.src, where, "required: \"dock\", {theta = [6]} or "
                                 "{position = [3], rpy = [3], seed = [6]}")
-    g = _Reader(rd.src, where + ".", goal, {"theta", "position", "rpy", "seed", "dock"})
+    g = _Reader(rd.src, where + ".", goal, {"theta", "position", "rpy", "seed", "dock"},
+                "phase.goal.")
     if "dock" in goal:
         if goal["dock"] is not True or not set(goal) <= {"dock", "seed"}:
             raise ReconfsimError.at(rd.src, where, "dock = true takes only a seed = [6]")

@@ -276,3 +276,53 @@ def stopped_message(result: RunResult, saved: Saved | None) -> str | None:
     if saved is not None and saved.interrupted == "writing":
         return f"{sc.source}: interrupted while writing: the result was completed in {where}"
     return None
+
+
+def write_arrays(out: Path, arrays: dict, summary: dict, figures, irq: Interrupts) -> str | None:
+    """Write a mechanism's or a mission's result folder (:func:`reconfsim.results.write_run`'s
+    protocol) under Ctrl-C as :func:`save` does: the first Ctrl-C while writing lets the write
+    finish; one while the figures are drawn stops them and the result is committed without the
+    rest. A second Ctrl-C while writing abandons it (the previous result stays).
+
+    Args:
+        figures: None, or ``figures(folder)`` drawing into the staged result's figures folder.
+
+    Returns:
+        The phase a Ctrl-C interrupted (``"writing"`` or ``"figures"``), or None.
+    """
+    from .outpaths import check_out
+
+    staging = Staging(check_out(Path(out), "out")).create()
+    interrupted = None
+    try:
+        irq.hold()
+        checkpoints.enter("writing")
+        staging.write_trajectory(arrays)
+        if irq.pending:
+            interrupted = "writing"
+        elif figures is not None:
+            try:
+                irq.arm()
+                checkpoints.enter("figures")
+                figures(staging.path / FIGURES)
+                irq.hold()
+            except KeyboardInterrupt:
+                interrupted = "figures"
+            irq.hold()
+        folder = staging.path / FIGURES
+        if figures is not None:
+            summary = dict(summary, figures=sorted(f"{FIGURES}/{p.name}" for p in
+                                                   folder.glob("*.png")) if folder.is_dir()
+                           else [])
+        if interrupted:
+            summary = dict(summary, interrupted=interrupted)
+        checkpoints.enter("writing")
+        staging.write_summary(summary)
+        staging.commit()
+    except BaseException:
+        staging.discard()
+        raise
+    if irq.pending and interrupted is None:
+        interrupted = "writing"
+    irq.pending = 0
+    return interrupted

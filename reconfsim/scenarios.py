@@ -39,9 +39,10 @@ from .constraint import DIRECTIONS, check_counts, direction_rows
 from .errors import ReconfsimError
 from .model import CANONICAL_PSI0, CYLINDERS, canonical_theta0, xacro_defaults, default_model_path
 from .simulate import INTEGRATORS
-from .validation import (BOOLEAN, NUMBER, NUMBER_OR_TABLE, NUMBER_TABLE, NUMBERS, STRING,
-                         STRINGS, TABLES_OF_NUMBERS, check_keys, is_number, number, parse_toml,
-                         show, text)
+from .validation import (BOOLEAN, BOUNDS, MODEL_BOUNDS, NUMBER, NUMBER_OR_TABLE,  # noqa: F401
+                         NUMBER_TABLE, NUMBERS, SIM_SCHEMA, STRING, STRINGS, TABLES_OF_NUMBERS,
+                         RTOL_RANGE, check_keys, is_number, number, parse_override, parse_toml, show,
+                         text)
 
 PSI_NAMES = tuple(name for pairs in CYLINDERS.values() for name, _ in pairs)  # L1 alpha1 L2 alpha2
 MODES = ("reconfigure", "free")
@@ -59,43 +60,10 @@ SCHEMA: dict[str, Any] = {
                 "saturate": BOOLEAN},
     "estimator": {"gain": NUMBER, "initial_error": NUMBER_TABLE},
     "free": {"kinetic_energy": NUMBER, "psi_rate": NUMBER_TABLE},
-    "sim": {"duration": NUMBER, "integrator": STRING, "dt": NUMBER, "rtol": NUMBER,
-            "atol": NUMBER, "max_step": NUMBER, "gravity": NUMBERS,
-            "drift_compensation": BOOLEAN},
+    "sim": SIM_SCHEMA,
     "dock": {"directions": STRINGS},
 }
 
-# Physical bounds (lo, hi) of numeric values, SI units; a per-coordinate table entry takes its
-# table's bounds. They keep every run's arithmetic finite and its meaning physical: gains and
-# rates 1e5 times the paper's (Kp = 5, Kd = 30, K_omega = 10 1/s) are still allowed; a step below
-# 1 us resolves nothing the closed loop has (its fastest pole is about -214 1/s); an absolute
-# tolerance below 1e-15 is below the round-off of the O(1) m, rad, m/s states.
-BOUNDS: dict[str, tuple[float, float]] = {
-    "control.kp": (0.0, 1e6), "control.kd": (0.0, 1e6),   # [N/m, N m/rad], [N s/m, N m s/rad]
-    "estimator.gain": (0.0, 1e6),                         # [1/s]
-    "estimator.initial_error": (-10.0, 10.0),             # [m, rad]; prepare checks ranges
-    "initial.theta": (-100.0, 100.0),                     # [rad]; prepare checks joint ranges
-    "initial.psi": (-100.0, 100.0), "target.psi": (-100.0, 100.0),  # [m, rad]; likewise
-    "target.waypoints": (-100.0, 100.0),                  # [m, rad]; prepare checks ranges
-    "target.speed_limit": (0.0, 1e3),                     # [m/s, rad/s]; and > 0
-    "free.kinetic_energy": (1e-12, 1e3),                  # [J]; the paper's K0 = 3.2e-2 J
-    "free.psi_rate": (-1e6, 1e6),                         # a direction: only ratios matter
-    "sim.duration": (1e-6, 1e7),                          # [s]
-    "sim.dt": (1e-6, 1e3),                                # [s]; and dt <= duration
-    "sim.atol": (1e-15, 1.0),
-    "sim.max_step": (1e-9, math.inf),                     # [s]; and >= dt / 1000
-    "sim.gravity": (-1e3, 1e3),                           # [m/s^2] per component (~100 g)
-}
-# Bounds of the xacro arguments ([m], [kg/m], [kg], [kg m^2], [rad]): below them the inertia
-# matrix loses its digits (a 1e-300 kg joint makes K = NaN), above them nothing is an arm.
-# ``model.check_model_args`` then checks the construction (length_max reachable, ...).
-MODEL_BOUNDS: dict[str, tuple[float, float]] = {
-    **{k: (0.0, 100.0) for k in ("d1", "d4", "d5", "d6")},
-    **{k: (1e-3, 100.0) for k in ("outer_length", "inner_length", "housing_length",
-                                  "length_min", "length_max", "satellite_size")},
-    "tube_radius": (1e-4, 10.0), "tube_density": (1e-3, 1e5), "joint_mass": (1e-3, 1e5),
-    "joint_inertia": (1e-9, 1e5), "angle_limit": (1e-3, 100.0), "extra_modules": (0, 64),
-}
 MAX_NAME = 100          # characters of a scenario name (it names the result folder)
 MAX_FILE_BYTES = 2**20  # a scenario file is a few hundred bytes; refuse what cannot be one
 
@@ -189,31 +157,30 @@ def load(name_or_path: str, overrides: list[str] | None = None) -> Scenario:
     except (OSError, UnicodeDecodeError) as exc:
         raise ReconfsimError.at(src, "file", f"cannot read: {exc}") from None
     if raw.get("mode") == "mechanism":  # a closed-chain mechanism: its own schema and loader
-        from . import mechanism_scenarios
+        from . import mechanism_scenarios as mech
 
-        return mechanism_scenarios.load_raw(raw, path, overrides)
+        for item in overrides or []:
+            _apply_override(raw, item, src, mech.SCHEMA)
+        check_keys(raw, mech.SCHEMA, src, "")
+        sim = dict(raw.get("sim", {}))
+        sim.setdefault("integrator", "radau")  # closed chains are stiff in general
+        settings = from_dict({"mode": "free", "sim": sim}, src)  # the arm's checks of [sim]
+        return mech.from_dict(raw, src, path.parent, path.stem, settings)
+    if "phase" in raw:  # a whole cycle (issue 13): the phase list has its own loader
+        from . import phases
+
+        for item in overrides or []:
+            phases.apply_override(raw, item, src)
+        return phases.from_dict(raw, src, default_name=path.stem)
     for item in overrides or []:
         _apply_override(raw, item, src)
-    if "phase" in raw:  # a whole cycle (issue 13): the phase list has its own loader
-        from .phases import from_dict as mission_from_dict
-
-        return mission_from_dict(raw, src, default_name=path.stem)
     return from_dict(raw, src, default_name=path.stem)
 
 
 def _apply_override(raw: dict, item: str, src: str, schema: dict | None = None) -> None:
-    key, sep, value = item.partition("=")
-    if not sep or not key.strip():
-        raise ReconfsimError.at(src, f"--set {item}", "expected TABLE.KEY=VALUE, e.g. "
-                                "sim.duration=120")
-    try:
-        parsed = tomllib.loads(f"v = {value.strip()}")["v"]
-    except tomllib.TOMLDecodeError:
-        parsed = value.strip()  # a bare word: take it as a string
-    except (RecursionError, ValueError):
-        parse_toml(f"v = {value.strip()}", "--set", key.strip())  # raises the one-line error
-    node = raw
-    *tables, last = key.strip().split(".")
+    parts, parsed = parse_override(item, src)
+    key = ".".join(parts)
+    tables, last = parts[:-1], parts[-1]
     schema: Any = SCHEMA if schema is None else schema
     for i, part in enumerate(tables + [last]):
         # a typo on the command line is named there, not blamed on the file
@@ -223,6 +190,7 @@ def _apply_override(raw: dict, item: str, src: str, schema: dict | None = None) 
                 raise ReconfsimError.at("--set", where, "unknown key; allowed: "
                                         + ", ".join(schema))
             schema = schema[part]
+    node = raw
     for t in tables:
         node = node.setdefault(t, {})
         if not isinstance(node, dict):
@@ -235,7 +203,6 @@ def _apply_override(raw: dict, item: str, src: str, schema: dict | None = None) 
 # (below 100 eps the error control only sees round-off; at 1 or above it controls nothing).
 MAX_SAMPLES = 2e7
 MAX_STEPS_PER_SAMPLE = 1000
-RTOL_RANGE = (100 * 2.220446049250313e-16, 1.0)
 
 
 def _finite(src: str, key: str, value: Any, bounds: tuple[float, float] | None = None) -> float:

@@ -43,6 +43,8 @@ _PER_SAMPLE = ("q", "v", "tau", "psi", "psi_hat", "phi", "dock_wrench", "sigma_m
                "sigma_min_A_psi", "kinetic_energy")
 _REQUIRED = ("t", "q", "v", "joint_names", "passive_names", "psi", "dock_pose", "model_urdf",
              "locked_joints", "locked_values")
+# a mechanism's result (mode = "mechanism") has no arm: no passive joints, dock or locks
+_REQUIRED_MECHANISM = ("t", "q", "v", "joint_names", "model_urdf")
 
 
 # --- strict JSON ----------------------------------------------------------------------------------
@@ -296,7 +298,7 @@ def read_result(folder: Path, key: str = "result") -> Result:
             raise ValueError("not a run summary (no boolean 'partial')")
     except (OSError, UnicodeDecodeError, ValueError) as exc:
         raise ReconfsimError.at(str(summary_path), key, f"unreadable summary: {exc}") from None
-    arrays = _read_npz(folder / TRAJECTORY, key)
+    arrays = _read_npz(folder / TRAJECTORY, key, summary.get("mode") == "mechanism")
     n = len(arrays["t"])
     if summary.get("samples") not in (None, n):
         raise ReconfsimError.at(str(summary_path), key, f"says {summary['samples']} samples, "
@@ -304,7 +306,7 @@ def read_result(folder: Path, key: str = "result") -> Result:
     return Result(folder, arrays, summary, manifest)
 
 
-def _read_npz(path: Path, key: str) -> dict[str, np.ndarray]:
+def _read_npz(path: Path, key: str, mechanism: bool = False) -> dict[str, np.ndarray]:
     import zipfile
     import zlib
 
@@ -313,7 +315,7 @@ def _read_npz(path: Path, key: str) -> dict[str, np.ndarray]:
             arrays = {k: npz[k] for k in npz.files}
     except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error) as exc:
         raise ReconfsimError.at(str(path), key, f"unreadable trajectory: {exc}") from None
-    missing = [k for k in _REQUIRED if k not in arrays]
+    missing = [k for k in (_REQUIRED_MECHANISM if mechanism else _REQUIRED) if k not in arrays]
     if missing:
         raise ReconfsimError.at(str(path), key, f"lacks the arrays {', '.join(missing)}")
     t = arrays["t"]
@@ -326,7 +328,9 @@ def _read_npz(path: Path, key: str) -> dict[str, np.ndarray]:
         if name in arrays and (arrays[name].ndim == 0 or len(arrays[name]) != n):
             raise ReconfsimError.at(str(path), key, f"{name} has shape {arrays[name].shape}, "
                                     f"not {n} samples as t")
-    if arrays["q"].shape != (n, nq) or arrays["dock_pose"].shape != (4, 4):
+    dock = arrays.get("dock_pose", np.eye(4))
+    if arrays["q"].shape[:1] != (n,) or (not mechanism and arrays["q"].shape != (n, nq)) \
+            or dock.shape != (4, 4):
         raise ReconfsimError.at(str(path), key, f"inconsistent arrays: q {arrays['q'].shape} "
-                                f"for {nq} joints, dock_pose {arrays['dock_pose'].shape}")
+                                f"for {nq} joints, dock_pose {dock.shape}")
     return arrays

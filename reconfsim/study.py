@@ -121,11 +121,22 @@ def _schema_kind(src: str, where: str, key: str) -> Any:
             names = [f"{prefix}.{k}" if prefix else k for k in kind]
             raise ReconfsimError.at(src, where, "unknown scenario key; allowed: "
                                     + ", ".join(names))
-        kind = kind[part]
+        kind = _plain(kind[part])
     if isinstance(kind, dict):
         raise ReconfsimError.at(src, where, f"is a table; name one of its keys, e.g. "
                                 f"{key}.{next(iter(kind))}")
     return kind
+
+
+def _plain(kind: Any) -> Any:
+    """The scenario schema's structural kinds (:mod:`reconfsim.validation`) as the plain types
+    a study checks its values against."""
+    from . import validation as v
+
+    plain = {v.NUMBER: float, v.NUMBER_TABLE: dict, v.NUMBER_OR_TABLE: (float, dict),
+             v.STRING: str, v.BOOLEAN: bool, v.STRINGS: list, v.NUMBERS: list,
+             v.TABLES_OF_NUMBERS: list}
+    return plain.get(kind, kind) if isinstance(kind, v.Kind) else kind
 
 
 def _is_number(value: Any) -> bool:

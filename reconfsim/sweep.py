@@ -1,7 +1,7 @@
 """``python -m reconfsim sweep``: a study's points on Dask, stored as they finish, resumable.
 
 A point is the base scenario with its overrides, run through the library exactly as ``run``
-does (:func:`reconfsim.experiment.run_scenario`, no figures). Its result is stored on the client
+does (:func:`reconfsim.pipeline.run_scenario`, no figures). Its result is stored on the client
 side as ``OUT/points/<key>.json`` (atomically, when its future completes), keyed by a sha256 of
 the fully resolved :class:`~reconfsim.scenarios.Scenario` and the package version; a rerun into
 the same folder computes only the keys that are missing. Then ``OUT/results.parquet`` and
@@ -132,7 +132,7 @@ def _one_line(text: str) -> str:
 def run_point(sc) -> dict[str, Any]:
     """Run one point on a worker; never raises (a failure is a result with its message)."""
     single_thread_blas()
-    from .experiment import run_scenario
+    from .pipeline import run_scenario
 
     start = time.perf_counter()
     try:

@@ -42,9 +42,68 @@ NUMBER_OR_TABLE = Kind("number or table of numbers",
                        lambda v: is_number(v) or NUMBER_TABLE.test(v))
 TABLES_OF_NUMBERS = Kind("array of tables of numbers", lambda v: isinstance(v, list)
                          and all(NUMBER_TABLE.test(x) for x in v))
+TABLES = Kind("array of tables ([[...]])", lambda v: isinstance(v, list)
+              and all(isinstance(x, dict) for x in v))
 # plain types in SCHEMA mean the obvious kind
 PLAIN = {float: NUMBER, str: STRING, bool: BOOLEAN, list: Kind("array", lambda v: isinstance(
     v, list)), dict: Kind("table", lambda v: isinstance(v, dict))}
+
+
+# The [sim] table of every kind of scenario (the arm's, a mechanism's)
+SIM_SCHEMA: dict[str, Any] = {
+    "duration": NUMBER, "integrator": STRING, "dt": NUMBER, "rtol": NUMBER, "atol": NUMBER,
+    "max_step": NUMBER, "gravity": NUMBERS, "drift_compensation": BOOLEAN}
+
+# Physical bounds (lo, hi) of numeric values, SI units; a per-coordinate table entry takes its
+# table's bounds. They keep every run's arithmetic finite and its meaning physical: gains and
+# rates 1e5 times the paper's (Kp = 5, Kd = 30, K_omega = 10 1/s) are still allowed; a step below
+# 1 us resolves nothing the closed loop has (its fastest pole is about -214 1/s); an absolute
+# tolerance below 1e-15 is below the round-off of the O(1) m, rad, m/s states.
+BOUNDS: dict[str, tuple[float, float]] = {
+    "control.kp": (0.0, 1e6), "control.kd": (0.0, 1e6),   # [N/m, N m/rad], [N s/m, N m s/rad]
+    "estimator.gain": (0.0, 1e6),                         # [1/s]
+    "estimator.initial_error": (-10.0, 10.0),             # [m, rad]; prepare checks ranges
+    "initial.theta": (-100.0, 100.0),                     # [rad]; prepare checks joint ranges
+    "initial.psi": (-100.0, 100.0), "target.psi": (-100.0, 100.0),  # [m, rad]; likewise
+    "target.waypoints": (-100.0, 100.0),                  # [m, rad]; prepare checks ranges
+    "target.speed_limit": (0.0, 1e3),                     # [m/s, rad/s]; and > 0
+    "free.kinetic_energy": (1e-12, 1e3),                  # [J]; the paper's K0 = 3.2e-2 J
+    "free.psi_rate": (-1e6, 1e6),                         # a direction: only ratios matter
+    "sim.duration": (1e-6, 1e7),                          # [s]
+    "sim.dt": (1e-6, 1e3),                                # [s]; and dt <= duration
+    "sim.atol": (1e-15, 1.0),
+    "sim.max_step": (1e-9, math.inf),                     # [s]; and >= dt / 1000
+    "sim.gravity": (-1e3, 1e3),                           # [m/s^2] per component (~100 g)
+}
+# relative tolerances: below 100 eps the error control only sees round-off; at 1 or above it
+# controls nothing
+RTOL_RANGE = (100 * 2.220446049250313e-16, 1.0)
+# Bounds of the xacro arguments ([m], [kg/m], [kg], [kg m^2], [rad]): below them the inertia
+# matrix loses its digits (a 1e-300 kg joint makes K = NaN), above them nothing is an arm.
+# ``model.check_model_args`` then checks the construction (length_max reachable, ...).
+MODEL_BOUNDS: dict[str, tuple[float, float]] = {
+    **{k: (0.0, 100.0) for k in ("d1", "d4", "d5", "d6")},
+    **{k: (1e-3, 100.0) for k in ("outer_length", "inner_length", "housing_length",
+                                  "length_min", "length_max", "satellite_size")},
+    "tube_radius": (1e-4, 10.0), "tube_density": (1e-3, 1e5), "joint_mass": (1e-3, 1e5),
+    "joint_inertia": (1e-9, 1e5), "angle_limit": (1e-3, 100.0), "extra_modules": (0, 64),
+}
+
+def parse_override(item: str, src: str) -> tuple[list[str], Any]:
+    """A ``--set KEY.PATH=VALUE`` string as (the key's parts, the TOML value); a bare word is a
+    string. A malformed item or a hostile value (nesting, 5000 digits) is the one-line error."""
+    key, sep, value = item.partition("=")
+    parts = key.strip().split(".")
+    if not sep or not all(p.strip() for p in parts):
+        raise ReconfsimError.at(src, f"--set {item}", "expected TABLE.KEY=VALUE, e.g. "
+                                "sim.duration=120")
+    try:
+        parsed = tomllib.loads(f"v = {value.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        parsed = value.strip()  # a bare word: take it as a string
+    except (RecursionError, ValueError):
+        parse_toml(f"v = {value.strip()}", "--set", key.strip())  # raises the one-line error
+    return [p.strip() for p in parts], parsed
 
 
 def parse_toml(text: str, src: str, key: str) -> dict:

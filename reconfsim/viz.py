@@ -155,6 +155,11 @@ def load_run(run_dir: Path) -> Run:
     """
     run_dir = Path(run_dir)
     result = read_result(run_dir, "replay")
+    if result.summary.get("mode") == "mechanism":
+        raise ReconfsimError.at(str(run_dir), "replay", "replay shows the arm only (its runs "
+                                "and missions); this is the result of a mechanism scenario "
+                                f"({result.summary.get('source', 'mode = mechanism')}): see "
+                                "its figures/ or read its trajectory.npz")
     d, path = result.arrays, run_dir / TRAJECTORY
     try:
         joint_names = [str(n) for n in d["joint_names"]]

@@ -314,10 +314,10 @@ def test_diagnostics_equal_the_per_sample_evaluation_and_pinocchio_energy():
     and Pinocchio's own kinetic energy (20), on a short unfold with the estimator off."""
     import pinocchio as pin
 
-    from reconfsim import experiment
+    from reconfsim import pipeline
     from reconfsim.constraint import singular_values
 
-    run = experiment.run_scenario("unfold", ["sim.duration=0.5", "sim.dt=0.01"])
+    run = pipeline.run_scenario("unfold", ["sim.duration=0.5", "sim.dt=0.01"])
     exp, traj, diag = run.experiment, run.trajectory, run.diagnostics
     system, arm = exp.system, exp.arm
     nq, nv = system.nq, system.nv
