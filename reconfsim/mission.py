@@ -366,59 +366,6 @@ class Runner:
         self.log.events.append(ev)
 
 
-def run_mission(mission: Mission, interrupts=None, on_start=None) -> "MissionResult":
-    """Run every phase and gather the arrays and the summary; writes nothing.
-
-    A Ctrl-C (SIGINT, under ``interrupts``, a :class:`reconfsim.pipeline.Interrupts`) ends the
-    run with the samples recorded so far, partial; while the models are built it is held, and
-    the run keeps the initial state alone.
-
-    Args:
-        on_start: called once the model is built and the initial state checked, before the
-            first phase (the CLI prints its header line there).
-
-    Raises:
-        ReconfsimError: bad input found while running (an unreachable goal, a missed
-            capture): nothing is returned, nothing written.
-    """
-    from .mission_results import gather
-    from .pipeline import NUMERIC_ERRORS, Interrupts
-
-    if interrupts is None:
-        with Interrupts() as irq:
-            return run_mission(mission, irq, on_start)
-    irq, partial, message = interrupts, False, ""
-    setup = time.perf_counter()
-    irq.hold()
-    checkpoints.enter("preparing")
-    runner = Runner(mission, warm_up=False)
-    if on_start is not None:
-        on_start()
-    try:
-        irq.arm()
-        checkpoints.enter("compiling")
-        runner._warm_up()
-        irq.hold()
-    except KeyboardInterrupt:
-        irq.hold()
-        partial, message = True, "interrupted while compiling, at t = 0 s"
-    except NUMERIC_ERRORS:  # a warm-up only (e.g. a singular start): kernels compile on first use
-        irq.hold()
-    setup = time.perf_counter() - setup
-    if not partial:
-        try:
-            irq.arm()
-            checkpoints.enter("integrating")
-            partial, message = runner.run()
-            irq.hold()
-        except KeyboardInterrupt:  # between two checks of run's own handler
-            irq.hold()
-            partial, message = True, f"interrupted at t = {runner.t:g} s"
-    runner.keep_initial()
-    checkpoints.enter("diagnosing")
-    return gather(runner, partial, message, setup)
-
-
 @dataclass
 class MissionResult:
     """What a mission produced: trajectory arrays, the summary, and whether it stopped early."""

@@ -4,12 +4,14 @@ command and the bench entry for missions."""
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pinocchio as pin
 
 from . import checkpoints
 from .errors import ReconfsimError
-from .mission import PSI_NAMES, MissionResult, Runner, run_mission
+from .mission import PSI_NAMES, MissionResult, Runner
 from .model import CYLINDERS, EE_FRAME
 from .phases import Mission
 from .results import package_versions
@@ -58,6 +60,58 @@ def gather(runner, partial: bool, message: str, setup_s: float) -> MissionResult
     }
     return MissionResult(arrays, summarize(runner, arrays, partial, message, setup_s),
                          partial, message)
+
+
+def run_mission(mission: Mission, interrupts=None, on_start=None) -> MissionResult:
+    """Run every phase and gather the arrays and the summary; writes nothing.
+
+    A Ctrl-C (SIGINT, under ``interrupts``, a :class:`reconfsim.pipeline.Interrupts`) ends the
+    run with the samples recorded so far, partial; while the models are built it is held, and
+    the run keeps the initial state alone.
+
+    Args:
+        on_start: called once the model is built and the initial state checked, before the
+            first phase (the CLI prints its header line there).
+
+    Raises:
+        ReconfsimError: bad input found while running (an unreachable goal, a missed
+            capture): nothing is returned, nothing written.
+    """
+    from .pipeline import NUMERIC_ERRORS, Interrupts
+
+    if interrupts is None:
+        with Interrupts() as irq:
+            return run_mission(mission, irq, on_start)
+    irq, partial, message = interrupts, False, ""
+    setup = time.perf_counter()
+    irq.hold()
+    checkpoints.enter("preparing")
+    runner = Runner(mission, warm_up=False)
+    if on_start is not None:
+        on_start()
+    try:
+        irq.arm()
+        checkpoints.enter("compiling")
+        runner._warm_up()
+        irq.hold()
+    except KeyboardInterrupt:
+        irq.hold()
+        partial, message = True, "interrupted while compiling, at t = 0 s"
+    except NUMERIC_ERRORS:  # a warm-up only (e.g. a singular start): kernels compile on first use
+        irq.hold()
+    setup = time.perf_counter() - setup
+    if not partial:
+        try:
+            irq.arm()
+            checkpoints.enter("integrating")
+            partial, message = runner.run()
+            irq.hold()
+        except KeyboardInterrupt:  # between two checks of run's own handler
+            irq.hold()
+            partial, message = True, f"interrupted at t = {runner.t:g} s"
+    runner.keep_initial()
+    checkpoints.enter("diagnosing")
+    return gather(runner, partial, message, setup)
 
 
 def summarize(runner, arrays: dict, partial: bool, message: str, setup_s: float) -> dict:

@@ -16,7 +16,7 @@ import meshcat
 import meshcat.geometry as mg
 import numpy as np
 
-from .viz import Run, _Scene
+from .replay_scene import Run, _Scene
 
 LOCKED_RGB, UNLOCKED_RGB = 0xD62728, 0x2CA02C
 SLEEVE_RADIUS = 0.09  # [m] just outside a housing drum (radius 0.064 m, length 0.1 m)

@@ -42,7 +42,7 @@ from .events import Envelope
 from .model import CANONICAL_PSI0, CYLINDERS, default_model_path, xacro_defaults
 from .simulate import INTEGRATORS
 from .validation import BOUNDS as ARM_BOUNDS
-from .validation import MODEL_BOUNDS, RTOL_RANGE, number, parse_override, show, text
+from .validation import MODEL_BOUNDS, RTOL_RANGE, number, show, text
 
 PHASE_KINDS = ("move", "dock", "unlock", "reconfigure", "lock", "undock", "hold")
 PSI_NAMES = tuple(n for pairs in CYLINDERS.values() for n, _ in pairs)
@@ -380,48 +380,6 @@ def _poles(kp: float, kd: float) -> tuple[complex, complex]:
     """The roots of s^2 + kd s + kp [1/s]: the computed-torque loop's poles."""
     root = (complex(kd * kd - 4.0 * kp)) ** 0.5
     return (-kd + root) / 2.0, (-kd - root) / 2.0
-
-
-def apply_override(raw: dict, item: str, src: str) -> None:
-    """Apply one ``--set`` to a mission's parsed table: ``TABLE.KEY=VALUE`` for its tables
-    (``sim.dt=0.01``, ``dock.capture.position=0.01``, ``initial.docked=true``, ``model.ARG=...``)
-    and ``phase[N].KEY=VALUE`` for phase N of the file (counted from 0), e.g.
-    ``phase[3].duration=40`` or ``phase[3].target.L1=1.5``. A key the mission does not have is
-    the one-line error, naming ``--set``; the values are checked as the file's."""
-    parts, value = parse_override(item, src)
-    head, key = parts[0], ".".join(parts)
-    phases = raw.get("phase") if isinstance(raw.get("phase"), list) else []
-    indices = f"phase[0] .. phase[{len(phases) - 1}]"
-    if head.startswith("phase"):
-        index = head[len("phase"):]
-        if not (index.startswith("[") and index.endswith("]") and index[1:-1].isdigit()):
-            raise ReconfsimError.at("--set", key, f"name a phase by its index: phase[N].KEY "
-                                    f"with {indices}, e.g. phase[0].duration=8")
-        n = int(index[1:-1])
-        if n >= len(phases) or not isinstance(phases[n], dict):
-            raise ReconfsimError.at("--set", head, f"no such phase in {src}; allowed: {indices}")
-        kind = phases[n].get("kind")
-        allowed = (PHASE_KEYS.get(kind, set()) if isinstance(kind, str) else set()) | {"name"}
-        if len(parts) < 2 or parts[1] not in allowed:
-            raise ReconfsimError.at("--set", key, f"phase[{n}] is a {show(kind)} phase: its "
-                                    "keys are " + ", ".join(sorted(allowed)))
-        node, rest = phases[n], parts[1:]
-    else:
-        top = sorted(TOP_KEYS - {"phase"})
-        if head not in top:
-            raise ReconfsimError.at("--set", head, "unknown key; allowed: " + ", ".join(top)
-                                    + f", {indices}")
-        inner = (set(xacro_defaults(default_model_path())) if head == "model"
-                 else TABLE_KEYS.get(head))
-        if inner is not None and len(parts) > 1 and parts[1] not in inner:
-            raise ReconfsimError.at("--set", ".".join(parts[:2]), "unknown key; allowed: "
-                                    + ", ".join(sorted(inner)))
-        node, rest = raw, parts
-    for part in rest[:-1]:
-        node = node.setdefault(part, {})
-        if not isinstance(node, dict):
-            raise ReconfsimError.at(src, key, "is not a table")
-    node[rest[-1]] = value
 
 
 def _goal(rd: _Reader, has_port: bool) -> tuple:

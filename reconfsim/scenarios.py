@@ -168,9 +168,10 @@ def load(name_or_path: str, overrides: list[str] | None = None) -> Scenario:
         return mech.from_dict(raw, src, path.parent, path.stem, settings)
     if "phase" in raw:  # a whole cycle (issue 13): the phase list has its own loader
         from . import phases
+        from .phase_overrides import apply_override
 
         for item in overrides or []:
-            phases.apply_override(raw, item, src)
+            apply_override(raw, item, src)
         return phases.from_dict(raw, src, default_name=path.stem)
     for item in overrides or []:
         _apply_override(raw, item, src)
