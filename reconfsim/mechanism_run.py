@@ -196,10 +196,6 @@ def format_summary(s: dict[str, Any]) -> str:
     return "\n".join(f"  {k:<{width}}  {v}" for k, v in rows)
 
 
-# what a Ctrl-C interrupted, for the one-line message
-WHILE = {"writing": "writing", "figures": "drawing the figures"}
-
-
 def _interruptible(exp: MechanismExperiment, progress_factory, irq) -> tuple[Trajectory, dict]:
     """Integrate and diagnose under Ctrl-C (:class:`reconfsim.pipeline.Interrupts`): the
     samples integrated before it (``simulate`` stops itself) or, in the diagnostics, the samples
@@ -244,7 +240,7 @@ def run_command(sc: MechanismScenario, args, progress_factory) -> int:
     written, ``partial`` in summary.json; or a Ctrl-C while writing: the result is complete)."""
     import sys
 
-    from .pipeline import Interrupts, write_arrays
+    from .pipeline import Interrupts, stopped_line, write_arrays
 
     if args.viz or args.html is not None:
         raise ReconfsimError.at(sc.source, "--viz/--html", "not available for mechanism "
@@ -267,13 +263,7 @@ def run_command(sc: MechanismScenario, args, progress_factory) -> int:
                                    lambda folder: mechanism_figures(arrays, folder), irq)
     print(format_summary(summary))
     print(f"results: {out}/")
-    line = None
-    if traj.partial:
-        line = (f"{sc.source}: run stopped early: {traj.message}; the computed part is in "
-                f"{out}/ (partial)")
-    elif interrupted:
-        line = (f"{sc.source}: interrupted while {WHILE[interrupted]}: the result is complete "
-                f"in {out}/" + (" without all its figures" if interrupted == "figures" else ""))
+    line = stopped_line(sc.source, out, traj.partial, traj.message, interrupted)
     if line:
         print("error: " + " ".join(line.split()), file=sys.stderr)
         return 3

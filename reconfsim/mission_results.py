@@ -16,9 +16,6 @@ from .model import CYLINDERS, EE_FRAME
 from .phases import Mission
 from .results import package_versions
 
-# what a Ctrl-C interrupted, for the one-line message
-WHILE = {"writing": "writing", "figures": "drawing the figures"}
-
 
 def gather(runner, partial: bool, message: str, setup_s: float) -> MissionResult:
     """Arrays and summary of a finished (or stopped) run."""
@@ -208,7 +205,7 @@ def run_command(mission: Mission, args) -> int:
                     else Path("runs") / folder_name(mission.name))
     html = check_file(args.html, "--html") if args.html is not None else None
     from .mission_plots import timeline
-    from .pipeline import Interrupts, write_arrays
+    from .pipeline import Interrupts, stopped_line, write_arrays
 
     with Interrupts() as irq:
         result = run_mission(mission, irq, lambda: print(
@@ -217,13 +214,8 @@ def run_command(mission: Mission, args) -> int:
         interrupted = write_arrays(out, result.arrays, result.summary, None if args.no_plots
                                    else lambda folder: timeline(result.arrays, result.summary,
                                                                 folder), irq)
-        stopped = None
-        if result.partial:
-            stopped = (f"{mission.source}: run stopped early: {result.message}; the computed "
-                       f"part is in {out}/ (partial)")
-        elif interrupted:
-            stopped = (f"{mission.source}: interrupted while {WHILE[interrupted]}: the result "
-                       f"is complete in {out}/")
+        stopped = stopped_line(mission.source, out, result.partial, result.message,
+                               interrupted)
         if html is not None:
             from .viz import write_replay_html
 

@@ -326,3 +326,19 @@ def write_arrays(out: Path, arrays: dict, summary: dict, figures, irq: Interrupt
         interrupted = "writing"
     irq.pending = 0
     return interrupted
+
+
+# what a Ctrl-C interrupted, for the one-line message
+WHILE = {"writing": "writing", "figures": "drawing the figures"}
+
+
+def stopped_line(source: str, out: Path, partial: bool, message: str,
+                 interrupted: str | None) -> str | None:
+    """The one line a mechanism or mission run prints (exit 3) when it stopped early or a
+    Ctrl-C interrupted its writing (:func:`write_arrays`), else None."""
+    if partial:
+        return f"{source}: run stopped early: {message}; the computed part is in {out}/ (partial)"
+    if interrupted:
+        return (f"{source}: interrupted while {WHILE[interrupted]}: the result is complete in "
+                f"{out}/" + (" without all its figures" if interrupted == "figures" else ""))
+    return None

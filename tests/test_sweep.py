@@ -102,7 +102,8 @@ def test_scheduler_and_local_cluster_give_the_same_table_and_run_the_same_points
     assert a == b  # every parameter, metric, status and message, bit for bit
     assert a["status"] == ["ok", "ok", "error", "partial", "partial", "error"]
     assert a["control.kd"] == [20.0, 30.0, -1.0] * 2
-    assert all("control.kd" in m and "must be >= 0" in m for m, s in
+    # kd = -1 is outside control.kd's bounds [0, 1e6] (validation.BOUNDS)
+    assert all("control.kd" in m and "must be in [0, 1e+06]" in m for m, s in
                zip(a["message"], a["status"]) if s == "error")
     # Eq. (12) as printed diverges (PHYSICS.md section 1): partial, well before 2 s
     assert all(d < 2.0 for d, s in zip(a["duration_s"], a["status"]) if s == "partial")
