@@ -140,6 +140,7 @@ def _torque_figure(t, tau, active, joints, path: Path) -> None:
         ax2.plot(t, tau[:, i])
     _lines(ax2, t, [], [], "tau [N m]", f"whole run, torque axis scaled to t > {TRANSIENT_S:g} s")
     late = tau[~early][:, active]
+    late = late[np.isfinite(late)]  # NaN after a Ctrl-C while diagnosing (pipeline.py)
     if late.size:
         lo, hi = late.min(), late.max()
         pad = 0.1 * max(hi - lo, 1e-6)
