@@ -256,14 +256,17 @@ def diagnose(exp: Experiment, traj: Trajectory) -> dict[str, np.ndarray]:
     except KeyboardInterrupt:
         stop = "interrupted"
     except (np.linalg.LinAlgError, ReconfsimError, ArithmeticError, ValueError) as exc:
-        stop = ("failed", f"diagnostics failed at t = {traj.t[min(done + j, n - 1)]:g} s "
-                f"({exc})")
+        stop = ("failed", f"({exc})")
     if stop is not None and j > 0 and done == first:  # the chunk the loop left unfinished
-        try:
-            finish(first, j)
-            done = first + j
-        except (np.linalg.LinAlgError, ArithmeticError, ValueError):
-            pass  # left NaN: the finiteness scan below ends the run there
+        for k in range(j, 0, -1):  # its longest head that still diagnoses (a failure is rare)
+            try:
+                finish(first, k)
+                done = first + k
+                break
+            except (np.linalg.LinAlgError, ArithmeticError, ValueError):
+                continue  # left NaN: the finiteness scan below ends the run there
+    if stop is not None and stop[0] == "failed":
+        stop = ("failed", f"diagnostics failed at t = {traj.t[min(done, n - 1)]:g} s {stop[1]}")
     if stop == "interrupted":
         stop = ("interrupted", f"interrupted while diagnosing, at t = {traj.t[done - 1]:g} s"
                 if done else "interrupted while diagnosing, before the first sample")
