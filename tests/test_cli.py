@@ -38,7 +38,9 @@ def test_energy_run_writes_a_self_contained_result(tmp_path):
     assert (out / "figures" / "energy.png").stat().st_size > 10_000
     # the manifest lists every file with its size; nothing temporary is left behind
     manifest = json.loads((out / "manifest.json").read_text())
-    assert manifest["complete"] is True and summary["figures"] == ["figures/energy.png"]
+    # energy.png and, as every run that checks clearances, clearance.png (README, Clearance)
+    assert manifest["complete"] is True and summary["figures"] == ["figures/clearance.png",
+                                                                   "figures/energy.png"]
     assert {name: f["bytes"] for name, f in manifest["files"].items()} == {
         p.relative_to(out).as_posix(): p.stat().st_size for p in out.rglob("*")
         if p.is_file() and p.name != "manifest.json"}
