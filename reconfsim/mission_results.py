@@ -9,25 +9,12 @@ import time
 import numpy as np
 import pinocchio as pin
 
+from . import checkpoints
 from .errors import ReconfsimError
 from .mission import PSI_NAMES, MissionResult, Runner
 from .model import CYLINDERS, EE_FRAME
 from .phases import Mission
 from .results import package_versions
-
-
-def run_mission(mission: Mission) -> "MissionResult":
-    """Run every phase and gather the arrays and the summary; writes nothing.
-
-    Raises:
-        ReconfsimError: bad input found while running (an unreachable goal, a missed
-            capture): nothing is returned, nothing written.
-    """
-    setup = time.perf_counter()
-    runner = Runner(mission)
-    setup = time.perf_counter() - setup
-    partial, message = runner.run()
-    return gather(runner, partial, message, setup)
 
 
 def gather(runner, partial: bool, message: str, setup_s: float) -> MissionResult:
@@ -70,6 +57,58 @@ def gather(runner, partial: bool, message: str, setup_s: float) -> MissionResult
     }
     return MissionResult(arrays, summarize(runner, arrays, partial, message, setup_s),
                          partial, message)
+
+
+def run_mission(mission: Mission, interrupts=None, on_start=None) -> MissionResult:
+    """Run every phase and gather the arrays and the summary; writes nothing.
+
+    A Ctrl-C (SIGINT, under ``interrupts``, a :class:`reconfsim.pipeline.Interrupts`) ends the
+    run with the samples recorded so far, partial; while the models are built it is held, and
+    the run keeps the initial state alone.
+
+    Args:
+        on_start: called once the model is built and the initial state checked, before the
+            first phase (the CLI prints its header line there).
+
+    Raises:
+        ReconfsimError: bad input found while running (an unreachable goal, a missed
+            capture): nothing is returned, nothing written.
+    """
+    from .pipeline import NUMERIC_ERRORS, Interrupts
+
+    if interrupts is None:
+        with Interrupts() as irq:
+            return run_mission(mission, irq, on_start)
+    irq, partial, message = interrupts, False, ""
+    setup = time.perf_counter()
+    irq.hold()
+    checkpoints.enter("preparing")
+    runner = Runner(mission, warm_up=False)
+    if on_start is not None:
+        on_start()
+    try:
+        irq.arm()
+        checkpoints.enter("compiling")
+        runner._warm_up()
+        irq.hold()
+    except KeyboardInterrupt:
+        irq.hold()
+        partial, message = True, "interrupted while compiling, at t = 0 s"
+    except NUMERIC_ERRORS:  # a warm-up only (e.g. a singular start): kernels compile on first use
+        irq.hold()
+    setup = time.perf_counter() - setup
+    if not partial:
+        try:
+            irq.arm()
+            checkpoints.enter("integrating")
+            partial, message = runner.run()
+            irq.hold()
+        except KeyboardInterrupt:  # between two checks of run's own handler
+            irq.hold()
+            partial, message = True, f"interrupted at t = {runner.t:g} s"
+    runner.keep_initial()
+    checkpoints.enter("diagnosing")
+    return gather(runner, partial, message, setup)
 
 
 def summarize(runner, arrays: dict, partial: bool, message: str, setup_s: float) -> dict:
@@ -156,8 +195,6 @@ def run_command(mission: Mission, args) -> int:
     import sys
     from pathlib import Path
 
-    from .results import write_run
-
     if args.viz:
         raise ReconfsimError.at(mission.source, "--viz", "no live view of a mission; write a "
                                 "replay with --html FILE or run: python -m reconfsim replay DIR")
@@ -167,23 +204,35 @@ def run_command(mission: Mission, args) -> int:
     out = check_out(args.out if args.out is not None
                     else Path("runs") / folder_name(mission.name))
     html = check_file(args.html, "--html") if args.html is not None else None
-    print(f"reconfsim: {mission.name} ({mission.source}): {len(mission.phases)} phases, "
-          f"dt = {mission.dt:g} s", flush=True)
-    result = run_mission(mission)
     from .mission_plots import timeline
+    from .pipeline import Interrupts, stopped_line, write_arrays
 
-    write_run(out, result.arrays, result.summary, None if args.no_plots else
-              lambda folder: timeline(result.arrays, result.summary, folder))
-    if html is not None:
-        from .viz import write_replay_html
+    with Interrupts() as irq:
+        result = run_mission(mission, irq, lambda: print(
+            f"reconfsim: {mission.name} ({mission.source}): {len(mission.phases)} phases, "
+            f"dt = {mission.dt:g} s", flush=True))
+        interrupted = write_arrays(out, result.arrays, result.summary, None if args.no_plots
+                                   else lambda folder: timeline(result.arrays, result.summary,
+                                                                folder), irq)
+        stopped = stopped_line(mission.source, out, result.partial, result.message,
+                               interrupted)
+        if html is not None:
+            from .viz import write_replay_html
 
-        write_replay_html(out, html)
-        print(f"replay: {html}")
+            try:
+                irq.arm()
+                checkpoints.enter("html")
+                write_replay_html(out, html)
+                irq.hold()
+                print(f"replay: {html}")
+            except KeyboardInterrupt:
+                stopped = stopped or (f"{mission.source}: interrupted while writing {html}: "
+                                      f"the result is complete in {out}/, the HTML replay was "
+                                      "not written")
     print(format_summary(result.summary))
     print(f"results: {out}/")
-    if result.partial:
-        print(f"error: {mission.source}: run stopped early: {result.message}; the computed "
-              f"part is in {out}/ (partial)", file=sys.stderr)
+    if stopped:
+        print("error: " + " ".join(stopped.split()), file=sys.stderr)
         return 3
     return 0
 

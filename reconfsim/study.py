@@ -108,7 +108,6 @@ def _schema_kind(src: str, where: str, key: str) -> Any:
                                     + ", model.".join(sorted(allowed)))
         return float
     kind: Any = SCHEMA
-    _PLAIN_KINDS = _plain_kinds()
     for i, part in enumerate(parts):
         prefix = ".".join(parts[:i])
         if kind is dict or kind == (float, dict):  # a table of numbers by psi name
@@ -122,20 +121,22 @@ def _schema_kind(src: str, where: str, key: str) -> Any:
             names = [f"{prefix}.{k}" if prefix else k for k in kind]
             raise ReconfsimError.at(src, where, "unknown scenario key; allowed: "
                                     + ", ".join(names))
-        kind = kind[part] if isinstance(kind[part], dict) else _PLAIN_KINDS.get(kind[part],
-                                                                              kind[part])
+        kind = _plain(kind[part])
     if isinstance(kind, dict):
         raise ReconfsimError.at(src, where, f"is a table; name one of its keys, e.g. "
                                 f"{key}.{next(iter(kind))}")
     return kind
 
 
-def _plain_kinds() -> dict:
-    """The scenario schema's value kinds (reconfsim.validation) as the plain types used here."""
+def _plain(kind: Any) -> Any:
+    """The scenario schema's structural kinds (:mod:`reconfsim.validation`) as the plain types
+    a study checks its values against."""
     from . import validation as v
 
-    return {v.NUMBER: float, v.STRING: str, v.BOOLEAN: bool, v.STRINGS: list, v.NUMBERS: list,
-            v.NUMBER_TABLE: dict, v.NUMBER_OR_TABLE: (float, dict), v.TABLES_OF_NUMBERS: list}
+    plain = {v.NUMBER: float, v.NUMBER_TABLE: dict, v.NUMBER_OR_TABLE: (float, dict),
+             v.STRING: str, v.BOOLEAN: bool, v.STRINGS: list, v.NUMBERS: list,
+             v.TABLES_OF_NUMBERS: list}
+    return plain.get(kind, kind) if isinstance(kind, v.Kind) else kind
 
 
 def _is_number(value: Any) -> bool:

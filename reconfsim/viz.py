@@ -29,19 +29,19 @@ import time
 from pathlib import Path
 
 import meshcat
-import meshcat.animation
 import numpy as np
 import pinocchio as pin
 
 from .errors import ReconfsimError
-from .model import Arm
-from .scene import CAMERA_OFFSET, HTML_FPS, VIEW_CENTER, Run, _Scene, load_run, replay_frames
-
-__all__ = ["CAMERA_OFFSET", "VIEW_CENTER", "LiveView", "MeshcatServer", "Run", "load_run",
-           "replay_command", "replay_frames", "write_replay_html"]
+from .model import CYLINDERS, Arm, load_arm
+from .replay_scene import CAMERA_OFFSET, CONTACT_RGBA, GHOST_RGBA, VIEW_CENTER, Run, _Scene  # noqa: F401
+from .store import TRAJECTORY, read_result
 
 HOST = "127.0.0.1"
+HTML_FPS = 30.0          # frames per second of sim time kept in an HTML replay / a replay [1/s]
+MAX_FRAMES = 1200        # fewer keyframes per second of sim time beyond this (file size)
 LIVE_FPS = 30.0          # at most this many live updates per wall-clock second [1/s]
+GHOST_THRESHOLD = 1e-3   # show the estimate while max |psi_hat - psi| exceeds this [m, rad]
 
 # Run meshcat's own server, but with its HTTP port bound to 127.0.0.1: meshcat 0.3.2 binds
 # ZMQ to its ``host`` (127.0.0.1) yet calls ``app.listen(port)``, i.e. on every interface.
@@ -113,6 +113,66 @@ class MeshcatServer:
         self.proc.stdout.close()
         self._stderr.close()
         atexit.unregister(self.close)
+
+
+def load_run(run_dir: Path) -> Run:
+    """Read a result folder (checked by :func:`reconfsim.store.read_result`) and rebuild the arm.
+
+    Raises:
+        ReconfsimError: the folder is missing, incomplete or damaged (one line naming the file).
+    """
+    run_dir = Path(run_dir)
+    result = read_result(run_dir, "replay")
+    if result.summary.get("mode") == "mechanism":
+        raise ReconfsimError.at(str(run_dir), "replay", "replay shows the arm only (its runs "
+                                "and missions); this is the result of a mechanism scenario "
+                                f"({result.summary.get('source', 'mode = mechanism')}): see "
+                                "its figures/ or read its trajectory.npz")
+    d, path = result.arrays, run_dir / TRAJECTORY
+    try:
+        joint_names = [str(n) for n in d["joint_names"]]
+        t, q = np.asarray(d["t"], float), np.asarray(d["q"], float)
+        passive_names = [str(n) for n in d["passive_names"]]
+        psi = np.asarray(d["psi"], float)
+        psi_hat = d.get("psi_hat")
+        dock = np.asarray(d["dock_pose"], float)
+        urdf = str(d["model_urdf"])
+        locked = dict(zip((str(j) for j in d["locked_joints"]),
+                          (float(v) for v in d["locked_values"])))
+    except (ValueError, TypeError) as exc:
+        raise ReconfsimError.at(str(path), "replay", f"unreadable trajectory: {exc}") from None
+    unlocked = [cyl for cyl, ((_, length), _) in CYLINDERS.items() if length in joint_names]
+    psi_of_joint = {joint: name for pairs in CYLINDERS.values() for name, joint in pairs}
+    arm = load_arm(urdf=urdf, unlocked=unlocked,
+                   locked_psi={psi_of_joint[j]: v for j, v in locked.items()
+                               if j in psi_of_joint})
+    if list(arm.joint_names) != joint_names:
+        raise ReconfsimError.at(str(path), "replay", "joint_names do not match the stored URDF")
+
+    q_hat, ghost = None, np.zeros(len(t), bool)
+    if psi_hat is not None and len(passive_names):
+        psi_hat = np.asarray(psi_hat, float)
+        cols = [passive_names.index(n) for n in arm.passive_names]
+        q_hat = q.copy()
+        q_hat[:, arm.passive] = psi_hat[:, cols]
+        ghost = np.max(np.abs(psi_hat - psi), axis=1) > GHOST_THRESHOLD
+    s = result.summary
+    return Run(arm, t, q, q_hat, ghost, dock, bool(s["partial"]), str(s.get("message", "")))
+
+
+def replay_frames(t: np.ndarray, fps: float = HTML_FPS) -> np.ndarray:
+    """Indices of the samples shown: the first sample at or after each 1/fps tick of sim time,
+    plus the last sample (fps is lowered so that there are at most about MAX_FRAMES).
+
+    Args:
+        t: sample times (N,), increasing [s].
+        fps: frames per second of sim time [1/s].
+    """
+    if t[-1] > 0:
+        fps = min(fps, MAX_FRAMES / t[-1])
+    ticks = np.arange(0.0, t[-1], 1.0 / fps)
+    idx = np.searchsorted(t, ticks - 1e-12)
+    return np.unique(np.concatenate([idx[idx < len(t)], [len(t) - 1]]))
 
 
 def _scene_for(vis: meshcat.Visualizer, run: Run, run_dir: Path) -> _Scene:

@@ -102,6 +102,7 @@ def test_scheduler_and_local_cluster_give_the_same_table_and_run_the_same_points
     assert a == b  # every parameter, metric, status and message, bit for bit
     assert a["status"] == ["ok", "ok", "error", "partial", "partial", "error"]
     assert a["control.kd"] == [20.0, 30.0, -1.0] * 2
+    # kd = -1 is outside control.kd's bounds [0, 1e6] (validation.BOUNDS)
     assert all("control.kd" in m and "must be in [0, 1e+06]" in m for m, s in
                zip(a["message"], a["status"]) if s == "error")
     # Eq. (12) as printed diverges (PHYSICS.md section 1): partial, well before 2 s
@@ -314,10 +315,10 @@ def test_diagnostics_equal_the_per_sample_evaluation_and_pinocchio_energy():
     and Pinocchio's own kinetic energy (20), on a short unfold with the estimator off."""
     import pinocchio as pin
 
+    from reconfsim import pipeline
     from reconfsim.constraint import singular_values
-    from reconfsim.pipeline import run_scenario
 
-    run = run_scenario("unfold", ["sim.duration=0.5", "sim.dt=0.01"])
+    run = pipeline.run_scenario("unfold", ["sim.duration=0.5", "sim.dt=0.01"])
     exp, traj, diag = run.experiment, run.trajectory, run.diagnostics
     system, arm = exp.system, exp.arm
     nq, nv = system.nq, system.nv

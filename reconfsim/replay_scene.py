@@ -1,16 +1,11 @@
-"""What a replay shows: a result folder read for display (:class:`Run`, :func:`load_run`), the
-keyframe times, and the meshcat scene of the arm (:class:`_Scene`): the arm, its estimated ghost,
-the B and dock triads, parts in contact drawn red. Shared by :mod:`reconfsim.viz` and
-:mod:`reconfsim.mission_viz` (which imports neither back).
-
-Frames: B is the world (the satellite, Pinocchio's universe), D the dock. Every pose sent to
-meshcat is a 4x4 homogeneous transform expressed in B [m].
-"""
+"""The replay scene of a result folder: the arm (and the estimate's ghost) in meshcat, the dock,
+the camera, the keyframes of an animation; :class:`Run` is a result read back for display.
+Shared by :mod:`reconfsim.viz` and :mod:`reconfsim.mission_viz` (whose scene extends it).
+Imports meshcat: imported only for ``replay``, ``--viz`` and ``--html``."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 
 import meshcat
 import meshcat.animation
@@ -19,13 +14,8 @@ import numpy as np
 import pinocchio as pin
 from pinocchio.visualize import MeshcatVisualizer
 
-from .errors import ReconfsimError
-from .model import CYLINDERS, Arm, load_arm
-from .store import TRAJECTORY, read_result
+from .model import Arm
 
-HTML_FPS = 30.0          # frames per second of sim time kept in an HTML replay / a replay [1/s]
-MAX_FRAMES = 1200        # fewer keyframes per second of sim time beyond this (file size)
-GHOST_THRESHOLD = 1e-3   # show the estimate while max |psi_hat - psi| exceeds this [m, rad]
 GHOST_RGBA = (0.55, 0.8, 1.0, 0.35)
 CONTACT_RGBA = (0.9, 0.05, 0.05, 1.0)  # a body in contact (collision.Clearance) in a replay
 VIEW_CENTER = np.array([1.0, 0.2, 0.05])    # point of B the camera orbits around [m]
@@ -55,61 +45,6 @@ class Run:
     dock: np.ndarray
     partial: bool
     message: str
-
-
-def load_run(run_dir: Path) -> Run:
-    """Read a result folder (checked by :func:`reconfsim.store.read_result`) and rebuild the arm.
-
-    Raises:
-        ReconfsimError: the folder is missing, incomplete or damaged (one line naming the file).
-    """
-    run_dir = Path(run_dir)
-    result = read_result(run_dir, "replay")
-    d, path = result.arrays, run_dir / TRAJECTORY
-    try:
-        joint_names = [str(n) for n in d["joint_names"]]
-        t, q = np.asarray(d["t"], float), np.asarray(d["q"], float)
-        passive_names = [str(n) for n in d["passive_names"]]
-        psi = np.asarray(d["psi"], float)
-        psi_hat = d.get("psi_hat")
-        dock = np.asarray(d["dock_pose"], float)
-        urdf = str(d["model_urdf"])
-        locked = dict(zip((str(j) for j in d["locked_joints"]),
-                          (float(v) for v in d["locked_values"])))
-    except (ValueError, TypeError) as exc:
-        raise ReconfsimError.at(str(path), "replay", f"unreadable trajectory: {exc}") from None
-    unlocked = [cyl for cyl, ((_, length), _) in CYLINDERS.items() if length in joint_names]
-    psi_of_joint = {joint: name for pairs in CYLINDERS.values() for name, joint in pairs}
-    arm = load_arm(urdf=urdf, unlocked=unlocked,
-                   locked_psi={psi_of_joint[j]: v for j, v in locked.items()
-                               if j in psi_of_joint})
-    if list(arm.joint_names) != joint_names:
-        raise ReconfsimError.at(str(path), "replay", "joint_names do not match the stored URDF")
-
-    q_hat, ghost = None, np.zeros(len(t), bool)
-    if psi_hat is not None and len(passive_names):
-        psi_hat = np.asarray(psi_hat, float)
-        cols = [passive_names.index(n) for n in arm.passive_names]
-        q_hat = q.copy()
-        q_hat[:, arm.passive] = psi_hat[:, cols]
-        ghost = np.max(np.abs(psi_hat - psi), axis=1) > GHOST_THRESHOLD
-    s = result.summary
-    return Run(arm, t, q, q_hat, ghost, dock, bool(s["partial"]), str(s.get("message", "")))
-
-
-def replay_frames(t: np.ndarray, fps: float = HTML_FPS) -> np.ndarray:
-    """Indices of the samples shown: the first sample at or after each 1/fps tick of sim time,
-    plus the last sample (fps is lowered so that there are at most about MAX_FRAMES).
-
-    Args:
-        t: sample times (N,), increasing [s].
-        fps: frames per second of sim time [1/s].
-    """
-    if t[-1] > 0:
-        fps = min(fps, MAX_FRAMES / t[-1])
-    ticks = np.arange(0.0, t[-1], 1.0 / fps)
-    idx = np.searchsorted(t, ticks - 1e-12)
-    return np.unique(np.concatenate([idx[idx < len(t)], [len(t) - 1]]))
 
 
 class _Scene:
