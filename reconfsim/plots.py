@@ -132,6 +132,7 @@ def _torque_figure(t, tau, active, joints, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(7.0, 5.8))  # own time axes, not shared
+    fig.subplots_adjust(left=0.11, right=0.97, top=0.94, bottom=0.08, hspace=0.45)
     early = t <= min(TRANSIENT_S, t[-1])
     _lines(ax1, t[early], [tau[early, i] for i in active], [joints[i] for i in active],
            "tau [N m]", f"Fig. 7: active joint torques, first {t[early][-1]:g} s")
