@@ -231,29 +231,20 @@ def _saturation_text(sat: dict[str, Any]) -> str:
             f"({sat['samples']} samples)")
 
 
-def write_run(out: Path, arrays: dict[str, np.ndarray], summary: dict[str, Any],
-              figures=None) -> Path:
-    """Write a result folder (trajectory.npz, figures/, summary.json, manifest.json), replacing
-    ``out`` whole; see :mod:`reconfsim.store` for the protocol.
-
-    Args:
-        figures: None, or ``figures(folder)`` drawing the figures into ``folder`` (inside the
-            staged result, so that they are committed with it); summary.json lists them.
+def write_run(out: Path, arrays: dict[str, np.ndarray], summary: dict[str, Any]) -> Path:
+    """Write a result folder (trajectory.npz, summary.json, manifest.json) without figures,
+    replacing ``out`` whole; see :mod:`reconfsim.store` for the protocol (a run with figures and
+    Ctrl-C handling: :func:`reconfsim.pipeline.save` and :func:`reconfsim.pipeline.write_arrays`).
 
     Raises:
         ReconfsimError: ``out`` cannot hold a result (see :func:`reconfsim.outpaths.check_out`).
     """
     from .outpaths import check_out
-    from .store import FIGURES, Staging
+    from .store import Staging
 
     staging = Staging(check_out(Path(out), "out")).create()
     try:
         staging.write_trajectory(arrays)
-        if figures is not None:
-            figures(staging.path / FIGURES)
-            drawn = staging.path / FIGURES
-            summary = dict(summary, figures=sorted(f"{FIGURES}/{p.name}" for p in
-                                                   drawn.glob("*.png")) if drawn.is_dir() else [])
         staging.write_summary(summary)
         return staging.commit()
     except BaseException:

@@ -29,7 +29,6 @@ allowed. The joint ranges and the initial singularity test need the model: ``exp
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -127,20 +126,26 @@ class Scenario:
         return tuple(n for c in CYLINDERS if c in self.unlock for n, _ in CYLINDERS[c])
 
 
-def builtin_names() -> list[str]:
-    """Names of the scenarios shipped with the package."""
-    folder = resources.files("reconfsim.scenario_files")
+SCENARIO_FILES = "reconfsim.scenario_files"
+
+
+def builtin_names(package: str = SCENARIO_FILES) -> list[str]:
+    """Names of the ``.toml`` files shipped in ``package`` (default: the built-in scenarios)."""
+    folder = resources.files(package)
     return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".toml"))
 
 
-def resolve(name_or_path: str) -> Path:
-    """A built-in scenario's file, or the given path."""
-    if name_or_path in builtin_names():
-        return Path(str(resources.files("reconfsim.scenario_files") / f"{name_or_path}.toml"))
+def resolve(name_or_path: str, package: str = SCENARIO_FILES, key: str = "scenario") -> Path:
+    """A built-in file of ``package`` by name, or the given path; ``key`` names the kind in the
+    error ("scenario", or "spec" for a study)."""
+    names = builtin_names(package)
+    if name_or_path in names:
+        return Path(str(resources.files(package) / f"{name_or_path}.toml"))
     path = Path(name_or_path)
     if not path.is_file():
-        raise ReconfsimError.at(name_or_path, "scenario", "no such file or built-in scenario; "
-                                "built-ins: " + ", ".join(builtin_names()))
+        kind = "study" if key == "spec" else key
+        raise ReconfsimError.at(name_or_path, key, f"no such file or built-in {kind}; "
+                                "built-ins: " + ", ".join(names))
     return path
 
 

@@ -151,10 +151,8 @@ class StepSizeMonitor:
     def bound(self, x: np.ndarray, t: float = 0.0) -> tuple[float, complex]:
         """(h_max [s], limiting pole [1/s]) at state x and time t [s] (a setpoint path makes
         the right-hand side depend on t: which motors saturate, for one)."""
-        rhs = self.rhs
-        if getattr(self.system, "timed", False):
-            def rhs(y):
-                return self.system.rhs(y, t)
+        timed = getattr(self.system, "timed", False)
+        rhs = (lambda y: self.system.rhs(y, t)) if timed else self.rhs
         return step_bound(rhs_eigenvalues(rhs, x, tangent_basis(self.system, x)))
 
     def error(self, t: float, h_max: float, pole: complex,

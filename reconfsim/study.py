@@ -31,7 +31,6 @@ import json
 import math
 import tomllib
 from dataclasses import dataclass, field
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -77,21 +76,21 @@ class Study:
         return list(self.grid) + list(self.random)
 
 
+STUDY_FILES = "reconfsim.study_files"
+
+
 def builtin_names() -> list[str]:
     """Names of the studies shipped with the package (``reconfsim/study_files``)."""
-    folder = resources.files("reconfsim.study_files")
-    return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".toml"))
+    from .scenarios import builtin_names as packaged
+
+    return packaged(STUDY_FILES)
 
 
 def resolve(name_or_path: str) -> Path:
     """A built-in study's file, or the given path."""
-    if name_or_path in builtin_names():
-        return Path(str(resources.files("reconfsim.study_files") / f"{name_or_path}.toml"))
-    path = Path(name_or_path)
-    if not path.is_file():
-        raise ReconfsimError.at(name_or_path, "spec", "no such file or built-in study; "
-                                "built-ins: " + ", ".join(builtin_names()))
-    return path
+    from .scenarios import resolve as packaged
+
+    return packaged(name_or_path, STUDY_FILES, "spec")
 
 
 def _schema_kind(src: str, where: str, key: str) -> Any:
