@@ -6,10 +6,11 @@ frame. Two kinds, with their directions:
 
 - ``"point"``: the origins coincide along world axes ``x``, ``y``, ``z`` (any non-empty subset; a
   planar mechanism closes with ``["x", "y"]``): g = S (p_a - p_t) [m], p in B.
-- ``"weld"``: the frames coincide, the SE(3) log of the relative pose t_M_a (corrected, see
-  PHYSICS.md), six rows ``x y z rx ry rz`` in frame a's axes, or the orientation alone
-  (``rx ry rz``): g = S log6(t_M_a) [m, rad]. (A subset of the translation rows is a point
-  closure; other subsets are not holonomic in these coordinates and are refused.)
+- ``"weld"``: the frames coincide in the selected rows of the SE(3) log of the relative pose
+  t_M_a (corrected, see PHYSICS.md), rows ``x y z rx ry rz`` in frame a's axes:
+  g = S log6(t_M_a) [m, rad]. Any lower pair is allowed (:func:`is_lower_pair`: all six, the
+  orientation alone, a cylindrical or planar pair, ...; the arm's dock is such a weld to the
+  world); other subsets are not holonomic in these coordinates and are refused.
 
 For the stacked rows this module gives the residual g(q) (Eq. 5 generalised), its exact Jacobian
 dg/dq (Gauss-Newton, Eqs. 15-18, valid off the manifold too), the velocity Jacobian A (Eq. 8,
@@ -25,14 +26,38 @@ from typing import Sequence
 import numpy as np
 import pinocchio as pin
 
-from .errors import ReconfsimError
+from .errors import ReconfsimError, SingularConfigurationError
 
 LOCAL = pin.ReferenceFrame.LOCAL
 WORLD_ALIGNED = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 KINDS = ("point", "weld")
 POINT_DIRECTIONS = ("x", "y", "z")
 WELD_DIRECTIONS = ("x", "y", "z", "rx", "ry", "rz")
-WELD_SUBSETS = (WELD_DIRECTIONS, ("rx", "ry", "rz"))
+# The lower-pair weld subsets, in words (every set that passes is_lower_pair, 21 in all).
+ALLOWED_SETS = ("rx ry rz with any of x y z; x y z alone or with two or three rotations; a "
+                "rotation pair with the translations on the same two axes (cylindrical, e.g. "
+                "x y rx ry); a rotation pair alone or with the translation along the third axis "
+                "(planar, e.g. x ry rz)")
+
+
+def is_lower_pair(rows: Sequence[int]) -> bool:
+    """True if the free (unconstrained) LOCAL directions of a weld span a Lie subalgebra of se(3).
+
+    Then {S log6(t_M_a) = 0} is that subgroup (a lower pair: rigid, prismatic, revolute,
+    cylindrical, spherical, planar, or translations/one rotation combined with translations)
+    and its tangent at every point is exactly null(S J_rel_local), so A = S J_local (Eq. 8) and
+    A' q' = S (bias acceleration) are exact. Otherwise null(S J_local) leaves {S log6 = 0} at
+    second order, and a free run loses energy (x y z rx: 7.7 % in 10 s at K0 = 3.2 J).
+    """
+    free = [i for i in range(6) if i not in set(int(r) for r in rows)]
+    basis = np.eye(6)[free]
+    for i in free:
+        for j in free:
+            bracket = pin.Motion(np.eye(6)[i]).cross(pin.Motion(np.eye(6)[j])).vector
+            # every bracket of unit axes is 0 or +-1 on one axis: exact arithmetic
+            if np.abs(bracket - basis.T @ (basis @ bracket)).max() > 0.0:
+                return False
+    return True
 
 
 @dataclass(frozen=True)
@@ -78,10 +103,11 @@ def check_closure(c: Closure, model: pin.Model, source: str, key: str) -> None:
     if bad or not c.directions or len(set(c.directions)) != len(c.directions):
         raise ReconfsimError.at(source, f"{key}.directions", f"must be distinct, non-empty, "
                                 f"from {', '.join(axes)}; got {list(c.directions)}")
-    if c.kind == "weld" and set(c.directions) not in [set(s) for s in WELD_SUBSETS]:
-        raise ReconfsimError.at(source, f"{key}.directions", "a weld holds all six directions "
-                                "or the three rotations rx, ry, rz; a subset of x, y, z is a "
-                                f"point closure; got {list(c.directions)}")
+    if c.kind == "weld" and not is_lower_pair(c.rows):
+        raise ReconfsimError.at(source, f"{key}.directions", f"{' '.join(c.directions)} is not "
+                                "a lower pair (its free motions form no subgroup of SE(3), so "
+                                "A = S J is not the tangent of S log6 = 0); allowed: "
+                                + ALLOWED_SETS)
 
 
 class ClosureSet:
@@ -101,7 +127,7 @@ class ClosureSet:
         self.frames: list[int] = []
         self.targets: list[int | None] = []  # frame id of the reference; None: fixed in B
         self.oM_fixed: list[pin.SE3 | None] = []
-        self.rows: list[np.ndarray] = []
+        self.closure_rows: list[np.ndarray] = []  # each closure's rows into its 3/6-vector
         self.slices: list[slice] = []
         m = 0
         for i, c in enumerate(self.closures):
@@ -114,10 +140,11 @@ class ClosureSet:
                 self.targets.append(self._reference_frame(c, i))
                 self.oM_fixed.append(None)
             rows = c.rows
-            self.rows.append(rows)
+            self.closure_rows.append(rows)
             self.slices.append(slice(m, m + len(rows)))
             m += len(rows)
         self.m = m
+        self.sel = np.arange(m)  # the rows the kernels take from what :meth:`terms` returns
 
     def _reference_frame(self, c: Closure, i: int) -> int:
         fid = self.model.getFrameId(c.to)
@@ -154,9 +181,9 @@ class ClosureSet:
         g = np.empty(self.m) if out is None else out
         for k, c in enumerate(self.closures):
             if c.kind == "point":
-                g[self.slices[k]] = self._point_offset(data, k)[self.rows[k]]
+                g[self.slices[k]] = self._point_offset(data, k)[self.closure_rows[k]]
             else:
-                g[self.slices[k]] = pin.log6(self._relative_pose(data, k)).vector[self.rows[k]]
+                g[self.slices[k]] = pin.log6(self._relative_pose(data, k)).vector[self.closure_rows[k]]
         return g
 
     # --- Jacobians (after pin.computeJointJacobians or computeAllTerms at q) ----------------
@@ -177,14 +204,14 @@ class ClosureSet:
             J = J - pin.getFrameJacobian(self.model, data, t, WORLD_ALIGNED)[:3]
         return J
 
-    def residual_jacobian(self, data: pin.Data, out: np.ndarray) -> np.ndarray:
+    def residual_jacobian_at(self, data: pin.Data, out: np.ndarray) -> np.ndarray:
         """dg/dq (m x nv), exact off the manifold: S Jlog6(t_M_a) J_rel for welds."""
         for k, c in enumerate(self.closures):
             if c.kind == "point":
-                out[self.slices[k]] = self._point_jacobian(data, k)[self.rows[k]]
+                out[self.slices[k]] = self._point_jacobian(data, k)[self.closure_rows[k]]
             else:
                 J, tMa = self._weld_jacobian(data, k)
-                out[self.slices[k]] = (pin.Jlog6(tMa) @ J)[self.rows[k]]
+                out[self.slices[k]] = (pin.Jlog6(tMa) @ J)[self.closure_rows[k]]
         return out
 
     def velocity_terms(self, data: pin.Data, v: np.ndarray, A: np.ndarray,
@@ -198,7 +225,7 @@ class ClosureSet:
         """
         model = self.model
         for k, c in enumerate(self.closures):
-            rows, sl, t = self.rows[k], self.slices[k], self.targets[k]
+            rows, sl, t = self.closure_rows[k], self.slices[k], self.targets[k]
             fa = self.frames[k]
             if c.kind == "point":
                 A[sl] = self._point_jacobian(data, k)[rows]
@@ -219,10 +246,66 @@ class ClosureSet:
                         + v_rel.cross(v_t)
                 gamma[sl] = acc.vector[rows]
 
+    # --- the stacked rows as the closed-loop kernels take them ---------------------------------
+    def jacobian_at(self, data: pin.Data, out: np.ndarray) -> np.ndarray:
+        """A (m x nv), Eq. (8) per closure, from joint Jacobians and placements in ``data``."""
+        for k, c in enumerate(self.closures):
+            rows, sl = self.closure_rows[k], self.slices[k]
+            out[sl] = (self._point_jacobian(data, k) if c.kind == "point"
+                       else self._weld_jacobian(data, k)[0])[rows]
+        return out
+
+    def terms(self, data: pin.Data, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(A (m x nv), A' q' (m,)) after ``pin.computeAllTerms`` at (q, q'): the rows
+        :attr:`sel` of these are what Eqs. (9)-(10) stack (here all of them)."""
+        A, gamma = np.empty((self.m, self.model.nv)), np.empty(self.m)
+        self.update_placements(data)
+        self.velocity_terms(data, v, A, gamma)
+        return A, gamma
+
+    def kinematics(self, data: pin.Data, q: np.ndarray | None = None
+                   ) -> tuple[np.ndarray, None, np.ndarray]:
+        """(A (m x nv), None, g (m,)) at q (or at the joint Jacobians already in ``data``): the
+        stacked counterpart of a single dock's (J_ee, dMee, log6)."""
+        if q is not None:
+            pin.computeJointJacobians(self.model, data, q)
+        self.update_placements(data)
+        return self.jacobian_at(data, np.empty((self.m, self.model.nv))), None, \
+            self.residual_at(data)
+
+    def project_on(self, data: pin.Data, q: np.ndarray, v: np.ndarray, tol: float,
+                   max_iter: int) -> tuple[np.ndarray, np.ndarray, int]:
+        """Drift compensation on the stacked rows, Eqs. (15)-(19): Gauss-Newton
+        q <- q - G^+ g with G = dg/dq (exact off the manifold) until |g| < tol, then
+        v <- v - A^+ A v. Full row rank is required (the arm's closures; a rank-deficient
+        mechanism has :class:`reconfsim.mechanisms.MechanismSystem`'s projection).
+
+        Raises:
+            SingularConfigurationError: the rows lost rank, or no convergence in max_iter.
+        """
+        q, G = q.copy(), np.empty((self.m, self.model.nv))
+        try:
+            for it in range(max_iter + 1):
+                pin.computeJointJacobians(self.model, data, q)
+                self.update_placements(data)
+                g = self.residual_at(data)
+                norm = float(np.sqrt(g @ g))
+                if norm < tol:
+                    break
+                if it == max_iter:
+                    raise SingularConfigurationError(
+                        f"drift compensation did not converge: |Phi| = {norm:.3e}")
+                self.residual_jacobian_at(data, G)
+                q -= G.T @ np.linalg.solve(G @ G.T, g)
+            A = self.jacobian_at(data, G)
+            return q, v - A.T @ np.linalg.solve(A @ A.T, A @ v), it
+        except np.linalg.LinAlgError:
+            raise SingularConfigurationError("the closures' Jacobian lost rank") from None
+
     def labels(self) -> list[str]:
         """One label per row, e.g. ``"loop1.x"``."""
         out = []
         for i, c in enumerate(self.closures):
             axes = POINT_DIRECTIONS if c.kind == "point" else WELD_DIRECTIONS
-            out += [f"{c.name or 'closure' + str(i)}.{axes[j]}" for j in self.rows[i]]
+            out += [f"{c.name or 'closure' + str(i)}.{axes[j]}" for j in self.closure_rows[i]]
         return out

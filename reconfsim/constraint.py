@@ -17,6 +17,8 @@ import pinocchio as pin
 from numba import njit
 
 from .dense import spd_solve, spd_solve_vector
+from .closures import (ALLOWED_SETS, Closure, ClosureSet, check_closure,  # the dock: a weld
+                       is_lower_pair)
 from .errors import ReconfsimError, SingularConfigurationError
 from .model import Arm
 
@@ -49,68 +51,73 @@ def direction_rows(directions: Sequence[str], source: str = "dock") -> np.ndarra
     return rows
 
 
-# The accepted direction sets, in words (every set that passes is_lower_pair, 21 in all).
-ALLOWED_SETS = ("rx ry rz with any of x y z; x y z alone or with two or three rotations; a "
-                "rotation pair with the translations on the same two axes (cylindrical, e.g. "
-                "x y rx ry); a rotation pair alone or with the translation along the third axis "
-                "(planar, e.g. x ry rz)")
+def check_counts(n_active: int, m_unlocked: int, r: int, source: str = "scenario",
+                 key: str = "dock.directions") -> None:
+    """Eq. (3), with r the closures' stacked rows: 2m <= r <= n (one weld has r <= 6), so the
+    passive coordinates are observable and drivable and the chain not over-constrained."""
+    if not 2 * m_unlocked <= r <= n_active:
+        raise ReconfsimError.at(source, key, f"Eq. (3) needs 2m <= r <= n; got m = "
+                                f"{m_unlocked} unlocked cylinders, r = {r} constrained rows "
+                                f"(the dock's and the closures'), n = {n_active}")
 
 
-def is_lower_pair(rows: Sequence[int]) -> bool:
-    """True if the free (unconstrained) LOCAL directions span a Lie subalgebra of se(3).
+class DockConstraint(ClosureSet):
+    """The arm's closures: the dock, Phi(q) = S log6(oM_dock^-1 oM_ee), a weld of the EE to a
+    fixed pose, first; then any further closures (:mod:`reconfsim.closures`), stacked by rows.
 
-    Then {S log6(dMee) = 0} is that subgroup (a lower pair: rigid, prismatic, revolute,
-    cylindrical, spherical, planar, or translations/one rotation combined with translations)
-    and its tangent at every point is exactly null(S J_ee_local), so A = S J_local (Eq. 8) and
-    A' q' = S (EE bias acceleration) are exact. Otherwise null(S J_local) leaves {S log6 = 0} at second order, and a free run loses energy (x y z rx: 7.7 % in 10 s at K0 = 3.2 J).
-    """
-    free = [i for i in range(6) if i not in set(int(r) for r in rows)]
-    basis = np.eye(6)[free]
-    for i in free:
-        for j in free:
-            bracket = pin.Motion(np.eye(6)[i]).cross(pin.Motion(np.eye(6)[j])).vector
-            # every bracket of unit axes is 0 or +-1 on one axis: exact arithmetic
-            if np.abs(bracket - basis.T @ (basis @ bracket)).max() > 0.0:
-                return False
-    return True
-
-
-def check_counts(n_active: int, m_unlocked: int, r: int, source: str = "scenario") -> None:
-    """Eq. (3): 2m <= r <= min(n, 6), so the system is neither under-actuated nor over-constrained."""
-    if not 2 * m_unlocked <= r <= min(n_active, 6):
-        raise ReconfsimError.at(source, "dock.directions", f"Eq. (3) needs 2m <= r <= min(n, 6); "
-                                f"got m = {m_unlocked} unlocked cylinders, r = {r} directions, "
-                                f"n = {n_active}")
-
-
-class DockConstraint:
-    """Phi(q) = S log6(oM_dock^-1 oM_ee) and its Jacobians for one arm and dock pose.
+    With the dock alone (``stacked`` False) every method takes the one-frame path: the EE
+    Jacobian, pose and log in LOCAL, r = len(rows) of the 6-vectors; the kernels select
+    :attr:`sel` = rows from the 6-vectors :meth:`terms` returns. With more closures they get the
+    m stacked rows (sel = 0..m-1) from the closure set's methods, and r = m.
 
     Args:
         arm: the loaded arm.
         oM_dock: the dock pose D in B.
-        directions: constrained EE directions (subset of :data:`DIRECTIONS`); r = len.
+        directions: constrained EE directions (subset of :data:`DIRECTIONS`, a lower pair).
+        extra: further closures on the arm's model (frame names), after the dock's rows.
+        source: the file named in errors.
     """
 
-    def __init__(self, arm: Arm, oM_dock: pin.SE3, directions: Sequence[str] = DIRECTIONS):
-        self.model = arm.model
-        self.frame = arm.ee_frame
+    def __init__(self, arm: Arm, oM_dock: pin.SE3, directions: Sequence[str] = DIRECTIONS,
+                 extra: Sequence[Closure] = (), source: str = "dock"):
         self.oM_dock = pin.SE3(oM_dock)
         self.dockM_o = self.oM_dock.inverse()
-        self.rows = direction_rows(directions)
-        self.r = len(self.rows)
+        rows = direction_rows(directions, source)
+        for i, c in enumerate(extra):  # named as the scenario's [[closure]] tables are
+            check_closure(c, arm.model, source, f"closure[{i}]")
+        frame_name = arm.model.frames[arm.ee_frame].name
+        dock = Closure(frame_name, None, "weld", tuple(DIRECTIONS[i] for i in rows),
+                       self.oM_dock, "dock")
+        super().__init__(arm.model, (dock, *extra), source)
+        self.frame = arm.ee_frame
+        self.rows = rows  # the dock's rows into the LOCAL 6-vector (x, y, z, rx, ry, rz)
+        self.stacked = bool(extra)
+        self.r = self.m
+        if not self.stacked:
+            self.sel = rows
         self.data = self.model.createData()
 
+    def terms(self, data: pin.Data, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """After ``pin.computeAllTerms`` at (q, q'): (J, gamma) whose rows :attr:`sel` are A
+        (Eq. 8) and A' q'; the dock alone: the EE Jacobian and bias acceleration in LOCAL."""
+        if self.stacked:
+            return ClosureSet.terms(self, data, v)
+        return (pin.getFrameJacobian(self.model, data, self.frame, LOCAL),
+                pin.getFrameAcceleration(self.model, data, self.frame, LOCAL).vector)
+
     def kinematics(self, data: pin.Data, q: np.ndarray | None = None
-                   ) -> tuple[np.ndarray, pin.SE3, np.ndarray]:
-        """(J_ee in LOCAL (6 x nv), dMee = oM_dock^-1 oM_ee, log6(dMee) (6,) [m, rad]): the one
-        place where the EE Jacobian, pose and SE(3) log are read (Eq. 5 with the log, corrected,
-        see PHYSICS.md).
+                   ) -> tuple[np.ndarray, pin.SE3 | None, np.ndarray]:
+        """(J, dMee, err) whose rows :attr:`sel` are A and Phi. The dock alone: J_ee in LOCAL
+        (6 x nv), dMee = oM_dock^-1 oM_ee and log6(dMee) (6,) [m, rad], the one place where
+        the EE Jacobian, pose and SE(3) log are read (Eq. 5 with the log, corrected, see
+        PHYSICS.md); stacked: (A, None, g) of :meth:`ClosureSet.kinematics`.
 
         Args:
             data: a Data of this model. With ``q``, its joint Jacobians and placements are
                 computed at q first; without, they must be current (e.g. after computeAllTerms).
         """
+        if self.stacked:
+            return ClosureSet.kinematics(self, data, q)
         if q is not None:
             # computeFrameJacobian(model, data, q, ...) would not leave data at q for the pose
             pin.computeJointJacobians(self.model, data, q)
@@ -119,15 +126,20 @@ class DockConstraint:
         return J, dMee, pin.log6(dMee).vector
 
     def residual(self, q: np.ndarray) -> np.ndarray:
-        """Phi(q) = S log6(dMee) [m, rad] (r,)."""
-        return self.kinematics(self.data, q)[2][self.rows]
+        """Phi(q) = S log6(dMee), stacked with the other closures' residuals [m, rad] (r,)."""
+        return self.kinematics(self.data, q)[2][self.sel]
 
     def velocity_jacobian(self, q: np.ndarray) -> np.ndarray:
-        """A(q) (r x nv): the selected rows of the EE Jacobian in LOCAL, Eq. (8) on the manifold."""
-        return self.kinematics(self.data, q)[0][self.rows]
+        """A(q) (r x nv): the selected rows of the EE Jacobian in LOCAL (and the other closures'
+        rows), Eq. (8) on the manifold."""
+        return self.kinematics(self.data, q)[0][self.sel]
 
     def residual_jacobian(self, q: np.ndarray) -> np.ndarray:
-        """dPhi/dq (r x nv) = S Jlog6(dMee) J_ee_local: exact off the manifold too."""
+        """dPhi/dq (r x nv) = S Jlog6(dMee) J_ee_local (stacked: dg/dq): exact off the manifold."""
+        if self.stacked:
+            pin.computeJointJacobians(self.model, self.data, q)
+            self.update_placements(self.data)
+            return self.residual_jacobian_at(self.data, np.empty((self.m, self.model.nv)))
         J, dMee, _ = self.kinematics(self.data, q)
         return (pin.Jlog6(dMee) @ J)[self.rows]
 
@@ -142,6 +154,8 @@ class DockConstraint:
         Raises:
             SingularConfigurationError: A lost rank or the iteration did not converge.
         """
+        if self.stacked:
+            return self.project_on(self.data, q, v, tol, PROJECTION_MAX_ITER)
         rows = self.rows
         q = q.copy()
         try:

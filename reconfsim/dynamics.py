@@ -55,7 +55,7 @@ class ClosedChainDynamics:
         self.model = constraint.model
         self.data = self.model.createData()
         self.frame = constraint.frame
-        self.rows = constraint.rows
+        self.rows = constraint.sel  # of what constraint.terms returns
 
     def evaluate(self, q: np.ndarray, v: np.ndarray,
                  tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -65,8 +65,7 @@ class ClosedChainDynamics:
         """
         model, data = self.model, self.data
         pin.computeAllTerms(model, data, q, v)  # M, nle, J, and data.a at q'' = 0
-        J = pin.getFrameJacobian(model, data, self.frame, LOCAL)
-        gamma = pin.getFrameAcceleration(model, data, self.frame, LOCAL).vector
+        J, gamma = self.constraint.terms(data, v)
         return projected_acceleration(data.M, data.nle, J[self.rows], gamma[self.rows], tau)
 
     def acceleration(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:

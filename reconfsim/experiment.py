@@ -9,13 +9,14 @@ diagnose, summarize, write) is orchestrated in :mod:`reconfsim.pipeline`.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import pinocchio as pin
 from numba import njit
 
 from . import checkpoints
+from .closures import Closure, check_closure
 from .collision import Clearance
 from .constraint import DockConstraint, singular_values, singular_values_batch
 from .dynamics import projected_acceleration
@@ -80,9 +81,16 @@ def prepare(sc: Scenario) -> Experiment:
     q0 = arm.q_from(sc.theta0, [sc.psi0[n] for n in arm.passive_names])
     data = model.createData()
     pin.framesForwardKinematics(model, data, q0)
-    # The dock pose is the EE pose at the initial configuration: Phi(q0) = 0 by construction.
-    constraint = DockConstraint(arm, data.oMf[arm.ee_frame], sc.directions)
+    # The dock pose is the EE pose at the initial configuration, and every further closure holds
+    # its frame where it is there: Phi(q0) = 0 by construction.
+    constraint = DockConstraint(arm, data.oMf[arm.ee_frame], sc.directions,
+                                _closures_at(sc, model, data), src)
     A0 = constraint.velocity_jacobian(q0)
+    rank = np.linalg.matrix_rank(A0)
+    if constraint.stacked and rank < constraint.r:
+        raise ReconfsimError.at(src, "closure", f"the dock's and the closures' {constraint.r} "
+                                f"rows have rank {rank} at the initial configuration: a closure "
+                                "repeats what the others hold; drop it or some of its directions")
     s_theta, s_psi = singular_values(A0, arm)
     if sc.mode == "free":  # no estimator, no controller: only the dock's rows must be regular
         s_theta = s_psi = float(np.linalg.svd(A0, compute_uv=False).min())
@@ -122,6 +130,20 @@ def prepare(sc: Scenario) -> Experiment:
     if sc.on_collision == "stop":
         system.monitor = clearance.monitor
     return Experiment(sc, arm, constraint, system, x0, settings, clearance)
+
+
+def _closures_at(sc: Scenario, model: pin.Model, data: pin.Data) -> list[Closure]:
+    """The scenario's [[closure]] tables as closures held where they are in ``data`` (at q0):
+    to the world at the frame's pose, or to frame ``to`` at their relative pose."""
+    out = []
+    for i, spec in enumerate(sc.closures):
+        c = Closure(spec["frame"], spec["to"], spec["kind"], spec["directions"],
+                    name=spec["name"])
+        check_closure(c, model, sc.source, f"closure[{i}]")  # the frames exist, and so on
+        oM_a = data.oMf[model.getFrameId(c.frame)]
+        placement = oM_a if c.to is None else data.oMf[model.getFrameId(c.to)].actInv(oM_a)
+        out.append(replace(c, placement=pin.SE3(placement)))
+    return out
 
 
 def _passive_limits(arm: Arm) -> dict[str, tuple[float, float]]:
@@ -208,7 +230,9 @@ def diagnose(exp: Experiment, traj: Trajectory) -> dict[str, np.ndarray]:
     system, arm, c = exp.system, exp.arm, exp.constraint
     model, data = arm.model, system.dynamics.data
     n = len(traj.t)
-    nq, nv, rows, frame = system.nq, system.nv, c.rows, c.frame
+    nq, nv, sel, frame = system.nq, system.nv, c.sel, c.frame
+    # what c.terms returns per sample: the EE's 6-vectors (dock alone) or the m stacked rows
+    width = c.m if c.stacked else 6
     law = system.law is not None
     if law:  # the controller's arguments, and its setpoint at every sample
         gains = system._gains
@@ -221,23 +245,24 @@ def diagnose(exp: Experiment, traj: Trajectory) -> dict[str, np.ndarray]:
         psi_d = psi_d_dot = np.zeros((n, 0))
     tau = np.full((n, nv), np.nan)
     phi = np.full((n, 6), np.nan)
-    wrench = np.full((n, 6), np.nan)
+    wrench = np.full((n, width), np.nan)
+    residual = np.full((n, c.m), np.nan) if c.stacked else None
     sigma = np.full((n, 2), np.nan)
     energy = np.full(n, np.nan)
     size = min(n, SVD_CHUNK)  # Pinocchio's terms of one chunk
-    M, V, J = np.zeros((size, nv, nv)), np.zeros((size, nv)), np.zeros((size, 6, nv))
-    gamma, J_hat = np.zeros((size, 6)), np.zeros((size if law else 1, 6, nv))
-    phi_hat, g_hat = np.zeros((len(J_hat), 6)), np.zeros((len(J_hat), nv))
+    M, V, J = np.zeros((size, nv, nv)), np.zeros((size, nv)), np.zeros((size, width, nv))
+    gamma, J_hat = np.zeros((size, width)), np.zeros((size if law else 1, width, nv))
+    phi_hat, g_hat = np.zeros((len(J_hat), width)), np.zeros((len(J_hat), nv))
 
     def finish(first: int, lo: int, hi: int) -> None:
         """The compiled kernel and the SVDs for rows lo:hi of the chunk at sample ``first``."""
         chunk, rows_ = slice(first + lo, first + hi), slice(lo, hi)
         hat = rows_ if law else slice(None)  # free mode: the kernel reads no estimate terms
         _chunk_terms(X[rows_], M[rows_], V[rows_], J[rows_], gamma[rows_], J_hat[hat],
-                     phi_hat[hat], g_hat[hat], rows, law, arm.active, arm.passive,
+                     phi_hat[hat], g_hat[hat], sel, law, arm.active, arm.passive,
                      np.ascontiguousarray(psi_d[chunk]), np.ascontiguousarray(psi_d_dot[chunk]),
                      *gains, tau[chunk], wrench[chunk], energy[chunk])
-        sigma[chunk] = singular_values_batch(J[rows_][:, rows], arm)
+        sigma[chunk] = singular_values_batch(J[rows_][:, sel], arm)
 
     def salvage(first: int, k: int) -> int:
         """After a failure in the chunk at ``first``: its first k gathered samples one by one,
@@ -260,8 +285,9 @@ def diagnose(exp: Experiment, traj: Trajectory) -> dict[str, np.ndarray]:
                     J_hat[j], phi_hat[j], g_hat[j] = system._estimate_terms(x)
                 pin.computeAllTerms(model, data, x[:nq], x[nq:nq + nv])
                 M[j], V[j] = data.M, data.nle
-                J[j] = pin.getFrameJacobian(model, data, frame, pin.LOCAL)
-                gamma[j] = pin.getFrameAcceleration(model, data, frame, pin.LOCAL).vector
+                J[j], gamma[j] = c.terms(data, x[nq:nq + nv])
+                if residual is not None:  # every closure's rows (placements from c.terms)
+                    residual[first + j] = c.residual_at(data)
                 phi[first + j] = pin.log6(c.dockM_o * pin.updateFramePlacement(model, data,
                                                                                frame)).vector
             j = len(X)
@@ -280,22 +306,32 @@ def diagnose(exp: Experiment, traj: Trajectory) -> dict[str, np.ndarray]:
                 if done else "interrupted while diagnosing, before the first sample")
     # a finite state can still give non-finite diagnostics (K = inf at q' = 1e200): stop there
     bad = ~(np.isfinite(tau[:done]).all(1) & np.isfinite(phi[:done]).all(1)
+            & (True if residual is None else np.isfinite(residual[:done]).all(1))
             & np.isfinite(wrench[:done]).all(1) & np.isfinite(sigma[:done]).all(1)
             & np.isfinite(energy[:done]))
     if bad.any():
         done = int(bad.argmax())
         stop = ("failed", f"the state is no longer physical at t = {traj.t[done]:g} s "
                 "(non-finite torque, wrench, residual or energy)")
-    for arr in (tau, phi, wrench, sigma, energy):
+    for arr in (tau, phi, wrench, sigma, energy) + (() if residual is None else (residual,)):
         arr[done:] = np.nan
     q = traj.x[:, :nq]
+    extra = {}
+    if c.stacked:  # the dock's wrench in its 6 directions; the other closures' rows apart
+        r_dock = len(c.rows)
+        dock = np.full((n, 6), np.nan)
+        dock[:, c.rows] = wrench[:, :r_dock]
+        dock[:done][:, [i for i in range(6) if i not in set(c.rows)]] = 0.0
+        extra = {"closure_wrench": wrench[:, r_dock:], "closure_residual": residual}
+        wrench = dock
     out = {"tau": tau, "phi": phi, "wrench": wrench, "sigma_min_A_theta": sigma[:, 0],
            "sigma_min_A_psi": sigma[:, 1], "kinetic_energy": energy, "psi": q[:, arm.passive]}
     if law:
         out["psi_hat"] = traj.x[:, nq + nv:]
         if system.timed:
             out["psi_setpoint"] = psi_d
-    out["phi_norm"] = np.linalg.norm(phi[:, rows], axis=1)
+    out["phi_norm"] = np.linalg.norm(phi[:, c.rows] if residual is None else residual, axis=1)
+    out.update(extra)
     out["diagnosed"] = done
     if stop is None and exp.clearance is not None:
         try:  # signed distances by coal, per sample

@@ -176,7 +176,7 @@ class MechanismSystem:
             pin.computeJointJacobians(model, data, q)
             cs.update_placements(data)
             g = cs.residual_at(data)
-            cs.residual_jacobian(data, G)
+            cs.residual_jacobian_at(data, G)
             pinv, N, rank, _ = rank_revealing(G, RANK_RTOL)
             norm = math.sqrt(g @ g)
             if norm < tol:

@@ -68,7 +68,7 @@ class ProximalClosures:
         self.models = pin.StdVec_RigidConstraintModel()
         self.datas = pin.StdVec_RigidConstraintData()
         for k, c in enumerate(closures.closures):
-            full = len(closures.rows[k]) == (6 if c.kind == "weld" else 3)
+            full = len(closures.closure_rows[k]) == (6 if c.kind == "weld" else 3)
             if not full:
                 raise ValueError(f"closure {c.name or k}: only full 3-D points and 6-D welds "
                                  "have a Pinocchio counterpart")

@@ -201,7 +201,11 @@ def reconfiguration_figures(run: dict, folder: Path) -> list[Path]:
 
     fig, (ax,) = _figure(1)
     rows = run["constrained_directions"]
-    _plot(ax, t, np.maximum(np.linalg.norm(run["phi"][:, rows], axis=1), 1e-18), semilogy=True)
+    _plot(ax, t, np.maximum(np.linalg.norm(run["phi"][:, rows], axis=1), 1e-18), semilogy=True,
+          label="dock" if "closure_residual" in run else None)
+    if "closure_residual" in run:  # the scenario's further closures
+        _plot(ax, t, np.maximum(np.linalg.norm(run["closure_residual"], axis=1), 1e-18),
+              semilogy=True, label="other closures")
     _lines(ax, t, [], [], "|Phi| [m, rad]", "Constraint residual, Eq. (5) with SE(3) log")
     ax.set_xlabel("t [s]")
     paths.append(folder / "constraint_residual.png")

@@ -77,6 +77,11 @@ def trajectory_arrays(exp: Experiment, traj: Trajectory, diag: dict) -> dict[str
         "locked_joints": np.array(list(arm.locked_q)),
         "locked_values": np.array(list(arm.locked_q.values()), dtype=float),
     }
+    if "closure_residual" in diag:  # closures besides the dock: their stacked rows after its
+        c = exp.constraint
+        arrays.update({"closure_rows": np.array(c.labels()[len(c.rows):]),
+                       "closure_residual": diag["closure_residual"][:, len(c.rows):],
+                       "closure_wrench": diag["closure_wrench"]})
     if "clearance" in diag:
         cl, pairs = diag["clearance"], exp.clearance.pairs
         arrays.update({"clearance_satellite": cl.satellite, "clearance_self": cl.self,

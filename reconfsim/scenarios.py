@@ -19,6 +19,9 @@ Schema (see README.md for the full example)::
                  max_step [s],
                  gravity = [3 x m/s^2], drift_compensation = true
     [dock]       directions = subset of ["x", "y", "z", "rx", "ry", "rz"]
+    [[closure]]  further loop closures after the dock, each held where it is at the initial
+                 configuration: frame (a frame of the arm), to (a frame, or none: the world),
+                 kind = "point" | "weld", directions, name (see reconfsim.closures)
 
 Every value is checked here, once: its structure (a number, an array of strings, a table of
 numbers, ...), finiteness, and the physical bounds of :data:`BOUNDS` and :data:`MODEL_BOUNDS`, so
@@ -39,7 +42,7 @@ from .errors import ReconfsimError
 from .model import CANONICAL_PSI0, CYLINDERS, canonical_theta0, xacro_defaults, default_model_path
 from .simulate import INTEGRATORS
 from .validation import (BOOLEAN, BOUNDS, MODEL_BOUNDS, NUMBER, NUMBER_OR_TABLE,  # noqa: F401
-                         NUMBER_TABLE, NUMBERS, SIM_SCHEMA, STRING, STRINGS, TABLES_OF_NUMBERS,
+                         NUMBER_TABLE, NUMBERS, SIM_SCHEMA, STRING, STRINGS, TABLES, TABLES_OF_NUMBERS,
                          RTOL_RANGE, check_keys, is_number, number, parse_override, parse_toml, show,
                          text)
 
@@ -61,7 +64,10 @@ SCHEMA: dict[str, Any] = {
     "free": {"kinetic_energy": NUMBER, "psi_rate": NUMBER_TABLE},
     "sim": SIM_SCHEMA,
     "dock": {"directions": STRINGS},
+    "closure": TABLES,
 }
+CLOSURE_KEYS = {"name": STRING, "frame": STRING, "to": STRING, "kind": STRING,
+                "directions": STRINGS}
 
 MAX_NAME = 100          # characters of a scenario name (it names the result folder)
 MAX_FILE_BYTES = 2**20  # a scenario file is a few hundred bytes; refuse what cannot be one
@@ -84,6 +90,8 @@ class Scenario:
         duration, dt [s]; integrator in :data:`INTEGRATORS`; rtol, atol, max_step [s] (None:
             the method's default, :data:`METHOD_DEFAULTS`).
         gravity: [m/s^2] in B; directions: the constrained EE directions.
+        closures: further closures after the dock, each a dict (name, frame, to, kind,
+            directions), held where they are at the initial configuration.
         on_collision: "warn" (contacts are reported) or "stop" (the run also stops, partial).
         waypoints: intermediate setpoints, each a full psi dict of the unlocked coordinates
             (a coordinate left out holds its previous value); speed_limit: per unlocked
@@ -119,6 +127,7 @@ class Scenario:
     on_collision: str = "warn"
     waypoints: tuple = ()
     speed_limit: dict = field(default_factory=dict)
+    closures: tuple = ()
 
     @property
     def unlocked_names(self) -> tuple[str, ...]:
@@ -380,7 +389,9 @@ def from_dict(raw: dict, src: str, default_name: str = "scenario") -> Scenario:
         raise ReconfsimError.at(src, "dock.directions", "must be an array of strings from "
                                 + ", ".join(DIRECTIONS))
     rows = direction_rows(directions, src)
-    check_counts(6, len(unlock), len(rows), src)
+    closures = _closures(raw, src)
+    check_counts(6, len(unlock), len(rows) + sum(len(c["directions"]) for c in closures), src,
+                 "closure" if closures else "dock.directions")
 
     return Scenario(
         name=name, source=src, description=raw.get("description", ""),
@@ -392,7 +403,27 @@ def from_dict(raw: dict, src: str, default_name: str = "scenario") -> Scenario:
         integrator=integrator, gravity=gravity,
         drift_compensation=bool(sim.get("drift_compensation", True)),
         directions=tuple(DIRECTIONS[i] for i in rows), on_collision=on_collision,
-        waypoints=waypoints, speed_limit=speed_limit, **numbers)
+        waypoints=waypoints, speed_limit=speed_limit, closures=closures, **numbers)
+
+
+def _closures(raw: dict, src: str) -> tuple[dict, ...]:
+    """The [[closure]] tables (structure and kinds; the frames are checked on the model)."""
+    from .closures import KINDS, POINT_DIRECTIONS, WELD_DIRECTIONS
+
+    items = raw.get("closure", [])
+    out = []
+    for i, c in enumerate(items):
+        check_keys(c, CLOSURE_KEYS, src, f"closure[{i}].")
+        if "frame" not in c:
+            raise ReconfsimError.at(src, f"closure[{i}].frame", "required: a frame of the arm")
+        kind = c.get("kind", "point")
+        if kind not in KINDS:
+            raise ReconfsimError.at(src, f"closure[{i}].kind", f"must be one of "
+                                    f"{', '.join(KINDS)}, got {show(kind)}")
+        directions = c.get("directions", WELD_DIRECTIONS if kind == "weld" else POINT_DIRECTIONS)
+        out.append({"name": c.get("name", f"closure{i}"), "frame": c["frame"],
+                    "to": c.get("to"), "kind": kind, "directions": tuple(directions)})
+    return tuple(out)
 
 
 def _path(target: dict, src: str, psi0: dict, unlocked: tuple[str, ...]) -> tuple[tuple, dict]:

@@ -18,7 +18,7 @@ from numba import njit
 from scipy.integrate import RK45, Radau
 
 from . import integrate
-from .constraint import LOCAL, DockConstraint, singular_values
+from .constraint import DockConstraint, singular_values
 from .control import PINV_RCOND
 from .dynamics import ClosedChainDynamics
 from .errors import ReconfsimError, SingularConfigurationError
@@ -125,7 +125,7 @@ class ClosedLoop:
         if self.law is None:
             return self._zero_tau, np.zeros(0)
         _, v, psi_hat = self.split(x)
-        return control_rates(v, psi_hat, *self._estimate_terms(x), self.constraint.rows,
+        return control_rates(v, psi_hat, *self._estimate_terms(x), self.constraint.sel,
                              *self._law_args, *self.setpoint(t), *self._gains)
 
     def rhs(self, x: np.ndarray, t: float = 0.0) -> np.ndarray:
@@ -135,14 +135,14 @@ class ClosedLoop:
         self.evaluations += 1
         model, data, c = self.arm.model, self._data, self.constraint
         nq = self.nq
-        pin.computeAllTerms(model, data, x[:nq], x[nq:nq + self.nv])
-        J = pin.getFrameJacobian(model, data, c.frame, LOCAL)
-        gamma = pin.getFrameAcceleration(model, data, c.frame, LOCAL).vector
+        v = x[nq:nq + self.nv]
+        pin.computeAllTerms(model, data, x[:nq], v)
+        J, gamma = c.terms(data, v)  # rows c.sel: the dock's (and any other closure's)
         if self.law is None:
-            return free_rates(x, data.M, data.nle, J, gamma, c.rows)
+            return free_rates(x, data.M, data.nle, J, gamma, c.sel)
         psi_d, psi_d_dot = self.law.path(t) if self.timed else self._step
         return closed_loop_rates(x, data.M, data.nle, J, gamma, *self._estimate_terms(x),
-                                 c.rows, *self._law_args, psi_d, psi_d_dot, *self._gains)
+                                 c.sel, *self._law_args, psi_d, psi_d_dot, *self._gains)
 
     def project(self, x: np.ndarray) -> np.ndarray:
         """x with (q, q') moved onto the constraint manifold, Eqs. (15)-(19); psi_hat untouched.
@@ -193,7 +193,7 @@ class ClosedLoop:
     def sigma_min(self, x: np.ndarray) -> tuple[float, float]:
         """(sigma_min(A_theta), sigma_min(A_psi)) at the true configuration; in free mode (no
         estimator or controller, whose solves need those blocks) sigma_min(A) twice: only the
-        dock's rows must stay independent."""
+        closures' rows must stay independent."""
         A = self.constraint.velocity_jacobian(self.split(x)[0])
         if self.law is None:
             s = float(np.linalg.svd(A, compute_uv=False).min())

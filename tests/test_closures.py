@@ -97,7 +97,7 @@ def test_jacobians_and_bias_against_finite_differences(talos):
         v = rng.normal(size=system.nv)
         pin.computeJointJacobians(system.model, system.data, q)
         system.closures.update_placements(system.data)
-        G = system.closures.residual_jacobian(system.data, np.zeros((system.m, system.nv)))
+        G = system.closures.residual_jacobian_at(system.data, np.zeros((system.m, system.nv)))
         G_fd = np.array([(system.residual(q + h * dq) - system.residual(q - h * dq)) / (2 * h)
                          for dq in np.eye(system.nv)]).T
         assert np.abs(G - G_fd).max() < 1e-7 * np.abs(G).max()
@@ -171,6 +171,125 @@ def test_arm_dock_as_one_closure_is_eq9(constraint, q0):
         assert np.abs(qdd - qdd_arm).max() < 1e-9
         assert np.abs(qdd - prox.acceleration(q, v, tau)).max() < 1e-9
         assert np.abs(lam - lam_arm).max() < 1e-8
+
+
+def elbow_closures(arm, q0):
+    """The arm's dock (6-D) and a 3-D point closure of the elbow (th3's body) to the world,
+    both held where they are at q0: 9 independent rows on the full arm's 10 joints, 1 DOF.
+    (A point closure between two of the docked arm's bodies is redundant with the dock in one
+    row: the stacked rows would have rank 8, which ``prepare`` refuses.)"""
+    data = arm.model.createData()
+    pin.framesForwardKinematics(arm.model, data, q0)
+    elbow = Closure("link2", None, "point", ("x", "y", "z"),
+                    pin.SE3(data.oMf[arm.model.getFrameId("link2")]), "elbow")
+    return rs.DockConstraint(arm, data.oMf[arm.ee_frame], extra=(elbow,))
+
+
+def test_arm_dock_and_a_second_closure_match_constraint_dynamics(arm, q0):
+    """The arm's dock is the first closure of a list: with a second closure, the stacked Eq. (9) of the arm's own path (ClosedChainDynamics, the closed loop's
+    kernels), its drift compensation (15)-(19) and its wrenches equal pin.constraintDynamics
+    with two RigidConstraintModels (CONTACT_6D, CONTACT_3D) on random consistent states.
+    Tolerance: two exact solvers, cond(KKT) ~1e4 times eps on |q''| ~ 10 (measured ~1e-12)."""
+    c = elbow_closures(arm, q0)
+    assert c.stacked and c.r == 9 and list(c.sel) == list(range(9))
+    oracle = ProximalClosures(arm.model, c)
+    dyn = rs.ClosedChainDynamics(c)
+    for q, v, tau in consistent_states(c, q0, 12, seed=8, spread=0.2):
+        assert np.abs(c.residual(q)).max() < 1e-12  # the stacked projection closed all 9 rows
+        assert np.abs(c.velocity_jacobian(q) @ v).max() < 1e-12
+        qdd, lam = dyn.evaluate(q, v, tau)
+        qdd_pin, lam_pin = oracle.acceleration(q, v, tau)
+        assert np.abs(qdd - qdd_pin).max() < 1e-9 * max(1.0, np.abs(qdd_pin).max())
+        assert np.abs(lam - lam_pin).max() < 1e-9 * max(1.0, np.abs(lam_pin).max())
+
+
+def test_arm_with_two_closures_conserves_energy_and_closes(arm, q0):
+    """A free run (tau = 0) of the arm docked by x y z (a spherical dock) with the elbow held
+    on a vertical line (a point closure in x, y to the world): 5 rows, 5 DOF. Dormand-Prince at
+    rtol 1e-9: K stays within 1e-7 of K0 over 3 s (about rtol per step over ~180 steps; measured
+    5e-9), every row of both closures within 1e-10,
+    and the trajectory arrays carry the second closure's residual and wrench."""
+    data = arm.model.createData()
+    pin.framesForwardKinematics(arm.model, data, q0)
+    elbow = Closure("link2", None, "point", ("x", "y"),
+                    pin.SE3(data.oMf[arm.model.getFrameId("link2")]), "elbow")
+    c = rs.DockConstraint(arm, data.oMf[arm.ee_frame], ("x", "y", "z"), extra=(elbow,))
+    system = rs.ClosedLoop(arm, c)
+    rng = np.random.default_rng(2)
+    _, v0, _ = c.project(q0, rng.normal(size=arm.model.nv))
+    v0 *= np.sqrt(1.0 / system.dynamics.kinetic_energy(q0, v0))  # K0 = 1 J
+    traj = simulate(system, np.concatenate((q0, v0)), 3.0,
+                    IntegratorSettings(method="adaptive", dt=0.01, rtol=1e-9, atol=1e-11))
+    nq = arm.model.nq
+    K = [system.dynamics.kinetic_energy(x[:nq], x[nq:]) for x in traj.x]
+    assert not traj.partial and len(traj.t) == 301
+    assert np.abs(np.array(K) - 1.0).max() < 1e-7
+    assert max(np.abs(c.residual(x[:nq])).max() for x in traj.x) < 1e-10
+    exp = rs.Experiment(None, arm, c, system, traj.x[0], None)
+    diag = rs.diagnose(exp, traj)
+    assert diag["closure_residual"].shape == (301, 5)
+    assert np.abs(diag["closure_residual"]).max() < 1e-10
+    assert diag["closure_wrench"].shape == (301, 2) and np.isfinite(diag["closure_wrench"]).all()
+    assert np.abs(diag["wrench"][:, 3:]).max() == 0.0  # the spherical dock holds no moment
+    assert np.abs(diag["kinetic_energy"] - 1.0).max() < 1e-7
+
+
+FREE_TWO_CLOSURES = """
+name = "free-two-closures"
+mode = "free"
+[free]
+kinetic_energy = 0.032
+psi_rate = { L1 = 1.0, alpha1 = 0.5, L2 = -0.5, alpha2 = 0.2 }
+[dock]
+directions = ["x", "y", "z"]
+[[closure]]
+name = "elbow"
+frame = "link2"
+directions = ["x", "y"]
+[sim]
+duration = 2.0
+integrator = "adaptive"
+"""
+
+
+def test_arm_scenario_declares_a_closure(tmp_path):
+    """An arm scenario's [[closure]] (the elbow on a vertical line, after a spherical dock) runs
+    by ``run``: K conserved (Dormand-Prince at its default rtol 1e-9: std K / K0 below 1e-9,
+    measured 6.5e-11), the closure's rows closed to round-off, its residual and wrench saved."""
+    path = tmp_path / "free2.toml"
+    path.write_text(FREE_TWO_CLOSURES)
+    out = tmp_path / "out"
+    assert cli.main(["run", "--scenario", str(path), "--out", str(out), "--no-plots"]) == 0
+    d = np.load(out / "trajectory.npz")
+    K = d["kinetic_energy"]
+    assert K.std() / K[0] < 1e-9
+    assert list(d["closure_rows"]) == ["elbow.x", "elbow.y"]
+    assert np.abs(d["closure_residual"]).max() < 1e-10
+    assert d["closure_wrench"].shape == (len(d["t"]), 2)
+    assert np.abs(d["closure_wrench"]).max() > 1e-6  # the elbow is held: it carries a force
+
+
+@pytest.mark.parametrize("edit, message", [
+    (('frame = "link2"', 'frame = "nope"'), "closure[0].frame: no frame 'nope'"),
+    (('frame = "link2"', 'frame = "link2"\nkind = "hinge"'), "closure[0].kind: must be one of"),
+    (('frame = "link2"', 'frame = "link2"\nplace = 1.0'), "closure[0].place: unknown key"),
+    (('directions = ["x", "y"]\n[sim]', 'directions = ["x", "y", "z"]\nto = "shoulder_yaw"\n'
+      '[sim]'), "closure: the dock's and the closures' 6 rows have rank 5"),
+    (('directions = ["x", "y", "z"]\n[[closure]]', 'directions = ["x", "y", "z", "rx"]\n'
+      '[[closure]]'), "dock.directions: [x y z rx] is not a lower pair"),
+    (('directions = ["x", "y"]\n[sim]', 'directions = ["x", "y", "z", "rx"]\nkind = "weld"\n'
+      '[sim]'), "closure: Eq. (3) needs 2m <= r <= n; got m = 2 unlocked cylinders, r = 7"),
+])
+def test_arm_closure_bad_input_is_one_line(tmp_path, capsys, edit, message):
+    text = FREE_TWO_CLOSURES
+    assert edit[0] in text
+    path = tmp_path / "bad.toml"
+    path.write_text(text.replace(edit[0], edit[1], 1))
+    out = tmp_path / "out"
+    assert cli.main(["run", "--scenario", str(path), "--out", str(out)]) == cli.EXIT_BAD_INPUT
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f"error: {path.name}: {message}") and "\n" not in err
+    assert not out.exists()
 
 
 # --- rank-deficient everywhere: a double parallelogram ---------------------------------------

@@ -129,7 +129,7 @@ def test_andrews_is_listed(capsys):
     (("frame = \"end\"", "frme = \"end\""), [], "swing.toml: closure[0].frme: unknown key"),
     (("frame = \"end\"", "frame = \"nope\""), [], "swing.toml: closure[0].frame: no frame"),
     (("directions = [\"x\", \"y\"]\n[[closure]]", "kind = \"weld\"\ndirections = [\"x\", "
-      "\"rz\"]\n[[closure]]"), [], "swing.toml: closure[0].directions: a weld holds"),
+      "\"rz\"]\n[[closure]]"), [], "swing.toml: closure[0].directions: x rz is not a lower pair"),
     (("stiffness = 20.0", "stiffness = -1.0"), [], "swing.toml: spring[0].stiffness: must be"),
     (("joint = \"c0\"", "joint = \"c9\""), [], "swing.toml: torque[0].joint: required, one of"),
     (("file = \"parallelogram.urdf\"", "file = \"missing.urdf\""), [],
