@@ -4,18 +4,41 @@ Paper: Merat, Aghili, Su, "Modeling, Control and Simulation of a 6-DOF Reconfigu
 Manipulator with Lockable Cylindrical Joints". Corrections: docs/PHYSICS.md.
 """
 
-from .constraint import DIRECTIONS, DockConstraint, projector
-from .dynamics import ClosedChainDynamics, projected_acceleration
-from .errors import ReconfsimError, SingularConfigurationError
-from .experiment import Experiment, diagnose, prepare
-from .model import ACTIVE_JOINTS, CYLINDERS, Arm, canonical_theta0, expand_urdf, load_arm
-from .oracles import ProximalWeld, kkt_acceleration
-from .pipeline import RunResult, execute, run_scenario
-from .results import format_summary, summarize, trajectory_arrays, write_run
-from .scenarios import Scenario, builtin_names
-from .scenarios import load as load_scenario
-from .simulate import ClosedLoop, ControlLaw, IntegratorSettings, Trajectory, simulate
-from .store import Result, read_result
+# Names are imported on first use (PEP 562), so ``python -m reconfsim`` reaches the CLI's own
+# handlers before numpy, Pinocchio and numba load: a Ctrl-C during those imports is then one
+# line ("interrupted while starting"), not a traceback.
+_EXPORTS = {
+    "constraint": ("DIRECTIONS", "DockConstraint", "projector"),
+    "dynamics": ("ClosedChainDynamics", "projected_acceleration"),
+    "errors": ("ReconfsimError", "SingularConfigurationError"),
+    "experiment": ("Experiment", "diagnose", "prepare"),
+    "model": ("ACTIVE_JOINTS", "CYLINDERS", "Arm", "canonical_theta0", "expand_urdf",
+              "load_arm"),
+    "oracles": ("ProximalWeld", "kkt_acceleration"),
+    "pipeline": ("RunResult", "execute", "run_scenario"),
+    "results": ("format_summary", "summarize", "trajectory_arrays", "write_run"),
+    "scenarios": ("Scenario", "builtin_names", "load_scenario"),
+    "simulate": ("ClosedLoop", "ControlLaw", "IntegratorSettings", "Trajectory", "simulate"),
+    "store": ("Result", "read_result"),
+}
+_MODULE_OF = {name: module for module, names in _EXPORTS.items() for name in names}
+_ALIASES = {"load_scenario": "load"}
+
+
+def __getattr__(name: str):
+    module = _MODULE_OF.get(name)
+    if module is None:
+        raise AttributeError(f"module 'reconfsim' has no attribute {name!r}")
+    from importlib import import_module
+
+    value = getattr(import_module(f".{module}", __name__), _ALIASES.get(name, name))
+    globals()[name] = value  # later look-ups skip this function
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(__all__)
+
 
 __version__ = "0.1.0"
 

@@ -143,6 +143,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {_one_line(exc)}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:
+        _handled_interrupt()
         phase = checkpoints.phase()
         kept = " (the previous result, if any, is unchanged)" if phase == "writing" else ""
         print(f"error: interrupted while {phase}: nothing was written{kept}", file=sys.stderr)
@@ -154,6 +155,19 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: internal error while {checkpoints.phase()}: {type(exc).__name__}: "
               f"{_one_line(exc)}{hint}", file=sys.stderr)
         return EXIT_INTERNAL
+
+
+def _handled_interrupt() -> None:
+    """Tell CPython that the KeyboardInterrupt was handled. One that lands while an extension
+    module runs code through ``PyRun_String`` at import (boost.python's exec, in Pinocchio's
+    init) sets the interpreter's "unhandled Ctrl-C" flag, and the process would then exit by
+    SIGINT instead of with our exit code; a successful ``PyRun_SimpleString`` clears it."""
+    try:
+        import ctypes
+
+        ctypes.pythonapi.PyRun_SimpleString(b"pass")
+    except (ImportError, AttributeError, OSError):  # not CPython: nothing to clear
+        pass
 
 
 def _one_line(exc: BaseException) -> str:

@@ -166,7 +166,9 @@ class Staging:
         return removed
 
     def write_trajectory(self, arrays: dict[str, np.ndarray]) -> None:
-        np.savez_compressed(self.path / TRAJECTORY, **arrays)
+        # uncompressed: the samples are float64 noise to zlib (it saves ~28 % of the size) and
+        # deflating them took 0.3 s of a 4 s unfold run; writing them takes 0.01 s
+        np.savez(self.path / TRAJECTORY, **arrays)
         checkpoints.reached("wrote-trajectory")
 
     def write_summary(self, summary: dict[str, Any]) -> None:

@@ -20,6 +20,7 @@ import random
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -707,3 +708,27 @@ def test_public_api_has_what_the_notebooks_use():
     for name in ("read_result", "run_scenario", "execute", "write_run", "format_summary",
                  "ProximalWeld", "kkt_acceleration"):
         assert name in rs.__all__ and getattr(rs, name)
+
+
+def test_ctrl_c_while_starting_is_one_line_and_exit_3(tmp_path):
+    """Ctrl-C in the first second, while numpy, Pinocchio, scipy and numba are imported (the
+    package imports them on first use, inside the CLI's handlers): one line, exit 3, no
+    traceback, nothing written, at every instant tried. Before, a SIGINT there printed a
+    traceback, and one landing in Pinocchio's own init made the process die by SIGINT (-2)."""
+    out = tmp_path / "out"
+    for delay in (0.25, 0.35, 0.4, 0.45, 0.5, 0.55, 0.6):
+        proc = subprocess.Popen([sys.executable, "-m", "reconfsim", "run", "--scenario",
+                                 "unfold", "--out", str(out)], stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True)
+        time.sleep(delay)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=120)
+        if proc.returncode == 0:  # the machine was fast enough to finish: nothing to check
+            continue
+        assert proc.returncode == cli.EXIT_PARTIAL, (delay, proc.returncode, err)
+        assert err.startswith("error: ") and err.count("\n") == 1, err
+        if out.exists():  # a fast machine was already integrating: a partial result, whole
+            assert "run stopped early" in err and store.read_result(out).summary["partial"]
+            shutil.rmtree(out)
+        else:
+            assert err.startswith("error: interrupted while "), err
