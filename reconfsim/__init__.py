@@ -4,9 +4,13 @@ Paper: Merat, Aghili, Su, "Modeling, Control and Simulation of a 6-DOF Reconfigu
 Manipulator with Lockable Cylindrical Joints". Corrections: docs/PHYSICS.md.
 """
 
-# Names are imported on first use (PEP 562), so ``python -m reconfsim`` reaches the CLI's own
-# handlers before numpy, Pinocchio and numba load: a Ctrl-C during those imports is then one
-# line ("interrupted while starting"), not a traceback.
+import sys as _sys
+
+# Under ``python -m reconfsim`` the names are imported on first use (PEP 562), so the CLI's own
+# handlers are in place before numpy, Pinocchio and numba load: a Ctrl-C during those imports
+# is one line ("interrupted while starting"), not a traceback. (runpy imports the package while
+# argv[0] is still "-m".) Everywhere else they are imported here, as usual: ``simulate`` is
+# both a submodule and a function, and only an import here keeps the name the function.
 _EXPORTS = {
     "constraint": ("DIRECTIONS", "DockConstraint", "projector"),
     "dynamics": ("ClosedChainDynamics", "projected_acceleration"),
@@ -38,6 +42,12 @@ def __getattr__(name: str):
 
 def __dir__() -> list[str]:
     return sorted(__all__)
+
+
+if _sys.argv[:1] != ["-m"]:
+    for _name in _MODULE_OF:
+        __getattr__(_name)
+    del _name
 
 
 __version__ = "0.1.0"

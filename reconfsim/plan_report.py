@@ -5,6 +5,7 @@ does the planning). SI units; psi order [L1, alpha1, L2, alpha2].
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import replace
 from pathlib import Path
@@ -52,6 +53,11 @@ def planned_scenario_toml(sc: Scenario, dp: DockPlan, names) -> str:
               f"and {SETTLE_S:g} s to settle", f'integrator = "{sc.integrator}"',
               f"dt = {sc.dt!r}", "",
               "[dock]", "directions = [" + ", ".join(f'"{d}"' for d in sc.directions) + "]", ""]
+    for c in sc.closures:  # held where they start, as in the planned scenario's source
+        lines += ["[[closure]]", f"name = {json.dumps(c['name'])}",
+                  f"frame = {json.dumps(c['frame'])}", f'kind = "{c["kind"]}"',
+                  "directions = [" + ", ".join(f'"{d}"' for d in c["directions"]) + "]"]
+        lines += ([f"to = {json.dumps(c['to'])}"] if c["to"] is not None else []) + [""]
     return "\n".join(lines)
 
 
@@ -148,6 +154,10 @@ def plan_command(scenario: str, overrides: list[str], margin_items: list[str],
     sc = scenarios.load(scenario, overrides)
     if sc.mode != "reconfigure":
         raise ReconfsimError.at(sc.source, "mode", "plan needs a reconfiguration scenario")
+    if sc.closures and search_docks:  # they are held where the arm starts, at this dock
+        raise ReconfsimError.at(sc.source, "closure", "the dock search moves the arm's start, "
+                                "and the [[closure]] tables hold their frames where it starts: "
+                                "plan this dock alone with --no-dock-search")
     res = plan(sc, margins, region, search_docks)
     names = tuple(n for n in sc.unlocked_names)
     print(f"reconfsim plan: {sc.name} ({sc.source}); margins: satellite >= {margins.satellite:g} "

@@ -133,6 +133,9 @@ def summarize(exp: Experiment, traj: Trajectory, diag: dict) -> dict[str, Any]:
         "realtime_factor": float(t[-1] / traj.wall_s) if traj.wall_s > 0 else None,
         "unlocked": list(sc.unlock), "constrained_directions": list(sc.directions),
         "max_phi": float(diag["phi_norm"].max()),
+        **({"closures": [c["name"] for c in sc.closures],
+            "peak_closure_force": float(np.abs(diag["closure_wrench"]).max())}
+           if "closure_wrench" in diag else {}),
         "min_sigma_A_theta": float(diag["sigma_min_A_theta"].min()),
         "min_sigma_A_psi": float(diag["sigma_min_A_psi"].min()),
         "limit_excursions": limit_excursions(exp, traj),

@@ -420,7 +420,15 @@ def _closures(raw: dict, src: str) -> tuple[dict, ...]:
         if kind not in KINDS:
             raise ReconfsimError.at(src, f"closure[{i}].kind", f"must be one of "
                                     f"{', '.join(KINDS)}, got {show(kind)}")
-        directions = c.get("directions", WELD_DIRECTIONS if kind == "weld" else POINT_DIRECTIONS)
+        for key in ("name", "frame", "to"):
+            if key in c:
+                text(src, f"closure[{i}].{key}", c[key], MAX_NAME)
+        axes = WELD_DIRECTIONS if kind == "weld" else POINT_DIRECTIONS
+        directions = c.get("directions", axes)
+        if (not directions or len(set(directions)) != len(directions)
+                or not set(directions) <= set(axes)):
+            raise ReconfsimError.at(src, f"closure[{i}].directions", f"must be distinct, "
+                                    f"non-empty, from {', '.join(axes)}; got {show(directions)}")
         out.append({"name": c.get("name", f"closure{i}"), "frame": c["frame"],
                     "to": c.get("to"), "kind": kind, "directions": tuple(directions)})
     return tuple(out)

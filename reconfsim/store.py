@@ -40,7 +40,7 @@ FORMAT = "reconfsim-result/1"
 _SIBLING = re.compile(r"^\.(?P<name>.+)\.(?:staging|old)-(?P<pid>\d+)$")
 # per-sample arrays of trajectory.npz: their first dimension is the sample count
 _PER_SAMPLE = ("q", "v", "tau", "psi", "psi_hat", "phi", "dock_wrench", "sigma_min_A_theta",
-               "sigma_min_A_psi", "kinetic_energy")
+               "sigma_min_A_psi", "kinetic_energy", "closure_residual", "closure_wrench")
 _REQUIRED = ("t", "q", "v", "joint_names", "passive_names", "psi", "dock_pose", "model_urdf",
              "locked_joints", "locked_values")
 # a mechanism's result (mode = "mechanism") has no arm: no passive joints, dock or locks

@@ -65,8 +65,11 @@ def package_version() -> str:
 
 def point_key(sc) -> str:
     """sha256 of the fully resolved scenario (every field, overrides applied) and the version."""
-    text = json.dumps({"scenario": dataclasses.asdict(sc), "reconfsim": package_version()},
-                      sort_keys=True, default=list)
+    fields = dataclasses.asdict(sc)
+    if fields.get("closures") == ():  # a field newer than stored sweeps: absent, keys unchanged
+        del fields["closures"]
+    text = json.dumps({"scenario": fields, "reconfsim": package_version()}, sort_keys=True,
+                      default=list)
     return hashlib.sha256(text.encode()).hexdigest()[:32]
 
 

@@ -279,6 +279,8 @@ def test_arm_scenario_declares_a_closure(tmp_path):
       '[[closure]]'), "dock.directions: [x y z rx] is not a lower pair"),
     (('directions = ["x", "y"]\n[sim]', 'directions = ["x", "y", "z", "rx"]\nkind = "weld"\n'
       '[sim]'), "closure: Eq. (3) needs 2m <= r <= n; got m = 2 unlocked cylinders, r = 7"),
+    (('directions = ["x", "y"]\n[sim]', 'directions = ["x", "x", "y"]\n[sim]'),
+     "closure[0].directions: must be distinct, non-empty, from x, y, z"),
 ])
 def test_arm_closure_bad_input_is_one_line(tmp_path, capsys, edit, message):
     text = FREE_TWO_CLOSURES
@@ -380,3 +382,16 @@ def test_redundant_closures_match_proximal_constraint_dynamics():
         assert rank == 3
         assert np.abs(qdd - qdd_pin).max() < 1e-10 * np.abs(qdd).max()
         assert np.abs(lam - lam_pin).max() < 1e-8 * np.abs(lam).max()
+
+
+def test_plan_refuses_a_dock_search_with_closures(tmp_path, capsys):
+    """A [[closure]] holds its frame where the arm starts, which a dock search moves: ``plan``
+    says so in one line (exit 2) instead of planning other docks without the closure."""
+    path = tmp_path / "pinned.toml"
+    text = FREE_TWO_CLOSURES.replace('mode = "free"', "").replace(
+        "[free]\nkinetic_energy = 0.032\npsi_rate = { L1 = 1.0, alpha1 = 0.5, L2 = -0.5, "
+        "alpha2 = 0.2 }", "[target]\npsi = { L1 = 1.2 }")
+    path.write_text(text)
+    assert cli.main(["plan", "--scenario", str(path)]) == cli.EXIT_BAD_INPUT
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: pinned.toml: closure: the dock search moves") and "\n" not in err
