@@ -145,7 +145,6 @@ def clearance_cost(seed: int = 2) -> dict[str, float]:
     """Clearance (reconfsim.collision) per sample on the canonical pair set [us, median over
     consistent states], and what it adds to the unfold run (Radau, 16 001 samples): its time over
     the run's own (integration plus diagnostics without clearance)."""
-    from .collision import Clearance
     from .experiment import diagnose
 
     exp = prepare(load("unfold"))

@@ -17,8 +17,7 @@ import pinocchio as pin
 from numba import njit
 
 from .dense import spd_solve, spd_solve_vector
-from .closures import (ALLOWED_SETS, Closure, ClosureSet, check_closure,  # the dock: a weld
-                       is_lower_pair)
+from .closures import ALLOWED_SETS, Closure, ClosureSet, is_lower_pair  # the dock: a weld
 from .errors import ReconfsimError, SingularConfigurationError
 from .model import Arm
 
@@ -83,8 +82,6 @@ class DockConstraint(ClosureSet):
         self.oM_dock = pin.SE3(oM_dock)
         self.dockM_o = self.oM_dock.inverse()
         rows = direction_rows(directions, source)
-        for i, c in enumerate(extra):  # named as the scenario's [[closure]] tables are
-            check_closure(c, arm.model, source, f"closure[{i}]")
         frame_name = arm.model.frames[arm.ee_frame].name
         dock = Closure(frame_name, None, "weld", tuple(DIRECTIONS[i] for i in rows),
                        self.oM_dock, "dock")

@@ -94,7 +94,7 @@ def prepare(sc: Scenario) -> Experiment:
     s_theta, s_psi = singular_values(A0, arm)
     if sc.mode == "free":  # no estimator, no controller: only the dock's rows must be regular
         s_theta = s_psi = float(np.linalg.svd(A0, compute_uv=False).min())
-    if min(s_theta, s_psi) < 10 * SINGULAR_SIGMA or np.linalg.matrix_rank(A0) < constraint.r:
+    if min(s_theta, s_psi) < 10 * SINGULAR_SIGMA or rank < constraint.r:
         raise ReconfsimError.at(src, "initial", f"at or near a singular configuration: "
                                 f"sigma_min(A_theta) = {s_theta:.2e}, sigma_min(A_psi) = "
                                 f"{s_psi:.2e}; both must be >= {10 * SINGULAR_SIGMA:g}")

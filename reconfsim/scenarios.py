@@ -453,7 +453,7 @@ def _path(target: dict, src: str, psi0: dict, unlocked: tuple[str, ...]) -> tupl
                                     "coordinate; missing " + ", ".join(missing))
         for n, v in limits.items():
             if not v > 0:
-                raise ReconfsimError.at(src, f"target.speed_limit", f"must be > 0, got "
+                raise ReconfsimError.at(src, "target.speed_limit", f"must be > 0, got "
                                         f"{n} = {v:g}")
     points, previous = [], {n: psi0[n] for n in unlocked}
     for i, wp in enumerate(raw_points):

@@ -13,9 +13,7 @@ import pytest
 import reconfsim as rs
 from reconfsim import cli
 from reconfsim.closures import Closure
-from reconfsim.forces import JointTorque, Spring
-from reconfsim.mechanism_run import diagnose, summarize
-from reconfsim.mechanism_scenarios import MechanismExperiment, prepare
+from reconfsim.forces import JointTorque
 from reconfsim.mechanisms import Mechanism, MechanismSystem, initial_state
 from reconfsim.oracles import ProximalClosures, ProximalWeld, kkt_with
 from reconfsim.simulate import IntegratorSettings, simulate

@@ -6,7 +6,6 @@ durations so the whole set runs in about a minute; the notebooks read it themsel
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import nbformat

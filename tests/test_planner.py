@@ -9,7 +9,6 @@ import subprocess
 import sys
 
 import numpy as np
-import pinocchio as pin
 import pytest
 
 import reconfsim as rs

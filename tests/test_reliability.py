@@ -17,6 +17,7 @@ import json
 import math
 import os
 import random
+import shutil
 import signal
 import subprocess
 import sys
@@ -393,8 +394,6 @@ def _flip(path: Path, offset: int) -> None:
 
 @pytest.mark.parametrize("label", sorted(DAMAGE))
 def test_damaged_result_folders_are_refused_naming_the_file(finished, tmp_path, capsys, label):
-    import shutil
-
     folder = tmp_path / "copy"
     shutil.copytree(finished, folder)
     name, damage = DAMAGE[label]
@@ -499,8 +498,6 @@ def test_fuzz_in_process(work, capsys):
             raise AssertionError(f"case {label} --set {overrides}: {exc}") from None
         outcomes[rc] = outcomes.get(rc, 0) + 1
         if out.exists():
-            import shutil
-
             shutil.rmtree(out)
     assert outcomes.get(2) and outcomes.get(0), outcomes  # both refusals and runs were met
     print("fuzz outcomes (exit code: count):", outcomes)
@@ -530,8 +527,6 @@ def test_hostile_overrides(work, capsys):
         except AssertionError as exc:
             raise AssertionError(f"--set {item!r}: {exc}") from None
         if out.exists():
-            import shutil
-
             shutil.rmtree(out)
 
 
