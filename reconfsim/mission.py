@@ -8,6 +8,11 @@ carries across phases: the motion controller's model is built at psi_hat, the pl
 psi. The state is carried in the full arm's 10-joint order (``th1 th2 cyl1_twist cyl1_length th3
 cyl2_twist cyl2_length th4 th5 th6``); locked joints hold their values with zero rate.
 
+Surroundings (PHYSICS.md sections 6-7): every motor is clipped at its URDF effort, in the
+moves as in the docked phases; the clearances to the satellite and between the arm's bodies
+(:mod:`reconfsim.collision`) are computed at every sample of the result, and with
+``on_collision = "stop"`` a contact also ends the mission where it is found.
+
 Sampling: every ``dt`` from t = 0. A timed phase's first sample would repeat the previous one's
 last (same time): it is dropped, so an event sits between the sample at its time (the state
 just before it) and the next one.
@@ -23,6 +28,7 @@ import numpy as np
 import pinocchio as pin
 
 from . import checkpoints, events, motion
+from .collision import Clearance
 from .constraint import DockConstraint
 from .errors import ReconfsimError
 from .estimator import estimator_gain
@@ -71,6 +77,7 @@ class Runner:
 
     Attributes:
         full: the arm with both cylinders unlocked (its joint order is the result's).
+        clearance: the full arm's checked pairs (:class:`reconfsim.collision.Clearance`).
         q, v: the full-order state; psi_hat: the controller's belief (psi order, all four).
         docked, locked: the mode; oM_dock: the port pose D in B.
     """
@@ -81,6 +88,7 @@ class Runner:
         self.names = self.full.joint_names
         self.jidx = {n: i for i, n in enumerate(self.names)}
         self.psi_idx = np.array([self.jidx[j] for j in PSI_JOINTS])
+        self.clearance = Clearance(self.full)
         psi0 = [m.psi0[n] for n in PSI_NAMES]
         self.q = self.full.q_from(m.theta0, psi0)
         self.v = np.zeros(len(self.names))
@@ -136,6 +144,18 @@ class Runner:
         unlocked = tuple(c for c in CYLINDERS if not self.locked[c])
         return load_arm(urdf=self.full.urdf, unlocked=unlocked,
                         locked_psi=motion.psi_dict(self.psi), gravity=self.mission.gravity)
+
+    def _contact_monitor(self, arm: Arm):
+        """With ``on_collision = "stop"``, ``check(x, t)`` for a phase on ``arm``: raises
+        :class:`~reconfsim.collision.ContactStop` if the arm-order configuration (x's first
+        nq entries; locked joints at their values) is in contact. None otherwise."""
+        if self.mission.on_collision != "stop":
+            return None
+        nq = arm.model.nq
+
+        def check(x: np.ndarray, t: float) -> None:
+            self.clearance.monitor(events.from_model(arm, self.names, x[:nq], self.q), t)
+        return check
 
     def _where(self, p: Phase) -> str:
         return f"{self.mission.source}: phase[{p.index}] ({p.kind})"
@@ -194,14 +214,19 @@ class Runner:
         theta = events.to_model(plant, self.names, self.q)
         dtheta = events.to_model(plant, self.names, self.v)
         path = motion.QuinticPath(theta, q_goal, duration)
-        law = motion.ComputedTorque(hat.model, path, p.kp, p.kd)
+        # the plant's motors: the law's torque clipped at their URDF effort
+        law = motion.ComputedTorque(hat.model, path, p.kp, p.kd,
+                                    effort=plant.model.effortLimit.copy())
         run = motion.simulate_motion(plant.model, law, theta, dtheta,
                                      duration + (p.settle if p.kind == "move" else 0.0),
-                                     self.mission.dt)
+                                     self.mission.dt, monitor=self._contact_monitor(plant))
         q, v = self._full_samples(plant, run.q, run.v)
         tau = events.from_model(plant, self.names, run.tau, np.zeros_like(self.v))
         self.record(p, self.t + run.t, q, v, tau, first)
         self.q, self.v, self.t = q[-1].copy(), v[-1].copy(), self.t + run.t[-1]
+        if run.stopped is not None:
+            raise MissionStopped(f"{self._where(p)}: {run.stopped} of the phase (t = "
+                                 f"{self.t:g} s of the mission)")
         return plant, hat
 
     def _move(self, p: Phase, first: bool) -> None:
@@ -288,7 +313,9 @@ class Runner:
                          K_omega=estimator_gain(p.estimator_gain, c.r),
                          # the motors saturate at their URDF effort, as in a single-phase run
                          effort=arm.model.effortLimit[arm.active].copy())
-        return arm, c, ClosedLoop(arm, c, law)
+        system = ClosedLoop(arm, c, law)
+        system.monitor = self._contact_monitor(arm)
+        return arm, c, system
 
     def _simulate_docked(self, p: Phase, duration: float, first: bool, stop=None):
         """Simulate the reconfiguration loop for ``duration``; record samples up to the index

@@ -1,6 +1,6 @@
 """The timeline of a mission (issue 13): psi and psi_hat, theta, tau and the EE distance to the
-current move's goal against time, the phases shaded and named, the events marked. PNG, written
-atomically."""
+current move's goal against time, the phases shaded and named, the events marked; and its
+clearances (the run's figure). PNG, written atomically."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .plots import _figure, _save
+from .plots import _figure, _save, clearance_figure
 
 # one shade per phase kind (timed phases only: events have no duration)
 SHADES = {"move": "#dbe9f6", "reconfigure": "#fde8cf", "lock": "#fbd3d3", "hold": "#e6e6e6"}
@@ -68,4 +68,4 @@ def timeline(arrays: dict, summary: dict, folder: Path) -> list[Path]:
                      "red lock wait), events dashed", fontsize=10, pad=14)
     path = folder / "mission_timeline.png"
     _save(fig, path)
-    return [path]
+    return [path] + clearance_figure(arrays, folder)

@@ -14,7 +14,8 @@ from .errors import ReconfsimError
 from .mission import PSI_NAMES, MissionResult, Runner
 from .model import CYLINDERS, EE_FRAME
 from .phases import Mission
-from .results import package_versions
+from .collision import clearance_summary
+from .results import clearance_rows, saturation_text, package_versions
 
 
 def gather(runner, partial: bool, message: str, setup_s: float) -> MissionResult:
@@ -40,6 +41,7 @@ def gather(runner, partial: bool, message: str, setup_s: float) -> MissionResult
         mask = phase == mv["phase"]
         goal_distance[mask] = np.linalg.norm(ee[mask] - goals[k, :3, 3], axis=1)
     kinds = [p.kind for p in m.phases]
+    clearance = runner.clearance.along(q)
     arrays = {
         "t": t, "q": q, "v": v, "tau": np.array(log.tau), "joint_names": np.array(runner.names),
         "passive_names": np.array(PSI_NAMES), "psi": q[:, runner.psi_idx],
@@ -54,9 +56,32 @@ def gather(runner, partial: bool, message: str, setup_s: float) -> MissionResult
         "model_urdf": np.array(full.urdf),
         # q is in the full order: no joint is removed for the whole run (for viz.load_run)
         "locked_joints": np.zeros(0, dtype="<U16"), "locked_values": np.zeros(0),
+        "clearance_satellite": clearance.satellite, "clearance_self": clearance.self,
+        "clearance_satellite_pair": clearance.satellite_pair,
+        "clearance_self_pair": clearance.self_pair,
+        "clearance_pairs": np.array([p.label for p in runner.clearance.pairs]),
     }
-    return MissionResult(arrays, summarize(runner, arrays, partial, message, setup_s),
-                         partial, message)
+    summary = summarize(runner, arrays, partial, message, setup_s)
+    summary["clearance"] = clearance_summary(t, clearance, runner.clearance)
+    return MissionResult(arrays, summary, partial, message)
+
+
+def saturation(runner, t: np.ndarray, tau: np.ndarray) -> dict:
+    """When the motors were at their URDF effort [N m] (every phase clips there, so a saturated
+    torque equals its limit): first and last time [s], joints, samples and the phases."""
+    arm = runner.full
+    effort = arm.model.effortLimit[arm.active]
+    at_limit = np.abs(tau[:, arm.active]) >= effort
+    hit = np.flatnonzero(at_limit.any(axis=1))
+    names = [arm.joint_names[j] for j in arm.active]
+    phase = np.asarray(runner.log.phase)
+    return {"enabled": True, "active": bool(len(hit)),
+            "first_s": float(t[hit[0]]) if len(hit) else None,
+            "last_s": float(t[hit[-1]]) if len(hit) else None,
+            "joints": [n for n, a in zip(names, at_limit.any(axis=0)) if a],
+            "samples": int(len(hit)),
+            "phases": sorted({int(phase[i]) for i in hit}),
+            "effort_Nm": dict(zip(names, effort.tolist()))}
 
 
 def run_mission(mission: Mission, interrupts=None, on_start=None) -> MissionResult:
@@ -144,6 +169,7 @@ def summarize(runner, arrays: dict, partial: bool, message: str, setup_s: float)
         "final_psi": dict(zip(PSI_NAMES, psi[-1].tolist())),
         "final_psi_hat_error": dict(zip(PSI_NAMES, (arrays["psi_hat"][-1] - psi[-1]).tolist())),
         "peak_torque_Nm": float(np.abs(arrays["tau"]).max()),
+        "saturation": saturation(runner, t, arrays["tau"]),
         "limit_excursions": {n: float(d) for n, d in zip(runner.names, over) if d > 0},
         "versions": package_versions(),
     }
@@ -177,6 +203,8 @@ def format_summary(s: dict) -> str:
     if s["max_phi_docked"] is not None:
         rows.append(("max |Phi| docked", f"{s['max_phi_docked']:.2e}"))
     rows.append(("psi change locked", f"{s['max_psi_change_locked']:.1e}"))
+    rows.append(("saturation", saturation_text(s["saturation"])))
+    rows += clearance_rows(s.get("clearance"))
     if s["limit_excursions"]:
         rows.append(("JOINT LIMITS", ", ".join(f"{k} by {v:.3g}"
                                                for k, v in s["limit_excursions"].items())))

@@ -171,37 +171,51 @@ class ComputedTorque:
         model_hat: the controller's model (built at psi_hat: the only psi it knows).
         path: q_d(t).
         kp, kd: gains [1/s^2], [1/s] (scalars: the same for every joint).
+        effort: the motors' torque limits [N m] (nv,), the plant's URDF ``effort``: the torque
+            applied is the law's clipped to them (a motor delivers no more); None: unlimited.
     """
 
-    def __init__(self, model_hat: pin.Model, path: QuinticPath, kp: float, kd: float):
+    def __init__(self, model_hat: pin.Model, path: QuinticPath, kp: float, kd: float,
+                 effort: np.ndarray | None = None):
         self.model, self.data = model_hat, model_hat.createData()
         self.path, self.kp, self.kd = path, kp, kd
+        self.effort = None if effort is None else np.asarray(effort, dtype=float)
 
     def __call__(self, t: float, q: np.ndarray, v: np.ndarray) -> np.ndarray:
-        """tau [N m] (nv,) from the measured theta, theta' at time t [s]."""
+        """The applied tau [N m] (nv,) from the measured theta, theta' at time t [s]."""
         q_d, v_d, a_d = self.path(t)
         a = a_d + self.kd * (v_d - v) + self.kp * (q_d - q)
         # RNEA(q, v, a) = M(q) a + C(q, v) v + G(q): M_hat a + h_hat in one pass
-        return pin.rnea(self.model, self.data, q, v, a).copy()
+        tau = pin.rnea(self.model, self.data, q, v, a).copy()
+        if self.effort is not None:  # a saturated motor gives its limit exactly
+            np.clip(tau, -self.effort, self.effort, out=tau)
+        return tau
 
 
 @dataclass
 class MotionSamples:
-    """Samples of a motion-control run at t = 0, dt, ...: t (N,) [s], q, v, tau (N, 6)."""
+    """Samples of a motion-control run at t = 0, dt, ...: t (N,) [s], q, v, tau (N, 6);
+    ``stopped``: what the monitor raised at the last sample (None: the run is whole)."""
 
     t: np.ndarray
     q: np.ndarray
     v: np.ndarray
     tau: np.ndarray
     evaluations: int = 0
+    stopped: str | None = None
 
 
 def simulate_motion(plant: pin.Model, law, q0: np.ndarray, v0: np.ndarray, duration: float,
-                    dt: float) -> MotionSamples:
+                    dt: float, monitor=None) -> MotionSamples:
     """Integrate q'' = ABA(q, q', tau(t, q, q')) on the plant with classical RK4, step dt [s].
 
     The locked arm is unconstrained and, under computed torque with K_p = 100, K_d = 20, its
     poles are -10 1/s: RK4 at 5 ms is far inside its stability bound (2.8 / 10 s).
+
+    Args:
+        monitor: ``monitor(q, t)`` at every sample; a :class:`ReconfsimError` it raises (e.g.
+            a contact, :class:`reconfsim.collision.ContactStop`) ends the run at that sample,
+            kept, with the message in ``stopped``.
     """
     data = plant.createData()
     nv = plant.nv
@@ -219,6 +233,12 @@ def simulate_motion(plant: pin.Model, law, q0: np.ndarray, v0: np.ndarray, durat
 
     for i in range(n):
         Q[i], V[i], TAU[i] = q, v, law(t[i], q, v)
+        if monitor is not None:
+            try:
+                monitor(q, t[i])
+            except ReconfsimError as exc:
+                k = i + 1
+                return MotionSamples(t[:k], Q[:k], V[:k], TAU[:k], count, str(exc))
         if i == n - 1:
             break
         h = dt

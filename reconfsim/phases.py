@@ -4,6 +4,8 @@ at load into a frozen :class:`Mission` (the runner is :mod:`reconfsim.mission`).
 Schema (SI units, radians; unknown keys are errors)::
 
     name, description
+    on_collision = "warn" | "stop"   (a contact with the satellite or between the arm's bodies
+               is reported; "stop" also ends the mission there, partial, exit 3)
     [model]    xacro argument overrides
     [initial]  theta = [6 x rad], psi = {L1, alpha1, L2, alpha2}, psi_hat_error = {...}
                (the controller's belief psi_hat(0) - psi(0)), docked = false (true: start
@@ -42,11 +44,11 @@ from .events import Envelope
 from .model import CANONICAL_PSI0, CYLINDERS, default_model_path, xacro_defaults
 from .simulate import INTEGRATORS
 from .validation import BOUNDS as ARM_BOUNDS
-from .validation import MODEL_BOUNDS, RTOL_RANGE, number, show, text
+from .validation import MODEL_BOUNDS, ON_COLLISION, RTOL_RANGE, number, show, text
 
 PHASE_KINDS = ("move", "dock", "unlock", "reconfigure", "lock", "undock", "hold")
 PSI_NAMES = tuple(n for pairs in CYLINDERS.values() for n, _ in pairs)
-TOP_KEYS = {"name", "description", "model", "initial", "sim", "dock", "phase"}
+TOP_KEYS = {"name", "description", "on_collision", "model", "initial", "sim", "dock", "phase"}
 TABLE_KEYS = {
     "initial": {"theta", "psi", "psi_hat_error", "docked"},
     "sim": {"dt", "gravity", "integrator", "rtol", "atol", "max_step"},
@@ -143,6 +145,7 @@ class Mission:
     atol: float | None
     max_step: float | None
     phases: tuple[Phase, ...]
+    on_collision: str = "warn"
     mode: str = "mission"
 
 
@@ -223,6 +226,10 @@ def from_dict(raw: dict, src: str, default_name: str = "mission") -> Mission:
             raise ReconfsimError.at(src, key, f"must be a string, got {show(raw[key])}")
     text(src, "name", raw.get("name", default_name), MAX_NAME)
     text(src, "description", raw.get("description", ""), 2000)
+    on_collision = raw.get("on_collision", "warn")
+    if on_collision not in ON_COLLISION:
+        raise ReconfsimError.at(src, "on_collision", f"must be one of {', '.join(ON_COLLISION)}"
+                                f", got {show(on_collision)}")
     allowed_args = xacro_defaults(default_model_path())
     model = _Reader(src, "model.", raw.get("model", {}), set(allowed_args))
     model_args = {k: number(src, f"model.{k}", v, MODEL_BOUNDS.get(k))
@@ -282,7 +289,8 @@ def from_dict(raw: dict, src: str, default_name: str = "mission") -> Mission:
         model_args=model_args, theta0=theta0, psi0=psi0, psi_hat_error=psi_hat_error,
         docked0=docked0, dock_position=position, dock_rpy=rpy,
         directions=tuple(DIRECTIONS[i] for i in rows), envelope=envelope, dt=dt,
-        gravity=gravity, integrator=integrator, phases=phases, **tols)
+        gravity=gravity, integrator=integrator, phases=phases, on_collision=on_collision,
+        **tols)
 
 
 def _phases(src: str, items: list, docked: bool, has_port: bool, r: int,

@@ -229,7 +229,7 @@ def _decay_rate(t: np.ndarray, e: np.ndarray) -> float | None:
     return float(-np.polyfit(t[window], np.log(e[window]), 1)[0])
 
 
-def _saturation_text(sat: dict[str, Any]) -> str:
+def saturation_text(sat: dict[str, Any]) -> str:
     if not sat["enabled"]:
         return "off (control.saturate = false)"
     if not sat["active"]:
@@ -264,7 +264,7 @@ def write_run(out: Path, arrays: dict[str, np.ndarray], summary: dict[str, Any])
 PRINTED_CONTACTS = 4
 
 
-def _clearance_rows(c: dict | None) -> list[tuple[str, str]]:
+def clearance_rows(c: dict | None) -> list[tuple[str, str]]:
     """Clearance minima with their pairs, and a warning line per contact interval."""
     if not c:
         return []
@@ -305,7 +305,7 @@ def format_summary(s: dict[str, Any]) -> str:
                  ("settling (1 %)", "not settled" if settle is None else f"{settle:.2f} s"),
                  ("peak torque", f"{s['peak_torque_Nm']:.2f} N m ({s['peak_torque_joint']}); "
                   f"passive {s['max_abs_passive_torque']:g}"),
-                 ("saturation", _saturation_text(s["saturation"])),
+                 ("saturation", saturation_text(s["saturation"])),
                  ("peak speed", f"{s['peak_active_speed_rad_s']:.3f} rad/s (active)"),
                  *([("path", f"{s['path']['duration_s']:.2f} s, max |psi - psi_d(t)| "
                     f"{s['path']['max_abs_tracking_error']:.2e}")] if s.get("path") else []),
@@ -315,7 +315,7 @@ def format_summary(s: dict[str, Any]) -> str:
     if s.get("limit_excursions"):
         rows.append(("JOINT LIMITS", "passed (active joints have no end stops): " + ", ".join(
             f"{k} by {v:.3g}" for k, v in s["limit_excursions"].items())))
-    rows += _clearance_rows(s.get("clearance"))
+    rows += clearance_rows(s.get("clearance"))
     if s["partial"]:
         rows.append(("PARTIAL", s["message"]))
     width = max(len(k) for k, _ in rows)

@@ -42,13 +42,12 @@ from .errors import ReconfsimError
 from .model import CANONICAL_PSI0, CYLINDERS, canonical_theta0, xacro_defaults, default_model_path
 from .simulate import INTEGRATORS
 from .validation import (BOOLEAN, BOUNDS, MODEL_BOUNDS, NUMBER, NUMBER_OR_TABLE,  # noqa: F401
-                         NUMBER_TABLE, NUMBERS, SIM_SCHEMA, STRING, STRINGS, TABLES, TABLES_OF_NUMBERS,
-                         RTOL_RANGE, check_keys, is_number, number, parse_override, parse_toml, show,
-                         text)
+                         NUMBER_TABLE, NUMBERS, ON_COLLISION, SIM_SCHEMA, STRING, STRINGS, TABLES,
+                         TABLES_OF_NUMBERS, RTOL_RANGE, check_keys, is_number, number,
+                         parse_override, parse_toml, show, text)
 
 PSI_NAMES = tuple(name for pairs in CYLINDERS.values() for name, _ in pairs)  # L1 alpha1 L2 alpha2
 MODES = ("reconfigure", "free")
-ON_COLLISION = ("warn", "stop")  # a contact is reported; or it also stops the run (exit 3)
 
 
 SCHEMA: dict[str, Any] = {

@@ -30,6 +30,8 @@ def is_number(value: Any) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
+# on_collision: a contact is reported; or it also stops the run there (partial, exit 3)
+ON_COLLISION = ("warn", "stop")
 NUMBER = Kind("number", is_number)
 STRING = Kind("string", lambda v: isinstance(v, str))
 BOOLEAN = Kind("boolean (true or false)", lambda v: isinstance(v, bool))

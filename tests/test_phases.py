@@ -141,7 +141,7 @@ def test_mission_refold_comes_back(tmp_path, full_arm):
                                               "cyl2_twist")]]
     assert np.allclose(psi[0], [1.9, np.pi, 1.9, 0.0]) and np.allclose(psi[-1], [1, 0, 1, 0],
                                                                        atol=2e-3)
-    stowed = np.array([0.0, -1.3, 2.6, -1.3, 0.0, 0.0])
+    stowed = np.array([0.0, -1.3, 1.4, -0.8, 0.0, 0.0])
     assert np.abs(a["q"][-1][full_arm.active] - stowed).max() < 1e-6
 
 
@@ -185,7 +185,7 @@ duration = 10.0
 
 BASE = """
 [initial]
-theta = [0.0, -1.3, 2.6, -1.3, 0.0, 0.0]
+theta = [0.0, -1.3, 1.4, -0.8, 0.0, 0.0]
 [dock]
 position = [1.8, 0.2, 1.2]
 """
@@ -335,7 +335,7 @@ def test_mission_replay_shows_the_dock_while_docked_and_the_lock_state(tmp_path,
     path.write_text(BASE + """
 [[phase]]
 kind = "move"
-duration = 1.0
+duration = 1.5
 settle = 0.0
 goal = { dock = true, seed = [0.0, 0.3, -1.5, 1.2, 0.0, 0.0] }
 [[phase]]

@@ -1,0 +1,166 @@
+"""A mission's physical surroundings (PHYSICS.md sections 6-7): contacts with the satellite and
+between the arm's bodies are reported at every sample and, with ``on_collision = "stop"``, end
+the mission where they start; the moves' motors are clipped at their URDF effort and the
+summary says when.
+
+Clearances are checked against coal's distances recomputed at the saved configurations
+(``Clearance.minima``: every pair at every sample, not the run's bounded recomputation).
+"""
+
+import json
+
+import numpy as np
+import pytest
+
+from reconfsim import cli
+from reconfsim.collision import Clearance
+from reconfsim.model import load_arm
+
+# The built-in mission's dock and stowed start; a move that pitches link 1 down through the
+# satellite's top face (clear by 24 cm at th2 = -0.1, 8 cm deep at th2 = 0.5).
+MISSION = """
+name = "{name}"
+{top}
+[initial]
+theta = {theta}
+[dock]
+position = [1.8, 0.2, 1.2]
+[[phase]]
+kind = "move"
+goal = {{ theta = {goal} }}
+duration = {duration}
+"""
+STOWED = "[0.0, -1.3, 1.4, -0.8, 0.0, 0.0]"
+INTO_SATELLITE = "[0.0, 0.6, 1.4, -0.8, 0.0, 0.0]"
+
+
+def run(tmp_path, name, top="", theta=STOWED, goal=INTO_SATELLITE, duration=4.0, plots=False):
+    path = tmp_path / f"{name}.toml"
+    path.write_text(MISSION.format(name=name, top=top, theta=theta, goal=goal,
+                                   duration=duration))
+    out = tmp_path / name
+    code = cli.main(["run", "--scenario", str(path), "--out", str(out)]
+                    + ([] if plots else ["--no-plots"]))
+    return code, dict(np.load(out / "trajectory.npz")), json.loads(
+        (out / "summary.json").read_text()), out
+
+
+@pytest.fixture(scope="module")
+def full_arm():
+    return load_arm({}, ("cyl1", "cyl2"))
+
+
+@pytest.fixture(scope="module")
+def exact(full_arm):
+    return Clearance(full_arm)
+
+
+def exact_minima(exact, q):
+    return np.array([exact.minima(qi) for qi in q])
+
+
+def test_a_move_into_the_satellite_is_reported_with_its_interval(tmp_path, exact, capsys):
+    code, a, s, out = run(tmp_path, "warn", plots=True)
+    assert code == 0 and not s["partial"]
+    printed = capsys.readouterr().out
+    contacts = s["clearance"]["contacts"]
+    assert contacts and all(c["satellite"] for c in contacts)
+    first = min(c["start_s"] for c in contacts)
+    d = exact_minima(exact, a["q"])
+    inside = np.flatnonzero(d[:, 0] < 0.0)
+    # the interval starts at the first sample coal finds in contact and lasts to the end
+    assert first == pytest.approx(a["t"][inside[0]], abs=1e-12)
+    assert inside[-1] == len(a["t"]) - 1 and d[inside[0] - 1, 0] >= 0.0
+    assert np.allclose(a["clearance_satellite"], d[:, 0], atol=1e-9)
+    assert np.allclose(a["clearance_self"], d[:, 1], atol=1e-9)
+    deepest = max(c["max_depth_m"] for c in contacts)
+    assert deepest == pytest.approx(-d[:, 0].min(), abs=1e-9) and deepest > 0.05
+    assert "CONTACT" in printed and "base_link" in printed
+    assert (out / "figures" / "clearance.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_on_collision_stop_ends_the_mission_at_the_first_contact(tmp_path, exact, capsys):
+    _, warned, ws, _ = run(tmp_path, "warn")
+    start = min(c["start_s"] for c in ws["clearance"]["contacts"])
+    code, a, s, _ = run(tmp_path, "stop", top='on_collision = "stop"')
+    err = capsys.readouterr().err
+    assert code == 3 and s["partial"]
+    assert a["t"][-1] == pytest.approx(start, abs=1e-12)  # the moves check every sample
+    d = exact_minima(exact, a["q"][-2:])
+    assert d[0, 0] >= 0.0 > d[1, 0]
+    assert np.array_equal(a["q"], warned["q"][:len(a["t"])])  # the same run, cut there
+    assert "phase[0] (move)" in s["message"] and "contact at" in s["message"]
+    assert len(err.strip().splitlines()) == 1 and "on_collision" in err
+
+
+def test_on_collision_stop_ends_a_docked_reconfiguration_in_the_satellite(tmp_path, exact):
+    """The paper's unfold from the canonical dock drives link 1 into the satellite from about
+    5.2 s (issue 12): docked phases check every 0.1 s (simulate's regularity check)."""
+    docked = """
+[initial]
+theta = [0.0, -0.7227342478134157, 1.4454684956268313, -0.7227342478134157, 0.0, 0.0]
+docked = true
+[[phase]]
+kind = "unlock"
+[[phase]]
+kind = "reconfigure"
+target = { L1 = 1.9, alpha1 = 3.141592653589793, L2 = 1.9, alpha2 = 0.0 }
+duration = 8.0
+"""
+    (tmp_path / "d.toml").write_text('on_collision = "stop"\n' + docked)
+    assert cli.main(["run", "--scenario", str(tmp_path / "d.toml"), "--out",
+                     str(tmp_path / "d"), "--no-plots"]) == 3
+    a = np.load(tmp_path / "d" / "trajectory.npz")
+    s = json.loads((tmp_path / "d" / "summary.json").read_text())
+    d = exact_minima(exact, a["q"])
+    inside = np.flatnonzero(d[:, 0] < 0.0)
+    assert s["partial"] and "phase[1] (reconfigure)" in s["message"]
+    assert 4.5 < a["t"][inside[0]] < 6.0 and d[-1, 0] < 0.0
+    assert a["t"][-1] - a["t"][inside[0]] <= 0.1 + 1e-9
+    assert s["clearance"]["contacts"][0]["bodies"] == ["link1_outer_tube", "base_link"]
+
+
+def test_the_built_in_missions_keep_clear(tmp_path, exact):
+    for name in ("mission", "mission-refold"):
+        out = tmp_path / name
+        assert cli.main(["run", "--scenario", name, "--out", str(out), "--no-plots"]) == 0
+        a = np.load(out / "trajectory.npz")
+        s = json.loads((out / "summary.json").read_text())
+        d = exact_minima(exact, a["q"][::20])
+        assert s["clearance"]["contacts"] == []
+        assert d[:, 0].min() > 0.05 and d[:, 1].min() > 0.005  # elbow pair: 1.1 cm stowed
+        assert not s["saturation"]["active"]
+
+
+def test_the_old_stowed_pose_had_link_2_inside_link_1(tmp_path):
+    """[0, -1.3, 2.6, -1.3, 0, 0] (the mission's start before this check existed): at L = 1 m the
+    elbow folded to 2.6 rad puts link 2's outer tube 4.9 cm into link 1's."""
+    code, a, s, _ = run(tmp_path, "old", theta="[0.0, -1.3, 2.6, -1.3, 0.0, 0.0]",
+                        goal="[0.0, -1.3, 1.4, -0.8, 0.0, 0.0]")
+    first = s["clearance"]["contacts"][0]
+    assert code == 0 and first["start_s"] == 0.0 and not first["satellite"]
+    assert first["max_depth_m"] > 0.03
+
+
+def test_a_move_faster_than_the_motors_saturates_them_and_says_so(tmp_path, full_arm, capsys):
+    code, a, s, _ = run(tmp_path, "fast", goal="[0.0, -0.1, 1.4, -0.8, 0.0, 0.0]",
+                        duration=0.3)
+    printed = capsys.readouterr().out
+    effort = full_arm.model.effortLimit[full_arm.active]
+    tau = np.abs(a["tau"][:, full_arm.active])
+    assert code == 0 and (tau <= effort).all()  # the plant never got more than its motors give
+    at_limit = (tau == effort).any(axis=1)
+    sat = s["saturation"]
+    assert sat["active"] and sat["samples"] == int(at_limit.sum()) and sat["phases"] == [0]
+    assert sat["first_s"] == pytest.approx(a["t"][np.flatnonzero(at_limit)[0]])
+    assert "th2" in sat["joints"] and "saturation         ACTIVE" in printed
+
+
+def test_on_collision_must_be_warn_or_stop(tmp_path, capsys):
+    path = tmp_path / "bad.toml"
+    path.write_text(MISSION.format(name="bad", top='on_collision = "explode"', theta=STOWED,
+                                   goal=STOWED, duration=1.0))
+    assert cli.main(["run", "--scenario", str(path), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "on_collision" in err and "warn, stop" in err
+    assert not (tmp_path / "o").exists()
