@@ -41,6 +41,9 @@ from .errors import ReconfsimError
 EXIT_INTERNAL = 1
 EXIT_BAD_INPUT = 2
 EXIT_PARTIAL = 3
+# the reader of standard output went away (`... | head`): the status of a process that SIGPIPE
+# ends (128 + 13), as the shell's own tools give; Python ignores SIGPIPE and raises instead
+EXIT_BROKEN_PIPE = 141
 
 
 class _Parser(argparse.ArgumentParser):
@@ -139,6 +142,9 @@ def main(argv: list[str] | None = None) -> int:
             print(f"results: {summary['out']}/")
             return 0
         return _run(args)
+    except BrokenPipeError:
+        _drop_stdout()
+        return EXIT_BROKEN_PIPE
     except ReconfsimError as exc:
         print(f"error: {_one_line(exc)}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -155,6 +161,17 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: internal error while {checkpoints.phase()}: {type(exc).__name__}: "
               f"{_one_line(exc)}{hint}", file=sys.stderr)
         return EXIT_INTERNAL
+
+
+def _drop_stdout() -> None:
+    """Point standard output at /dev/null: what is still buffered for the closed pipe would
+    raise again when Python flushes it at exit (the recipe of the ``signal`` module's docs)."""
+    import os
+
+    try:
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+    except (OSError, ValueError):  # no file descriptor (a test's captured stdout)
+        pass
 
 
 def _handled_interrupt() -> None:

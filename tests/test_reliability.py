@@ -727,3 +727,16 @@ def test_ctrl_c_while_starting_is_one_line_and_exit_3(tmp_path):
             shutil.rmtree(out)
         else:
             assert err.startswith("error: interrupted while "), err
+
+
+@pytest.mark.parametrize("argv", [["scenarios"], ["run", "--scenario", "unfold", "--set",
+                                                  "sim.duration=0.05", "--no-plots"]])
+def test_a_reader_that_goes_away_ends_the_command_quietly(tmp_path, argv):
+    """`python -m reconfsim scenarios | head -1`: the pipe closes before the command writes;
+    the status is SIGPIPE's (141, as the shell's tools), nothing on stderr, no traceback."""
+    extra = ["--out", str(tmp_path / "out")] if argv[0] == "run" else []
+    p = subprocess.Popen([sys.executable, "-m", "reconfsim", *argv, *extra], cwd=tmp_path,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    p.stdout.close()  # before the interpreter has started: the first print meets a closed pipe
+    err = p.stderr.read().decode()
+    assert p.wait(timeout=120) == cli.EXIT_BROKEN_PIPE and err == ""
