@@ -23,17 +23,25 @@ from .dense import spd_solve_vector
 # pinv(P_aa) cut-off: P_aa has rank n + 2m - r (4 for the paper's case), its zero eigenvalues are
 # round-off (~1e-16) and its smallest true one is O(0.1) away from singularities.
 PINV_RCOND = 1e-8
+# The self-motion damping's default [N m s/rad] (r < n). The self-motion of the canonical arm
+# docked through a revolute joint has an inertia of 0.02-0.1 kg m^2 along the unfold, so its pole
+# -d/I stays within -30..-170 1/s: the drift is gone in tens of ms, and the pole stays inside
+# RK4's reach at 5 ms (|lambda| dt < 2.8) and near the loop's own fastest (-214 1/s). d = 10 put
+# it at -557 1/s, d = 30 at -816 1/s: refused for RK4 at 5 ms.
+SELF_MOTION_DAMPING = 3.0
 
 
 @njit(cache=True)
-def reconfiguration_torque(A_hat, psi_hat, psi_rate, psi_d, kp, kd, g_hat, active, passive,
-                           rcond, effort):
+def reconfiguration_torque(A_hat, psi_hat, psi_rate, theta_rate, psi_d, kp, kd, g_hat, active,
+                           passive, rcond, damping, effort):
     """Generalized forces of Eq. (12), corrected (see PHYSICS.md): passive entries exactly 0.
 
     tau_theta = pinv(P_aa) P_ap u + g_theta, clipped to +-effort. With r = n (A_theta square)
     this is computed as the minimum-norm solution of Q^T tau = u, Q = -A_theta^-1 A_psi
     (PHYSICS.md section 1): the same vector without P or an SVD. Otherwise (r < n) P_aa is
-    formed and pseudo-inverted.
+    formed and pseudo-inverted, and the self-motion is damped (:func:`self_motion_damping`):
+    Eq. (12) drives psi only, and the n - r motions of theta that leave psi still would be left
+    to drift.
 
     Args:
         A_hat: constraint Jacobian at q_hat (r x nv).
@@ -44,7 +52,9 @@ def reconfiguration_torque(A_hat, psi_hat, psi_rate, psi_d, kp, kd, g_hat, activ
         kp, kd: gains per passive coordinate (k,) [N/m or N m/rad], [N s/m or N m s/rad].
         g_hat: gravity torques G(q_hat) (nv,) [N, N m].
         active, passive: index arrays of theta and psi in v.
+        theta_rate: the measured theta' (n,) [rad/s] (read when r < n).
         rcond: relative cut-off of pinv(P_aa) (used when r < n).
+        damping: the self-motion damping d [N m s/rad] (used when r < n).
         effort: motor torque limits per active joint (6,) [N m]; inf: no saturation.
 
     Returns:
@@ -57,7 +67,8 @@ def reconfiguration_torque(A_hat, psi_hat, psi_rate, psi_d, kp, kd, g_hat, activ
         Q = -np.ascontiguousarray(np.linalg.solve(A_theta, A_psi))
         tau_theta = Q @ spd_solve_vector(Q.T @ Q, u)
     else:
-        tau_theta = _pinv_form(A_hat, u, active, passive, rcond)
+        tau_theta = (_pinv_form(A_hat, u, active, passive, rcond)
+                     - self_motion_damping(A_theta, theta_rate, damping))
     tau = np.zeros(A_hat.shape[1])
     for i in range(active.shape[0]):
         value = tau_theta[i] + g_hat[active[i]]
@@ -68,6 +79,20 @@ def reconfiguration_torque(A_hat, psi_hat, psi_rate, psi_d, kp, kd, g_hat, activ
             value = -effort[i]
         tau[active[i]] = value
     return tau
+
+
+@njit(cache=True)
+def self_motion_damping(A_theta, theta_rate, damping):
+    """d N_theta theta', N_theta = I - A_theta^+ A_theta: the part of theta' that moves no
+    passive coordinate (A_theta theta' = 0 with psi' = 0), times d.
+
+    Its negative is dissipative and acts on the self-motion only: along a motion of the closed
+    chain, theta' = -A_theta^+ A_psi psi' + N_theta z, so its power -d |N_theta theta'|^2 is
+    taken from z alone (N_theta A_theta^+ = 0); psi's dynamics under Eq. (12) are unchanged.
+    """
+    along = A_theta.T @ spd_solve_vector(np.ascontiguousarray(A_theta @ A_theta.T),
+                                         A_theta @ theta_rate)
+    return damping * (theta_rate - along)
 
 
 @njit(cache=True)

@@ -116,7 +116,7 @@ def prepare(sc: Scenario) -> Experiment:
             psi_d=np.array([sc.target[n] for n in names]),
             kp=np.array([sc.kp[n] for n in names]), kd=np.array([sc.kd[n] for n in names]),
             K_omega=estimator_gain(sc.estimator_gain, constraint.r),
-            printed_sign=sc.printed_sign, path=path,
+            printed_sign=sc.printed_sign, path=path, self_motion_damping=sc.self_motion_damping,
             effort=model.effortLimit[arm.active].copy() if sc.saturate else None)
         system = ClosedLoop(arm, constraint, law)
         psi_hat0 = np.array([sc.psi0[n] + sc.initial_error[n] for n in names])
@@ -190,7 +190,7 @@ CHECKPOINT_EVERY = 256
 
 @njit(cache=True)
 def _chunk_terms(X, M, V, J, gamma, J_hat, phi_hat, g_hat, rows, law, active, passive, psi_d,
-                 psi_d_dot, kp, kd, K_omega, rcond, effort, tau, wrench, energy):
+                 psi_d_dot, kp, kd, K_omega, rcond, damping, effort, tau, wrench, energy):
     """tau, the docking wrench and K = 1/2 q'^T M q' (20) for a chunk of samples, in place.
 
     The same kernels as the right-hand side (:func:`reconfsim.rates.control_rates`, Eq. (12)
@@ -204,7 +204,7 @@ def _chunk_terms(X, M, V, J, gamma, J_hat, phi_hat, g_hat, rows, law, active, pa
         if law:
             tau[i] = control_rates(v, X[i, 2 * nv:], J_hat[i], phi_hat[i], g_hat[i], rows,
                                    active, passive, psi_d[i], psi_d_dot[i], kp, kd, K_omega,
-                                   rcond, effort)[0]
+                                   rcond, damping, effort)[0]
         else:
             tau[i] = 0.0
         lam = projected_acceleration(M[i], V[i], J[i][rows], gamma[i][rows], tau[i])[1]
@@ -241,7 +241,7 @@ def diagnose(exp: Experiment, traj: Trajectory) -> dict[str, np.ndarray]:
         else:
             psi_d, psi_d_dot = (np.broadcast_to(a, (n, len(a))) for a in system._step)
     else:
-        gains = (np.zeros(0), np.zeros(0), np.zeros((0, 0)), 0.0, np.zeros(0))
+        gains = (np.zeros(0), np.zeros(0), np.zeros((0, 0)), 0.0, 0.0, np.zeros(0))
         psi_d = psi_d_dot = np.zeros((n, 0))
     tau = np.full((n, nv), np.nan)
     phi = np.full((n, 6), np.nan)

@@ -311,6 +311,7 @@ class Runner:
                          kp=np.array([p.kp[n] for n in names]),
                          kd=np.array([p.kd[n] for n in names]),
                          K_omega=estimator_gain(p.estimator_gain, c.r),
+                         self_motion_damping=p.self_motion_damping,
                          # the motors saturate at their URDF effort, as in a single-phase run
                          effort=arm.model.effortLimit[arm.active].copy())
         system = ClosedLoop(arm, c, law)

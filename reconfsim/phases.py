@@ -22,7 +22,8 @@ Schema (SI units, radians; unknown keys are errors)::
       dock         (capture; the envelope is dock.capture)
       unlock       cylinders = ["cyl1", "cyl2"] (default: both)
       reconfigure  duration [s], target = {psi of the unlocked cylinders}, kp, kd (a number or
-                   a table per coordinate), estimator_gain [1/s]
+                   a table per coordinate), estimator_gain [1/s], self_motion_damping
+                   [N m s/rad] (r < n, as control.self_motion_damping of a run)
       lock         psi_tolerance, rate_tolerance [m or rad, per s], dwell [s], timeout [s]
                    (locks every unlocked cylinder once |psi_hat - psi_d| and |psi_hat'| have stayed
                    below the tolerances for the dwell time)
@@ -39,6 +40,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from .constraint import DIRECTIONS, check_counts, direction_rows
+from .control import SELF_MOTION_DAMPING
 from .errors import ReconfsimError
 from .events import Envelope
 from .model import CANONICAL_PSI0, CYLINDERS, default_model_path, xacro_defaults
@@ -57,7 +59,7 @@ TABLE_KEYS = {
 PHASE_KEYS = {
     "move": {"duration", "goal", "kp", "kd", "settle"},
     "dock": set(), "unlock": {"cylinders"}, "undock": set(), "hold": {"duration"},
-    "reconfigure": {"duration", "target", "kp", "kd", "estimator_gain"},
+    "reconfigure": {"duration", "target", "kp", "kd", "estimator_gain", "self_motion_damping"},
     "lock": {"psi_tolerance", "rate_tolerance", "dwell", "timeout"},
 }
 # Computed-torque gains: double pole at -sqrt(kp) = -10 1/s (critically damped with kd = 20).
@@ -79,6 +81,7 @@ BOUNDS: dict[str, tuple[float, float]] = {
     "phase.dwell": _DURATION, "phase.timeout": _DURATION,                  # [s]
     "phase.kp": ARM_BOUNDS["control.kp"], "phase.kd": ARM_BOUNDS["control.kd"],
     "phase.estimator_gain": ARM_BOUNDS["estimator.gain"],                  # [1/s]
+    "phase.self_motion_damping": ARM_BOUNDS["control.self_motion_damping"],  # [N m s/rad]
     "phase.target": ARM_BOUNDS["target.psi"],                              # [m, rad]
     "phase.psi_tolerance": (0.0, 100.0), "phase.rate_tolerance": (0.0, 1e3),
     "phase.goal.theta": ARM_BOUNDS["initial.theta"], "phase.goal.seed": ARM_BOUNDS["initial.theta"],
@@ -102,6 +105,7 @@ class Phase:
         settle: move: time held at the goal after the path [s].
         cylinders: unlock: the cylinders freed.
         target, estimator_gain: reconfigure: psi_d by name [m, rad]; K_omega = gain I_r [1/s].
+        self_motion_damping: reconfigure: the law's self-motion damping (r < n) [N m s/rad].
         psi_tolerance, rate_tolerance, dwell, timeout: lock's settle test [m or rad], [per s], [s].
     """
 
@@ -116,6 +120,7 @@ class Phase:
     cylinders: tuple[str, ...] = ()
     target: dict = field(default_factory=dict)
     estimator_gain: float = 10.0
+    self_motion_damping: float = SELF_MOTION_DAMPING
     psi_tolerance: float = 1e-3
     rate_tolerance: float = 1e-3
     dwell: float = 1.0
@@ -355,6 +360,7 @@ def _phases(src: str, items: list, docked: bool, has_port: bool, r: int,
             kw["kd"] = _gains(rd, "kd", unlocked, 30.0)
             kw["estimator_gain"] = rd.number("estimator_gain", 10.0)
             need(kw["estimator_gain"] >= 0, "estimator_gain must be >= 0 [1/s]")
+            kw["self_motion_damping"] = rd.number("self_motion_damping", SELF_MOTION_DAMPING)
         elif kind == "lock":
             need(bool(out) and out[-1].kind == "reconfigure", "a lock must follow a reconfigure "
                  "(its settle test compares psi_hat with that target)")

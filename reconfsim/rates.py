@@ -48,7 +48,7 @@ def free_rates(x, M, V, J, gamma, rows):
 
 @njit(cache=True)
 def control_rates(v, psi_hat, J_hat, phi_hat, g_hat, rows, active, passive, psi_d, psi_d_dot,
-                  kp, kd, K_omega, rcond, effort):
+                  kp, kd, K_omega, rcond, damping, effort):
     """(tau (nv,), psi_hat' (k,)): the estimator (13) and the corrected law (12) at q_hat.
 
     The law's derivative acts on the kinematic rate Q theta'; the estimator adds its closure
@@ -63,28 +63,29 @@ def control_rates(v, psi_hat, J_hat, phi_hat, g_hat, rows, active, passive, psi_
         active, passive: index arrays of theta and psi in v.
         psi_d, psi_d_dot: the setpoint and its rate at this instant (k,) [m, rad], [m/s, rad/s]
             (a step: psi_d_dot = 0).
-        kp, kd, K_omega, rcond, effort: the law (see :class:`reconfsim.simulate.ControlLaw`);
-            effort (6,) [N m], inf for no limit.
+        kp, kd, K_omega, rcond, damping, effort: the law (see
+            :class:`reconfsim.simulate.ControlLaw`); damping [N m s/rad] of the self-motion
+            (r < n); effort (6,) [N m], inf for no limit.
     """
     A_hat = J_hat[rows]
     kinematic, correction = passive_rate_terms(A_hat, phi_hat[rows], v, K_omega, active,
                                                passive)
     # tracking: u = -Kp (psi_hat - psi_d(t)) - Kd (Q theta' - psi_d'(t)) + g_psi
-    tau = reconfiguration_torque(A_hat, psi_hat, kinematic - psi_d_dot, psi_d, kp, kd, g_hat,
-                                 active, passive, rcond, effort)
+    tau = reconfiguration_torque(A_hat, psi_hat, kinematic - psi_d_dot, v[active], psi_d, kp,
+                                 kd, g_hat, active, passive, rcond, damping, effort)
     return tau, kinematic + correction
 
 
 @njit(cache=True)
 def closed_loop_rates(x, M, V, J, gamma, J_hat, phi_hat, g_hat, rows, active, passive, psi_d,
-                      psi_d_dot, kp, kd, K_omega, rcond, effort):
+                      psi_d_dot, kp, kd, K_omega, rcond, damping, effort):
     """x' = [q', q'', psi_hat'] under the corrected reconfiguration law and estimator.
 
     Args:
         x: [q, q', psi_hat] (2 nv + k,).
         M, V, J, gamma, rows: as in :func:`free_rates`, at the true (q, q').
         J_hat, phi_hat, g_hat, active, passive, psi_d, psi_d_dot, kp, kd, K_omega, rcond,
-            effort: as in :func:`control_rates`.
+            damping, effort: as in :func:`control_rates`.
     """
     check_finite(x)
     nv = M.shape[0]
@@ -92,7 +93,7 @@ def closed_loop_rates(x, M, V, J, gamma, J_hat, phi_hat, g_hat, rows, active, pa
     v = x[nv:2 * nv]
     tau, psi_hat_dot = control_rates(v, x[2 * nv:], J_hat, phi_hat, g_hat, rows, active,
                                      passive, psi_d, psi_d_dot, kp, kd, K_omega, rcond,
-                                     effort)
+                                     damping, effort)
     qdd, _ = projected_acceleration(M, V, J[rows], gamma[rows], tau)
     out = np.empty(2 * nv + k)
     out[:nv] = v

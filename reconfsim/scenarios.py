@@ -12,7 +12,9 @@ Schema (see README.md for the full example)::
                  waypoints = [{...}, ...] (passed in order before psi), speed_limit = number or
                  {...} [m/s, rad/s] (a quintic setpoint path; without it: a step to psi)
     [control]    kp, kd: a number or a table per coordinate; printed_sign = false;
-                 saturate = true (clip each motor at its URDF effort)
+                 saturate = true (clip each motor at its URDF effort),
+                 self_motion_damping = 3.0 [N m s/rad] (when the dock and closures leave the
+                 arm a self-motion, r < n: the joint damping of the motions that keep psi still)
     [estimator]  gain [1/s] (K_omega = gain I_r), initial_error = {...}
     [free]       kinetic_energy [J], psi_rate = {...} (the direction of the initial rates)
     [sim]        duration [s], integrator = "rk4" | "adaptive" | "radau", dt [s], rtol, atol,
@@ -38,6 +40,7 @@ from pathlib import Path
 from typing import Any
 
 from .constraint import DIRECTIONS, check_counts, direction_rows
+from .control import SELF_MOTION_DAMPING
 from .errors import ReconfsimError
 from .model import CANONICAL_PSI0, CYLINDERS, canonical_theta0, xacro_defaults, default_model_path
 from .simulate import INTEGRATORS
@@ -58,7 +61,7 @@ SCHEMA: dict[str, Any] = {
     "target": {"psi": NUMBER_TABLE, "waypoints": TABLES_OF_NUMBERS,
                "speed_limit": NUMBER_OR_TABLE},
     "control": {"kp": NUMBER_OR_TABLE, "kd": NUMBER_OR_TABLE, "printed_sign": BOOLEAN,
-                "saturate": BOOLEAN},
+                "saturate": BOOLEAN, "self_motion_damping": NUMBER},
     "estimator": {"gain": NUMBER, "initial_error": NUMBER_TABLE},
     "free": {"kinetic_energy": NUMBER, "psi_rate": NUMBER_TABLE},
     "sim": SIM_SCHEMA,
@@ -83,6 +86,7 @@ class Scenario:
         target: targets of the unlocked coordinates [m, rad].
         kp, kd: PD gains per unlocked coordinate [N/m, N m/rad], [N s/m, N m s/rad].
         saturate: clip each motor torque at its URDF ``effort`` [N m].
+        self_motion_damping: d of the law's -d N_theta theta' when r < n [N m s/rad].
         estimator_gain: K_omega = gain * I_r [1/s].
         initial_error: psi_hat(0) - psi(0) per unlocked coordinate [m, rad].
         kinetic_energy: free mode: K0 [J]; psi_rate: the direction of psi'(0) (scaled to K0).
@@ -110,6 +114,7 @@ class Scenario:
     kd: dict = field(default_factory=dict)
     printed_sign: bool = False
     saturate: bool = True
+    self_motion_damping: float = SELF_MOTION_DAMPING
     estimator_gain: float = 10.0
     initial_error: dict = field(default_factory=dict)
     kinetic_energy: float = 0.032
@@ -309,6 +314,8 @@ def from_dict(raw: dict, src: str, default_name: str = "scenario") -> Scenario:
     control = raw.get("control", {})
     kp = _gains(src, "control.kp", control.get("kp"), unlocked, 5.0)
     kd = _gains(src, "control.kd", control.get("kd"), unlocked, 30.0)
+    damping = _finite(src, "control.self_motion_damping",
+                      control.get("self_motion_damping", SELF_MOTION_DAMPING))
     est = raw.get("estimator", {})
     gain = _finite(src, "estimator.gain", est.get("gain", 10.0))
     if gain < 0:
@@ -397,7 +404,8 @@ def from_dict(raw: dict, src: str, default_name: str = "scenario") -> Scenario:
         mode=mode, unlock=tuple(c for c in CYLINDERS if c in unlock), model_args=model_args,
         theta0=theta0, psi0=psi0, target=target, kp=kp, kd=kd,
         printed_sign=bool(control.get("printed_sign", False)),
-        saturate=bool(control.get("saturate", True)), estimator_gain=gain,
+        saturate=bool(control.get("saturate", True)), self_motion_damping=damping,
+        estimator_gain=gain,
         initial_error=initial_error, kinetic_energy=kinetic_energy, psi_rate=psi_rate,
         integrator=integrator, gravity=gravity,
         drift_compensation=bool(sim.get("drift_compensation", True)),

@@ -19,7 +19,7 @@ from scipy.integrate import RK45, Radau
 
 from . import integrate
 from .constraint import DockConstraint, singular_values
-from .control import PINV_RCOND
+from .control import PINV_RCOND, SELF_MOTION_DAMPING
 from .dynamics import ClosedChainDynamics
 from .errors import ReconfsimError, SingularConfigurationError
 from .model import Arm
@@ -47,6 +47,9 @@ class ControlLaw:
         K_omega: estimator gain (r x r) [1/s], Eq. (14).
         printed_sign: use Eq. (12) as printed (positive feedback; diverges) instead of the fix.
         effort: motor torque limits of th1..th6 [N m] (the URDF ``effort``); None: unlimited.
+        self_motion_damping: d [N m s/rad] of the joint damping -d N_theta theta' on the
+            motions of theta that leave psi still, when the dock and closures leave any (r < n;
+            :func:`reconfsim.control.self_motion_damping`).
         path: a setpoint psi_d(t), psi_d'(t) ending at psi_d (e.g. a
             :class:`reconfsim.setpoint.QuinticPath`); None: a step to psi_d at t = 0.
     """
@@ -57,6 +60,7 @@ class ControlLaw:
     K_omega: np.ndarray
     printed_sign: bool = False
     effort: np.ndarray | None = None
+    self_motion_damping: float = SELF_MOTION_DAMPING
     path: Callable[[float], tuple[np.ndarray, np.ndarray]] | None = None
 
 
@@ -89,7 +93,8 @@ class ClosedLoop:
             effort = (np.full(len(arm.active), np.inf) if law.effort is None
                       else np.asarray(law.effort, dtype=float))
             self._law_args = (arm.active, arm.passive)
-            self._gains = (sign * law.kp, sign * law.kd, law.K_omega, PINV_RCOND, effort)
+            self._gains = (sign * law.kp, sign * law.kd, law.K_omega, PINV_RCOND,
+                           float(law.self_motion_damping), effort)
             self._step = (law.psi_d, np.zeros(self.k))
         # the right-hand side depends on t only through a setpoint path
         self.timed = law is not None and law.path is not None

@@ -65,8 +65,12 @@ def package_version() -> str:
 def point_key(sc) -> str:
     """sha256 of the fully resolved scenario (every field, overrides applied) and the version."""
     fields = dataclasses.asdict(sc)
-    if fields.get("closures") == ():  # a field newer than stored sweeps: absent, keys unchanged
+    # fields newer than stored sweeps, left out where they change nothing (keys unchanged):
+    if fields.get("closures") == ():
         del fields["closures"]
+    rows = len(sc.directions) + sum(len(c["directions"]) for c in getattr(sc, "closures", ()))
+    if "self_motion_damping" in fields and rows == 6:  # r = n: no self-motion to damp
+        del fields["self_motion_damping"]
     text = json.dumps({"scenario": fields, "reconfsim": package_version()}, sort_keys=True,
                       default=list)
     return hashlib.sha256(text.encode()).hexdigest()[:32]

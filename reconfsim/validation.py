@@ -63,6 +63,7 @@ SIM_SCHEMA: dict[str, Any] = {
 # tolerance below 1e-15 is below the round-off of the O(1) m, rad, m/s states.
 BOUNDS: dict[str, tuple[float, float]] = {
     "control.kp": (0.0, 1e6), "control.kd": (0.0, 1e6),   # [N/m, N m/rad], [N s/m, N m s/rad]
+    "control.self_motion_damping": (0.0, 1e6),            # [N m s/rad]
     "estimator.gain": (0.0, 1e6),                         # [1/s]
     "estimator.initial_error": (-10.0, 10.0),             # [m, rad]; prepare checks ranges
     "initial.theta": (-100.0, 100.0),                     # [rad]; prepare checks joint ranges

@@ -31,7 +31,8 @@ def _printed_form(A, psi_hat, psi_rate, psi_d, kp, kd, g, active, passive):
 @pytest.mark.parametrize("directions", [rs.DIRECTIONS, ("x", "y", "z", "rx", "ry")])
 def test_torque_equals_the_pseudo_inverse_form(arm, q0, directions):
     """r = 6 takes the Q-form, r = 5 the pinv path; both equal pinv(P_aa) P_ap u + g_theta and
-    give P [tau_theta; 0] = P G + P [0; u_pd]."""
+    give P [tau_theta; 0] = P G + P [0; u_pd] (without the self-motion damping: tests/
+    test_self_motion.py)."""
     data = arm.model.createData()
     pin.framesForwardKinematics(arm.model, data, q0)
     c = rs.DockConstraint(arm, data.oMf[arm.ee_frame], directions)
@@ -42,7 +43,12 @@ def test_torque_equals_the_pseudo_inverse_form(arm, q0, directions):
         psi_hat, psi_rate, psi_d = (rng.normal(size=k) for _ in range(3))
         kp, kd, g = rng.uniform(1, 10, k), rng.uniform(1, 40, k), rng.normal(size=arm.model.nv)
         args = (psi_hat, psi_rate, psi_d, kp, kd, g, arm.active, arm.passive)
-        tau = reconfiguration_torque(A, *args, PINV_RCOND, NO_LIMIT)
+        theta_rate = rng.normal(size=len(arm.active))
+
+        def torque(effort):
+            return reconfiguration_torque(A, psi_hat, psi_rate, theta_rate, psi_d, kp, kd, g,
+                                          arm.active, arm.passive, PINV_RCOND, 0.0, effort)
+        tau = torque(NO_LIMIT)
         ref = _printed_form(A, *args)
         assert np.abs(tau - ref).max() <= REL * np.abs(ref).max()
         assert np.all(tau[arm.passive] == 0.0)
@@ -52,7 +58,7 @@ def test_torque_equals_the_pseudo_inverse_form(arm, q0, directions):
         assert np.abs(P @ tau - P @ (g + u_pd)).max() <= REL * np.abs(ref).max()
         # saturation clips each motor at its limit and leaves the others alone
         effort = 0.5 * np.abs(tau[arm.active]).max() * rng.uniform(0.5, 1.5, 6)
-        clipped = reconfiguration_torque(A, *args, PINV_RCOND, effort)
+        clipped = torque(effort)
         assert np.array_equal(clipped[arm.active], np.clip(tau[arm.active], -effort, effort))
 
 
