@@ -109,6 +109,7 @@ class Runner:
         self.reconf = None  # (arm, constraint, system, psi_d) of the last reconfigure
         self.sim_wall = 0.0
         self.current = 0  # the index of the phase running
+        self._phase_start = 0.0  # [s] when it started (a lock integrates in chunks after it)
         if warm_up:
             self._warm_up()
 
@@ -184,7 +185,7 @@ class Runner:
             for p in self.mission.phases:
                 self.current = p.index
                 checkpoints.reached("phase")  # the test hook: a signal at a phase's start
-                t0 = self.t
+                t0 = self._phase_start = self.t
                 start = time.perf_counter()
                 getattr(self, "_" + p.kind)(p, first)
                 self.sim_wall += time.perf_counter() - start
@@ -270,6 +271,14 @@ class Runner:
             n = int(round(p.duration / self.mission.dt)) + 1
             t = self.t + self.mission.dt * np.arange(n)
             Q, Z = np.tile(self.q, (n, 1)), np.zeros((n, len(self.q)))
+            check = self._contact_monitor(self.full)  # one configuration: one check
+            if check is not None:
+                try:
+                    check(self.q, 0.0)
+                except ReconfsimError as exc:
+                    self.record(p, t[:1], Q[:1], Z[:1], Z[:1], first)
+                    raise MissionStopped(f"{self._where(p)}: {exc} of the phase (t = "
+                                         f"{self.t:g} s of the mission)") from None
             self.record(p, t, Q, Z, Z, first)
             self.t = t[-1]
             return
@@ -322,6 +331,7 @@ class Runner:
         """Simulate the reconfiguration loop for ``duration``; record samples up to the index
         ``stop(samples) -> k | None`` returns (all of them if None)."""
         arm, c, system = self.reconf
+        t0 = self.t
         hat_idx = np.array([PSI_NAMES.index(n) for n in arm.passive_names])
         x0 = np.concatenate((events.to_model(arm, self.names, self.q),
                              events.to_model(arm, self.names, self.v), self.psi_hat[hat_idx]))
@@ -342,9 +352,11 @@ class Runner:
                          self.psi_hat.copy())
         self.q, self.v, self.t = q[k - 1].copy(), v[k - 1].copy(), self.t + traj.t[k - 1]
         self.psi_hat[hat_idx] = traj.x[k - 1, nq + nv:]
-        if traj.partial:
-            raise MissionStopped(f"{self._where(p)}: {traj.message} of the phase (t = "
-                                 f"{self.t:g} s of the mission)")
+        # a stop after the sample ``stop`` chose (a lock that settled first) is not reached
+        if traj.partial and end is None:
+            since = "the phase" if t0 == self._phase_start else f"t = {t0:g} s of the mission"
+            raise MissionStopped(f"{self._where(p)}: {traj.message} (t from {since}; the "
+                                 f"mission stopped at t = {self.t:g} s)")
         return end, traj, rates
 
     def _reconfigure(self, p: Phase, first: bool) -> None:

@@ -4,7 +4,9 @@ the mission where they start; the moves' motors are clipped at their URDF effort
 summary says when.
 
 Clearances are checked against coal's distances recomputed at the saved configurations
-(``Clearance.minima``: every pair at every sample, not the run's bounded recomputation).
+(``Clearance.minima``: every pair at every sample, not the run's bounded recomputation), to
+1e-6 m: coal's GJK between curved shapes scatters by ~4e-7 m with the order of the calls
+(reconfsim/collision.py).
 """
 
 import json
@@ -32,6 +34,7 @@ duration = {duration}
 """
 STOWED = "[0.0, -1.3, 1.4, -0.8, 0.0, 0.0]"
 INTO_SATELLITE = "[0.0, 0.6, 1.4, -0.8, 0.0, 0.0]"
+GJK = 1e-6  # [m] coal's scatter between two evaluations of one distance, with margin
 
 
 def run(tmp_path, name, top="", theta=STOWED, goal=INTO_SATELLITE, duration=4.0, plots=False):
@@ -71,10 +74,10 @@ def test_a_move_into_the_satellite_is_reported_with_its_interval(tmp_path, exact
     # the interval starts at the first sample coal finds in contact and lasts to the end
     assert first == pytest.approx(a["t"][inside[0]], abs=1e-12)
     assert inside[-1] == len(a["t"]) - 1 and d[inside[0] - 1, 0] >= 0.0
-    assert np.allclose(a["clearance_satellite"], d[:, 0], atol=1e-9)
-    assert np.allclose(a["clearance_self"], d[:, 1], atol=1e-9)
+    assert np.allclose(a["clearance_satellite"], d[:, 0], atol=GJK)
+    assert np.allclose(a["clearance_self"], d[:, 1], atol=GJK)
     deepest = max(c["max_depth_m"] for c in contacts)
-    assert deepest == pytest.approx(-d[:, 0].min(), abs=1e-9) and deepest > 0.05
+    assert deepest == pytest.approx(-d[:, 0].min(), abs=GJK) and deepest > 0.05
     assert "CONTACT" in printed and "base_link" in printed
     assert (out / "figures" / "clearance.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
@@ -164,3 +167,49 @@ def test_on_collision_must_be_warn_or_stop(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "on_collision" in err and "warn, stop" in err
     assert not (tmp_path / "o").exists()
+
+
+def test_a_docked_hold_in_contact_stops_at_once(tmp_path):
+    """Docked with both cylinders locked nothing moves: the hold checks its one configuration."""
+    path = tmp_path / "hold.toml"
+    path.write_text('on_collision = "stop"\n[initial]\ntheta = [0.0, -1.3, 2.6, -1.3, 0.0, 0.0]\n'
+                    'docked = true\n[[phase]]\nkind = "hold"\nduration = 1.0\n')
+    assert cli.main(["run", "--scenario", str(path), "--out", str(tmp_path / "o"),
+                     "--no-plots"]) == 3
+    s = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert s["partial"] and s["samples"] == 1 and "phase[0] (hold): contact at" in s["message"]
+
+
+def test_a_lock_that_settles_before_a_contact_is_not_stopped_by_it(tmp_path):
+    """The lock integrates in 10 s chunks and locks at the first sample that settles; a contact
+    later in the chunk is never reached (the arm is locked and still by then). One cylinder
+    unlocked (cyl2): the monitor maps the 8-joint plant to the full order."""
+    text = """
+[initial]
+theta = [0.0, -0.7227342478134157, 1.4454684956268313, -0.7227342478134157, 0.0, 0.0]
+docked = true
+[[phase]]
+kind = "unlock"
+cylinders = ["cyl2"]
+[[phase]]
+kind = "reconfigure"
+target = { L2 = 1.289687, alpha2 = 0.5 }
+duration = 3.0
+[[phase]]
+kind = "lock"
+[[phase]]
+kind = "undock"
+[[phase]]
+kind = "hold"
+duration = 0.5
+"""
+    runs = {}
+    for mode in ("warn", "stop"):
+        path = tmp_path / f"{mode}.toml"
+        path.write_text(f'on_collision = "{mode}"\n' + text)
+        assert cli.main(["run", "--scenario", str(path), "--out", str(tmp_path / mode),
+                         "--no-plots"]) == 0
+        runs[mode] = np.load(tmp_path / mode / "trajectory.npz")
+    assert np.array_equal(runs["warn"]["q"], runs["stop"]["q"])
+    assert (runs["stop"]["clearance_satellite"] > 0).all()
+    assert (runs["stop"]["clearance_self"] > 0).all()
