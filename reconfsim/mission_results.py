@@ -239,9 +239,15 @@ def run_command(mission: Mission, args) -> int:
         result = run_mission(mission, irq, lambda: print(
             f"reconfsim: {mission.name} ({mission.source}): {len(mission.phases)} phases, "
             f"dt = {mission.dt:g} s", flush=True))
-        interrupted = write_arrays(out, result.arrays, result.summary, None if args.no_plots
+        # a Ctrl-C held while the samples were gathered (clearances, summary): the result is
+        # whole; it is written, without figures, and says where the Ctrl-C came
+        held = "diagnosing" if irq.pending else None
+        irq.pending = 0
+        summary = (result.summary if held is None
+                   else dict(result.summary, interrupted=held, figures=[]))
+        interrupted = write_arrays(out, result.arrays, summary, None if args.no_plots or held
                                    else lambda folder: timeline(result.arrays, result.summary,
-                                                                folder), irq)
+                                                                folder), irq) or held
         stopped = stopped_line(mission.source, out, result.partial, result.message,
                                interrupted)
         if html is not None:

@@ -329,7 +329,8 @@ def write_arrays(out: Path, arrays: dict, summary: dict, figures, irq: Interrupt
 
 
 # what a Ctrl-C interrupted, for the one-line message
-WHILE = {"writing": "writing", "figures": "drawing the figures"}
+WHILE = {"writing": "writing", "figures": "drawing the figures",
+         "diagnosing": "computing the clearances and the summary"}
 
 
 def stopped_line(source: str, out: Path, partial: bool, message: str,
@@ -340,5 +341,6 @@ def stopped_line(source: str, out: Path, partial: bool, message: str,
         return f"{source}: run stopped early: {message}; the computed part is in {out}/ (partial)"
     if interrupted:
         return (f"{source}: interrupted while {WHILE[interrupted]}: the result is complete in "
-                f"{out}/" + (" without all its figures" if interrupted == "figures" else ""))
+                f"{out}/" + (" without all its figures" if interrupted in ("figures", "diagnosing")
+                             else ""))
     return None

@@ -307,13 +307,14 @@ def _interrupted(work, capsys, monkeypatch, scenario: str, point: str, *extra):
 # (point, samples kept): the mission's move takes 8 s + 1 s settle at dt = 5 ms: 1801 samples
 # before the reconfigure (phase 3) starts; 13580 in all
 MISSION_POINTS = [("preparing", 1), ("compiling", 1), ("phase#1", 1), ("phase#4", 1801),
-                  ("progress#60", "some"), ("figures", 13580), ("writing", 13580)]
+                  ("progress#60", "some"), ("diagnosing", 13580), ("figures", 13580),
+                  ("writing", 13580)]
 
 
 @pytest.mark.parametrize("point, kept", MISSION_POINTS, ids=[p for p, _ in MISSION_POINTS])
 def test_ctrl_c_in_a_mission_keeps_its_samples(work, capsys, monkeypatch, point, kept):
     res, err = _interrupted(work, capsys, monkeypatch, "mission", point,
-                            *(() if point == "figures" else ("--no-plots",)))
+                            *(() if point in ("figures", "diagnosing") else ("--no-plots",)))
     n = len(res.arrays["t"])
     if kept == "some":  # inside the reconfigure's integration: its samples are kept too
         assert 1801 < n < 1801 + 6000 and res.partial and res.arrays["phase"][-1] == 3, n
@@ -330,7 +331,7 @@ def test_ctrl_c_in_a_mission_keeps_its_samples(work, capsys, monkeypatch, point,
             assert [e["kind"] for e in res.summary["events"]] == ["dock", "unlock"]
     else:  # the run was complete: so is the result, and the summary says what stopped
         assert not res.partial and res.summary["interrupted"] == point, res.summary
-    if point == "figures":
+    if point in ("figures", "diagnosing"):
         assert res.summary["figures"] == []
 
 
