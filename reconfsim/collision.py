@@ -282,7 +282,7 @@ class Clearance:
         k = int(d.argmin())
         if d[k] < 0.0:
             raise ContactStop(f"contact at t = {t:g} s: {self.pairs[k].label}, "
-                              f"{-d[k] * 100:.1f} cm deep (on_collision = \"stop\")")
+                              f"{-d[k] * 100:.3g} cm deep (on_collision = \"stop\")")
 
 
 @njit(cache=True)

@@ -319,6 +319,8 @@ def simulate(system: ClosedLoop, x0: np.ndarray, duration: float,
         start = time.perf_counter()
         if monitor is not None:
             monitor.check(x0, 0.0)
+        if system.monitor is not None:
+            system.monitor(x0, 0.0)
         stepper = _STEPPERS[settings.method]
         for i, x in stepper(system, x0, t, settings, traj):
             if not math.isfinite(x @ x):  # NaN, inf or overflow anywhere in x
@@ -329,6 +331,8 @@ def simulate(system: ClosedLoop, x0: np.ndarray, duration: float,
                 raise system.end_stop(x, t[i])
             if i % check_every == 0:
                 check_regular(system, x, t[i])
+            if system.monitor is not None:  # at every sample: a run it stops ends at the first
+                system.monitor(x, t[i])     # sample that shows what it found (e.g. a contact)
             if monitor is not None and t[i] >= monitor.next_t:
                 monitor.check(x, t[i])
             if progress is not None and i % report_every == 0:
@@ -380,10 +384,7 @@ def outside_range(x, index, lower, upper):
 
 
 def check_regular(system: ClosedLoop, x: np.ndarray, t: float) -> None:
-    """Raise SingularConfigurationError if x is at a singularity (sigma_min < SINGULAR_SIGMA),
-    or whatever ``system.monitor`` raises (a subclass of it, e.g. a contact)."""
-    if system.monitor is not None:
-        system.monitor(x, t)
+    """Raise SingularConfigurationError if x is at a singularity (sigma_min < SINGULAR_SIGMA)."""
     s_theta, s_psi = system.sigma_min(x)
     if min(s_theta, s_psi) < SINGULAR_SIGMA:
         raise SingularConfigurationError(

@@ -98,7 +98,7 @@ def test_on_collision_stop_ends_the_mission_at_the_first_contact(tmp_path, exact
 
 def test_on_collision_stop_ends_a_docked_reconfiguration_in_the_satellite(tmp_path, exact):
     """The paper's unfold from the canonical dock drives link 1 into the satellite from about
-    5.2 s (issue 12): docked phases check every 0.1 s (simulate's regularity check)."""
+    5.3 s (issue 12): the docked phase stops at the first sample in contact."""
     docked = """
 [initial]
 theta = [0.0, -0.7227342478134157, 1.4454684956268313, -0.7227342478134157, 0.0, 0.0]
@@ -119,7 +119,7 @@ duration = 8.0
     inside = np.flatnonzero(d[:, 0] < 0.0)
     assert s["partial"] and "phase[1] (reconfigure)" in s["message"]
     assert 4.5 < a["t"][inside[0]] < 6.0 and d[-1, 0] < 0.0
-    assert a["t"][-1] - a["t"][inside[0]] <= 0.1 + 1e-9
+    assert len(a["t"]) == inside[0] + 1  # the first sample in contact is the last one kept
     assert s["clearance"]["contacts"][0]["bodies"] == ["link1_outer_tube", "base_link"]
 
 
