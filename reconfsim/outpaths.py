@@ -60,7 +60,22 @@ def _check_path(path: Path, flag: str) -> Path:
         raise ReconfsimError.at(_shown(text), flag, f"{anchor} is a file, not a folder")
     if not os.access(anchor, os.W_OK | os.X_OK):
         raise ReconfsimError.at(_shown(text), flag, f"no permission to write in {anchor}")
+    _probe(anchor, text, flag)
     return resolved
+
+
+def _probe(folder: Path, text: str, flag: str) -> None:
+    """Create and remove an empty file in ``folder``: permissions do not tell a file system that
+    takes no new files (/proc, /sys, a read-only mount: root may "write" there)."""
+    import tempfile
+
+    try:
+        fd, name = tempfile.mkstemp(prefix=".reconfsim-probe-", dir=folder)
+    except OSError as exc:
+        raise ReconfsimError.at(_shown(text), flag, f"cannot create files in {folder} "
+                                f"({exc.strerror or exc})") from None
+    os.close(fd)
+    os.unlink(name)
 
 
 def check_out(out: Path, flag: str = "--out") -> Path:
@@ -92,7 +107,8 @@ def check_out(out: Path, flag: str = "--out") -> Path:
 
 
 def check_file(path: Path, flag: str) -> Path:
-    """A file to write later (``--html``): creatable, of sane length, not a folder."""
+    """A file to write later (``--html``): creatable, of sane length, not a folder (missing
+    folders on its path are created when it is written)."""
     resolved = _check_path(path, flag)
     if resolved.is_dir():
         raise ReconfsimError.at(_shown(path), flag, "is a folder; name a file")

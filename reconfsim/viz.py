@@ -237,6 +237,10 @@ def replay_command(run_dir: Path, speed: float = 1.0, html: Path | None = None) 
     Returns:
         The exit code (0).
     """
+    from .outpaths import check_file
+
+    if html is not None:  # before the replay is built
+        html = check_file(html, "--html")
     run = load_run(run_dir)
     _check_speed(speed, Path(run_dir))
     n = len(run.t)

@@ -298,6 +298,10 @@ def _hostile_outs(base: Path) -> list[tuple[str, list[str], str]]:
         ("html_is_a_folder", ["--out", str(base / "ok"), "--html", str(base)], "--html"),
         ("html_inside_a_file", ["--out", str(base / "ok"), "--html", str(afile / "r.html")],
          "is a file"),
+        # root passes every permission check there; the file system takes no new files
+        ("out_in_proc", ["--out", "/proc/reconfsim-out"], "cannot create files in /proc"),
+        ("html_in_proc", ["--out", str(base / "ok"), "--html", "/proc/r.html"],
+         "cannot create files in /proc"),
     ]
 
 
@@ -310,6 +314,13 @@ def test_hostile_out_paths_are_refused_before_simulating(work, capsys):
         assert stdout == "" and len(err.strip().splitlines()) == 1 and words in err, (label, err)
         assert listing(base) == before, label
     assert (base / "mine" / "notes.txt").read_text() == "keep me"
+
+
+def test_replay_refuses_an_html_path_it_cannot_write_before_building(work, capsys):
+    rc, stdout, err = run_main(["replay", str(work / "no-such-run"), "--html", "/proc/r.html"],
+                               capsys)
+    assert rc == 2 and stdout == "" and len(err.strip().splitlines()) == 1
+    assert "--html" in err and "cannot create files in /proc" in err
 
 
 def test_scenario_names_are_sanitised_as_folder_names(work, capsys):
