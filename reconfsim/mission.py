@@ -134,6 +134,19 @@ class Runner:
                        else f"initial.psi.{PSI_NAMES[list(self.psi_idx).index(i)]}")
                 raise ReconfsimError.at(m.source, key, f"{self.q[i]:g} is outside the joint "
                                         f"range [{lo[i]:g}, {hi[i]:g}]")
+        # the phases' targets, as a single run's target.psi: refused before anything moves
+        for p in m.phases:
+            goals = {}
+            if p.kind == "reconfigure":
+                goals = {f"target.{n}": (self.psi_idx[PSI_NAMES.index(n)], v)
+                         for n, v in p.target.items()}
+            elif p.kind == "move" and p.goal and p.goal[0] == "theta":
+                goals = {f"goal.theta[{k}]": (j, v)
+                         for k, (j, v) in enumerate(zip(self.full.active, p.goal[1]))}
+            for key, (i, v) in goals.items():
+                if not lo[i] <= v <= hi[i]:
+                    raise ReconfsimError.at(m.source, f"phase[{p.index}].{key}", f"{v:g} is "
+                                            f"outside the joint range [{lo[i]:g}, {hi[i]:g}]")
 
     @property
     def psi(self) -> np.ndarray:

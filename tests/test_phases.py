@@ -413,3 +413,18 @@ def test_the_mission_keeps_clear_of_the_satellite_joint_limits_and_singularities
     sigma = np.array([rs.constraint.singular_values(c.velocity_jacobian(q[i]), full_arm)
                       for i in docked[::20]])
     assert sigma[:, 0].min() >= 0.2 and sigma[:, 1].min() >= 0.3
+
+
+@pytest.mark.parametrize("override, key", [
+    ("phase[3].target.L1=2.5", "phase[3].target.L1: 2.5 is outside the joint range [0.9, 2]"),
+    ("phase[0].goal={theta = [0, -1.3, 7.0, -0.8, 0, 0]}",
+     "phase[0].goal.theta[2]: 7 is outside the joint range"),
+])
+def test_a_target_outside_its_joint_range_is_refused_before_anything_moves(tmp_path, capsys,
+                                                                           override, key):
+    """As a single run's target.psi: exit 2, one line, nothing written (the run went to the
+    end stop, exit 3, before)."""
+    out = tmp_path / "out"
+    assert run_cli("--scenario", "mission", "--set", override, "--out", str(out)) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and key in err and not out.exists()
