@@ -171,6 +171,13 @@ class Runner:
             self.clearance.monitor(events.from_model(arm, self.names, x[:nq], self.q), t)
         return check
 
+    def _stopped(self, p: Phase, message: str, t0: float) -> MissionStopped:
+        """The stop of phase p with a message whose times count from ``t0`` [s of the mission]
+        (the phase's start, or a lock's later chunk's)."""
+        since = "the phase's start" if t0 == self._phase_start else "this part of the phase"
+        return MissionStopped(f"phase[{p.index}] ({p.kind}): {message}; t from {since}, at "
+                              f"{t0:g} s of the mission")
+
     def _where(self, p: Phase) -> str:
         return f"{self.mission.source}: phase[{p.index}] ({p.kind})"
 
@@ -200,12 +207,14 @@ class Runner:
                 checkpoints.reached("phase")  # the test hook: a signal at a phase's start
                 t0 = self._phase_start = self.t
                 start = time.perf_counter()
-                getattr(self, "_" + p.kind)(p, first)
-                self.sim_wall += time.perf_counter() - start
+                try:
+                    getattr(self, "_" + p.kind)(p, first)
+                finally:  # a stopped phase is listed too, to where it stopped
+                    self.sim_wall += time.perf_counter() - start
+                    self.log.spans.append({"index": p.index, "name": p.name, "kind": p.kind,
+                                           "t_start_s": t0, "t_end_s": self.t})
                 if p.kind in ("move", "reconfigure", "lock", "hold"):
                     first = False
-                self.log.spans.append({"index": p.index, "name": p.name, "kind": p.kind,
-                                       "t_start_s": t0, "t_end_s": self.t})
         except MissionStopped as exc:
             self.keep_initial()
             return True, str(exc)
@@ -239,8 +248,7 @@ class Runner:
         self.record(p, self.t + run.t, q, v, tau, first)
         self.q, self.v, self.t = q[-1].copy(), v[-1].copy(), self.t + run.t[-1]
         if run.stopped is not None:
-            raise MissionStopped(f"{self._where(p)}: {run.stopped} of the phase (t = "
-                                 f"{self.t:g} s of the mission)")
+            raise self._stopped(p, run.stopped, self._phase_start)
         return plant, hat
 
     def _move(self, p: Phase, first: bool) -> None:
@@ -290,8 +298,7 @@ class Runner:
                     check(self.q, 0.0)
                 except ReconfsimError as exc:
                     self.record(p, t[:1], Q[:1], Z[:1], Z[:1], first)
-                    raise MissionStopped(f"{self._where(p)}: {exc} of the phase (t = "
-                                         f"{self.t:g} s of the mission)") from None
+                    raise self._stopped(p, str(exc), self.t) from None
             self.record(p, t, Q, Z, Z, first)
             self.t = t[-1]
             return
@@ -367,9 +374,7 @@ class Runner:
         self.psi_hat[hat_idx] = traj.x[k - 1, nq + nv:]
         # a stop after the sample ``stop`` chose (a lock that settled first) is not reached
         if traj.partial and end is None:
-            since = "the phase" if t0 == self._phase_start else f"t = {t0:g} s of the mission"
-            raise MissionStopped(f"{self._where(p)}: {traj.message} (t from {since}; the "
-                                 f"mission stopped at t = {self.t:g} s)")
+            raise self._stopped(p, traj.message, t0)
         return end, traj, rates
 
     def _reconfigure(self, p: Phase, first: bool) -> None:
@@ -406,10 +411,11 @@ class Runner:
             remaining -= chunk
             if remaining <= 1e-9:
                 raise MissionStopped(
-                    f"{self._where(p)}: the reconfiguration did not settle within the "
-                    f"{p.timeout:g} s timeout: at its end max |psi_hat - psi_d| = {worst[0]:.3g}"
-                    f" (tolerance {p.psi_tolerance:g}), max |psi_hat'| = {worst[1]:.3g} "
-                    f"(tolerance {p.rate_tolerance:g}) held for {p.dwell:g} s")
+                    f"phase[{p.index}] ({p.kind}): the reconfiguration did not settle within "
+                    f"the {p.timeout:g} s timeout: at its end max |psi_hat - psi_d| = "
+                    f"{worst[0]:.3g} (tolerance {p.psi_tolerance:g}), max |psi_hat'| = "
+                    f"{worst[1]:.3g} (tolerance {p.rate_tolerance:g}); both must stay within "
+                    f"their tolerances for the dwell, {p.dwell:g} s")
         q = events.to_model(arm, self.names, self.q)
         v = events.to_model(arm, self.names, self.v)
         v_plus, ev = events.lock(arm, c, q, v, self.t, p.index)
