@@ -7,13 +7,14 @@ result folder), ``figures`` and ``html``.
 
 Test hook: ``RECONFSIM_SIGNAL_AT="POINT[#N]:SIGNAL"`` makes the process send itself ``SIGNAL``
 (``INT``, ``KILL``, ``TERM``) the N-th time (default 1) it reaches ``POINT``, so that a test
-interrupts or kills a run at a chosen instant without timing anything. Points are the phases
-above, ``progress`` (the integration loop's ~200 progress reports; in a mission, those of each
-docked phase's integration), ``diagnose`` (every 256th diagnosed sample, a mechanism's too),
-``phase`` (a mission's phase starting), the steps of the write protocol in :mod:`reconfsim.store` (``staged``,
-``wrote-trajectory``, ``wrote-summary``, ``wrote-manifest``, ``committed``) and
-``numba-compile`` (the start of each numba compilation: only on a cold cache). Unset, a checkpoint
-costs one dictionary look-up.
+interrupts or kills a run at a chosen instant without timing anything. Points are the phases above,
+``progress`` (the integration loop's ~200 progress reports; in a mission, those of each docked
+phase's integration), ``diagnose`` (every 256th diagnosed sample, a mechanism's too), ``clearance``
+(every 256th sample of the clearances along a run or a mission), ``phase`` (a mission's phase
+starting), the steps of the write protocol in :mod:`reconfsim.store` (``staged``,
+``wrote-trajectory``, ``wrote-summary``, ``wrote-manifest``, ``committed``) and ``numba-compile``
+(the start of each numba compilation: only on a cold cache). Unset, a checkpoint costs one
+dictionary look-up.
 """
 
 from __future__ import annotations

@@ -32,6 +32,7 @@ import numpy as np
 import pinocchio as pin
 from numba import njit
 
+from . import checkpoints
 from .errors import SingularConfigurationError
 from .model import ACTIVE_JOINTS, Arm, CANONICAL_PSI0, canonical_theta0
 
@@ -39,6 +40,7 @@ from .model import ACTIVE_JOINTS, Arm, CANONICAL_PSI0, canonical_theta0
 # it is (coal's GJK between curved shapes scatters by ~4e-7 m; a real dependence moves
 # distances by cm).
 RULE_SAMPLES = 48
+CHECKPOINT_EVERY = 256  # samples between two passes of the test hook's "clearance" point
 CONSTANT_SPREAD = 1e-5  # [m]
 
 
@@ -213,6 +215,8 @@ class Clearance:
         last_q = np.repeat(Q[:1], npairs, axis=0)
         levers = self._levers()
         for i in range(1, n):
+            if i % CHECKPOINT_EVERY == 0:
+                checkpoints.reached("clearance")
             pin.updateGeometryPlacements(model, self.data, gm, gd, Q[i])
             for k in _pairs_to_check(Q[i], last_q, levers, last_d, self.satellite_mask):
                 value = pin.computeDistance(gm, gd, k).min_distance

@@ -54,7 +54,7 @@ def rank_revealing(A, rtol):
         for sigma in s:
             if sigma > rtol * s[0]:
                 rank += 1
-    pinv = (Vt[:rank].T / s[:rank]) @ U[:, :rank].T
+    pinv = (Vt[:rank].T / s[:rank]) @ np.ascontiguousarray(U[:, :rank].T)
     return pinv, np.ascontiguousarray(Vt[rank:].T), rank, s
 
 

@@ -178,7 +178,11 @@ def execute(exp: Experiment, progress=None, interrupts: Interrupts | None = None
         traj = replace(traj, t=traj.t[:done], x=traj.x[:done], partial=True,
                        message=message + (f"; then: {traj.message}" if traj.partial else ""))
         diag = {k: v[:done] for k, v in diag.items()}
-    if kind == "interrupted":
+    if kind == "interrupted" and done == len(traj.t):  # in the clearances: all else is whole
+        traj = replace(traj, partial=True, message=message + (
+            f"; before: {traj.message}" if traj.partial else ""))
+        summary = summarize(exp, traj, diag)
+    elif kind == "interrupted":
         t_done = traj.t[done - 1]
         traj = replace(traj, partial=True, message=(
             f"interrupted while diagnosing, at t = {t_done:g} s: all {len(traj.t)} samples to "

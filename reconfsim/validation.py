@@ -139,7 +139,8 @@ def check_keys(table: dict, schema: dict, src: str, prefix: str) -> None:
         kinds = [PLAIN.get(k, k) for k in alternatives]
         if not any(k.test(value) for k in kinds):
             names = " or ".join(k.label for k in kinds)
-            raise ReconfsimError.at(src, where, f"must be a {names}, got {show(value)}")
+            article = "an" if names[:1] in "aeiou" else "a"
+            raise ReconfsimError.at(src, where, f"must be {article} {names}, got {show(value)}")
 
 
 _REPR = reprlib.Repr()

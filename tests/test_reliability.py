@@ -613,6 +613,7 @@ INTERRUPTS = [
     ("compiling", "x0"),            # warm cache: the phase start
     ("progress#40", "some"),        # inside the integration loop, 20 % of the run
     ("diagnose#2", "all"),          # inside the diagnostics (sample 256): every sample kept
+    ("clearance#2", "all"),         # inside the clearances: all diagnostics, no clearances
     ("writing", "all"),             # held: the write completes, then exit 3
     ("figures", "all"),             # the figures stop; the result is complete without them
 ]
@@ -635,6 +636,11 @@ def test_sigint_in_every_phase_saves_the_computed_samples(tmp_path, point, kept)
         tau = res.arrays["tau"]
         assert np.isnan(tau[256:]).all() and np.isfinite(tau[:256]).all()
         assert np.isfinite(res.arrays["q"]).all()
+    if point == "clearance#2":  # every other diagnostic whole, and said so
+        assert res.partial and res.summary["diagnosed_samples"] == full
+        assert np.isfinite(res.arrays["tau"]).all() and "clearance_self" not in res.arrays
+        assert "interrupted while computing the clearances" in r.stderr
+        assert "NaN" not in res.summary["message"] and "clearance" not in res.summary
     if point == "figures":
         assert res.summary["interrupted"] == "figures" and not res.partial
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
