@@ -6,6 +6,10 @@ Manipulator with Lockable Cylindrical Joints". Corrections: docs/PHYSICS.md.
 
 import sys as _sys
 
+from .cache import use_kernel_cache as _use_kernel_cache
+
+_use_kernel_cache()  # before any module compiles a kernel (reconfsim.cache: why)
+
 # Under ``python -m reconfsim`` the names are imported on first use (PEP 562), so the CLI's own
 # handlers are in place before numpy, Pinocchio and numba load: a Ctrl-C during those imports
 # is one line ("interrupted while starting"), not a traceback. (runpy imports the package while

@@ -20,6 +20,7 @@ from typing import Mapping, Sequence
 import numpy as np
 import pinocchio as pin
 
+from .cache import cache_dir  # expanded URDFs go to cache_dir() / "urdf"
 from .errors import ReconfsimError
 
 ACTIVE_JOINTS = ("th1", "th2", "th3", "th4", "th5", "th6")
@@ -143,16 +144,6 @@ def _expansion_key(path: Path, mappings: Mapping[str, str]) -> str:
     h = hashlib.sha256(path.read_bytes())
     h.update(repr((sorted(mappings.items()), version("xacro"))).encode())
     return h.hexdigest()
-
-
-def cache_dir() -> Path:
-    """Where expanded URDFs are kept: ``$RECONFSIM_CACHE`` or ``$XDG_CACHE_HOME/reconfsim``."""
-    import os
-
-    root = os.environ.get("RECONFSIM_CACHE")
-    if root:
-        return Path(root)
-    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "reconfsim"
 
 
 def _read_cached(key: str) -> str | None:

@@ -757,3 +757,28 @@ def test_a_reader_that_goes_away_ends_the_command_quietly(tmp_path, argv):
     p.stdout.close()  # before the interpreter has started: the first print meets a closed pipe
     err = p.stderr.read().decode()
     assert p.wait(timeout=120) == cli.EXIT_BROKEN_PIPE and err == ""
+
+
+def test_compiled_kernels_are_cached_by_the_package_sources(tmp_path):
+    """numba checks only a cached function's own file: a kernel of rates.py calling an edited
+    control.py would load the old law. The cache folder is named by a hash of every module, so
+    an edit anywhere is a new folder; NUMBA_CACHE_DIR, when set, is kept."""
+    from reconfsim import cache
+
+    copy = tmp_path / "pkg"
+    shutil.copytree(cache.PACKAGE, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    key = cache.source_key(copy)
+    assert key == cache.source_key(cache.PACKAGE)
+    control = copy / "control.py"
+    control.write_text(control.read_text().replace("SELF_MOTION_DAMPING = 3.0",
+                                                   "SELF_MOTION_DAMPING = 3.5"))
+    assert cache.source_key(copy) != key
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    probe = [sys.executable, "-c", "import os, reconfsim, numba; "
+             "print(os.environ['NUMBA_CACHE_DIR'], numba.config.CACHE_DIR)"]
+    shown = subprocess.run(probe, env={**env, "RECONFSIM_CACHE": str(tmp_path / "c")},
+                           capture_output=True, text=True, check=True).stdout.split()
+    assert shown == [str(tmp_path / "c" / f"numba-{key}")] * 2
+    kept = subprocess.run(probe, env={**env, "NUMBA_CACHE_DIR": str(tmp_path / "mine")},
+                          capture_output=True, text=True, check=True).stdout.split()
+    assert kept == [str(tmp_path / "mine")] * 2

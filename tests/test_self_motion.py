@@ -93,10 +93,10 @@ def test_the_self_motion_loses_exactly_the_power_of_the_damping(damped_self_moti
         power.append(-DAMPING * np.sum((Z.T @ v[arm.active]) ** 2))
     K, power = np.array(K), np.array(power)
     work = np.trapezoid(power, traj.t)
-    # trapezoid error over 5 ms samples of a smooth power: Richardson against 10 ms, ~1e-7 J
+    # the trapezoid's error over 5 ms samples, by Richardson against 10 ms: (coarse - fine) / 3,
+    # 2e-5 J of the 4.4e-2 J lost (measured: |dK - work| = 2.1e-5 J); allowed 3 times that
     coarse = np.trapezoid(power[::2], traj.t[::2])
-    print(f"dK {K[-1] - K[0]:.6e} J, work {work:.6e} J, |fine - coarse| {abs(coarse - work):.1e} J")
-    assert abs((K[-1] - K[0]) - work) <= 3 * abs(coarse - work) + 1e-8
+    assert abs((K[-1] - K[0]) - work) <= abs(coarse - work) + 1e-9
     assert K[-1] < 0.7 * K[0] and np.all(np.diff(K) <= 1e-12)  # it decays, never gains
 
 
