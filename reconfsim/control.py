@@ -86,9 +86,11 @@ def self_motion_damping(A_theta, theta_rate, damping):
     """d N_theta theta', N_theta = I - A_theta^+ A_theta: the part of theta' that moves no
     passive coordinate (A_theta theta' = 0 with psi' = 0), times d.
 
-    Its negative is dissipative and acts on the self-motion only: along a motion of the closed
-    chain, theta' = -A_theta^+ A_psi psi' + N_theta z, so its power -d |N_theta theta'|^2 is
-    taken from z alone (N_theta A_theta^+ = 0); psi's dynamics under Eq. (12) are unchanged.
+    Its negative is dissipative: along a motion of the closed chain, theta' = -A_theta^+ A_psi
+    psi' + N_theta z, so its power is -d |N_theta theta'|^2 <= 0 and it does no work on the
+    motions that move psi with z = 0 (N_theta A_theta^+ = 0). psi still feels it through the
+    inertia that couples z and psi, as it feels any motion of z. At the estimate (A_theta at
+    q_hat): exact when psi_hat = psi.
     """
     along = A_theta.T @ spd_solve_vector(np.ascontiguousarray(A_theta @ A_theta.T),
                                          A_theta @ theta_rate)

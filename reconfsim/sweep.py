@@ -57,22 +57,19 @@ def single_thread_blas() -> None:
 
 
 def package_version() -> str:
+    """The version and a hash of the package's sources (:func:`reconfsim.cache.source_key`): a
+    point stored by other code, even of the same version number, is computed again."""
     from . import __version__
+    from .cache import source_key
 
-    return __version__
+    return f"{__version__}+{source_key()}"
 
 
 def point_key(sc) -> str:
-    """sha256 of the fully resolved scenario (every field, overrides applied) and the version."""
-    fields = dataclasses.asdict(sc)
-    # fields newer than stored sweeps, left out where they change nothing (keys unchanged):
-    if fields.get("closures") == ():
-        del fields["closures"]
-    rows = len(sc.directions) + sum(len(c["directions"]) for c in getattr(sc, "closures", ()))
-    if "self_motion_damping" in fields and rows == 6:  # r = n: no self-motion to damp
-        del fields["self_motion_damping"]
-    text = json.dumps({"scenario": fields, "reconfsim": package_version()}, sort_keys=True,
-                      default=list)
+    """sha256 of the fully resolved scenario (every field, overrides applied) and the code
+    (:func:`package_version`)."""
+    text = json.dumps({"scenario": dataclasses.asdict(sc), "reconfsim": package_version()},
+                      sort_keys=True, default=list)
     return hashlib.sha256(text.encode()).hexdigest()[:32]
 
 

@@ -21,6 +21,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -773,12 +774,20 @@ def test_compiled_kernels_are_cached_by_the_package_sources(tmp_path):
     control.write_text(control.read_text().replace("SELF_MOTION_DAMPING = 3.0",
                                                    "SELF_MOTION_DAMPING = 3.5"))
     assert cache.source_key(copy) != key
-    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("NUMBA_CACHE_DIR", cache.KEY_VARIABLE, "RECONFSIM_CACHE")}
     probe = [sys.executable, "-c", "import os, reconfsim, numba; "
              "print(os.environ['NUMBA_CACHE_DIR'], numba.config.CACHE_DIR)"]
-    shown = subprocess.run(probe, env={**env, "RECONFSIM_CACHE": str(tmp_path / "c")},
-                           capture_output=True, text=True, check=True).stdout.split()
-    assert shown == [str(tmp_path / "c" / f"numba-{key}")] * 2
-    kept = subprocess.run(probe, env={**env, "NUMBA_CACHE_DIR": str(tmp_path / "mine")},
-                          capture_output=True, text=True, check=True).stdout.split()
-    assert kept == [str(tmp_path / "mine")] * 2
+
+    def folder(**extra):
+        return subprocess.run(probe, env={**env, **extra}, capture_output=True, text=True,
+                              check=True).stdout.split()
+    ours = str(tmp_path / "c" / f"numba-{key}")
+    assert folder(RECONFSIM_CACHE=str(tmp_path / "c")) == [ours] * 2
+    # the user's own folder is kept; one a reconfsim parent set for older sources is not
+    assert folder(NUMBA_CACHE_DIR=str(tmp_path / "mine")) == [str(tmp_path / "mine")] * 2
+    assert folder(RECONFSIM_CACHE=str(tmp_path / "c"), NUMBA_CACHE_DIR=str(tmp_path / "old"),
+                  **{cache.KEY_VARIABLE: "0123456789abcdef"}) == [ours] * 2
+    # a cache root that takes no files: the temporary folder, never numba's per-file default
+    tmp = str(Path(tempfile.gettempdir()) / f"reconfsim-numba-{key}")
+    assert folder(RECONFSIM_CACHE="/proc/no-cache") == [tmp] * 2

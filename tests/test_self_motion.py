@@ -92,11 +92,12 @@ def test_the_self_motion_loses_exactly_the_power_of_the_damping(damped_self_moti
         Z = null_space(A[:, arm.active])
         power.append(-DAMPING * np.sum((Z.T @ v[arm.active]) ** 2))
     K, power = np.array(K), np.array(power)
-    work = np.trapezoid(power, traj.t)
-    # the trapezoid's error over 5 ms samples, by Richardson against 10 ms: (coarse - fine) / 3,
-    # 2e-5 J of the 4.4e-2 J lost (measured: |dK - work| = 2.1e-5 J); allowed 3 times that
-    coarse = np.trapezoid(power[::2], traj.t[::2])
-    assert abs((K[-1] - K[0]) - work) <= abs(coarse - work) + 1e-9
+    # the trapezoid over the 5 ms samples errs by 2e-5 J of the 4.4e-2 J lost: Richardson's
+    # extrapolation against 10 ms cancels its h^2 term (measured: dK - work = 9.4e-9 J); allowed
+    # 1e-7 J, 10 times the h^4 remainder seen, 1e4 times Radau's rtol on K
+    fine = np.trapezoid(power, traj.t)
+    work = fine + (fine - np.trapezoid(power[::2], traj.t[::2])) / 3
+    assert abs((K[-1] - K[0]) - work) <= 1e-7
     assert K[-1] < 0.7 * K[0] and np.all(np.diff(K) <= 1e-12)  # it decays, never gains
 
 
