@@ -762,18 +762,23 @@ def test_a_reader_that_goes_away_ends_the_command_quietly(tmp_path, argv):
 
 def test_compiled_kernels_are_cached_by_the_package_sources(tmp_path):
     """numba checks only a cached function's own file: a kernel of rates.py calling an edited
-    control.py would load the old law. The cache folder is named by a hash of every module, so
-    an edit anywhere is a new folder; NUMBA_CACHE_DIR, when set, is kept."""
+    control.py would load the old law. The cache folder is named by a hash of the modules that
+    compile kernels, so an edit of one is a new folder (an edit elsewhere is not; sweep keys
+    hash every module); NUMBA_CACHE_DIR, when set, is kept."""
     from reconfsim import cache
 
     copy = tmp_path / "pkg"
     shutil.copytree(cache.PACKAGE, copy, ignore=shutil.ignore_patterns("__pycache__"))
-    key = cache.source_key(copy)
-    assert key == cache.source_key(cache.PACKAGE)
+    key, whole = cache.source_key(copy, kernels_only=True), cache.source_key(copy)
+    assert key == cache.source_key(cache.PACKAGE, kernels_only=True)
+    cli_py = copy / "cli.py"  # no kernel in it
+    cli_py.write_text(cli_py.read_text() + "\n# an edit\n")
+    assert cache.source_key(copy, kernels_only=True) == key != whole
+    assert cache.source_key(copy) != whole
     control = copy / "control.py"
     control.write_text(control.read_text().replace("SELF_MOTION_DAMPING = 3.0",
                                                    "SELF_MOTION_DAMPING = 3.5"))
-    assert cache.source_key(copy) != key
+    assert cache.source_key(copy, kernels_only=True) != key
     env = {k: v for k, v in os.environ.items()
            if k not in ("NUMBA_CACHE_DIR", cache.KEY_VARIABLE, "RECONFSIM_CACHE")}
     probe = [sys.executable, "-c", "import os, reconfsim, numba; "
@@ -791,3 +796,12 @@ def test_compiled_kernels_are_cached_by_the_package_sources(tmp_path):
     # a cache root that takes no files: the temporary folder, never numba's per-file default
     tmp = str(Path(tempfile.gettempdir()) / f"reconfsim-numba-{key}")
     assert folder(RECONFSIM_CACHE="/proc/no-cache") == [tmp] * 2
+    # a folder of other kernels unused for two weeks is removed; a recent one, or one that is
+    # not a kernel folder, stays
+    stale, recent, other = (tmp_path / "c" / n for n in ("numba-0123456789abcdef",
+                                                         "numba-fedcba9876543210", "urdf"))
+    for f in (stale, recent, other):
+        f.mkdir()
+    os.utime(stale, (time.time() - 15 * 86400,) * 2)
+    folder(RECONFSIM_CACHE=str(tmp_path / "c"))
+    assert not stale.exists() and recent.exists() and other.exists()
