@@ -98,8 +98,8 @@ def parse_override(item: str, src: str) -> tuple[list[str], Any]:
     key, sep, value = item.partition("=")
     parts = key.strip().split(".")
     if not sep or not all(p.strip() for p in parts):
-        raise ReconfsimError.at(src, f"--set {item}", "expected TABLE.KEY=VALUE, e.g. "
-                                "sim.duration=120")
+        # named by --set, as the other --set errors are (the scenario file is not at fault)
+        raise ReconfsimError.at("--set", item, "expected TABLE.KEY=VALUE, e.g. sim.duration=120")
     try:
         parsed = tomllib.loads(f"v = {value.strip()}")["v"]
     except tomllib.TOMLDecodeError:
