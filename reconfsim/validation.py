@@ -149,7 +149,9 @@ _REPR.maxlevel, _REPR.maxstring, _REPR.maxother, _REPR.maxlong = 3, 40, 40, 40
 
 def show(value: Any) -> str:
     """A short repr for a message: deep or long values are elided, never raise."""
-    if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 130:
+    if isinstance(value, bool):  # as the file spells it
+        return "true" if value else "false"
+    if isinstance(value, int) and value.bit_length() > 130:
         return f"an integer of about {int(value.bit_length() * 0.30103)} digits"
     try:
         return _REPR.repr(value)
