@@ -65,15 +65,25 @@ def _prune(folder: Path, key: str) -> None:
         pass
 
 
+def create_error(folder: Path) -> OSError | None:
+    """Why no file can be created in the existing ``folder``, or None: an empty file is created
+    and removed, since permissions do not tell a file system that takes no new files (/proc,
+    /sys, a read-only mount: root may "write" there)."""
+    try:
+        fd, name = tempfile.mkstemp(prefix=".reconfsim-probe-", dir=folder)
+    except OSError as exc:
+        return exc
+    os.close(fd)
+    os.unlink(name)
+    return None
+
+
 def _takes_files(folder: Path) -> bool:
     try:
         folder.mkdir(parents=True, exist_ok=True)
-        fd, name = tempfile.mkstemp(prefix=".probe-", dir=folder)
-        os.close(fd)
-        os.unlink(name)
-        return True
     except OSError:
         return False
+    return create_error(folder) is None
 
 
 def use_kernel_cache() -> None:

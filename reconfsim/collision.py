@@ -341,6 +341,14 @@ def contact_intervals(t: np.ndarray, samples: ClearanceSamples, pairs: list[Pair
     return sorted(out, key=lambda c: (c["start_s"], c["bodies"]))
 
 
+def clearance_arrays(samples: ClearanceSamples, clearance: Clearance) -> dict[str, np.ndarray]:
+    """The per-sample clearances as trajectory.npz stores them (a run's and a mission's)."""
+    return {"clearance_satellite": samples.satellite, "clearance_self": samples.self,
+            "clearance_satellite_pair": samples.satellite_pair,
+            "clearance_self_pair": samples.self_pair,
+            "clearance_pairs": np.array([p.label for p in clearance.pairs])}
+
+
 def clearance_summary(t: np.ndarray, samples: ClearanceSamples, clearance: Clearance) -> dict:
     """The clearance figures of summary.json: minima with the closest pairs, contact intervals
     and the pair rule's count."""

@@ -92,8 +92,7 @@ def self_motion_damping(A_theta, theta_rate, damping):
     inertia that couples z and psi, as it feels any motion of z. At the estimate (A_theta at
     q_hat): exact when psi_hat = psi.
     """
-    along = A_theta.T @ spd_solve_vector(np.ascontiguousarray(A_theta @ A_theta.T),
-                                         A_theta @ theta_rate)
+    along = A_theta.T @ spd_solve_vector(A_theta @ A_theta.T, A_theta @ theta_rate)
     return damping * (theta_rate - along)
 
 

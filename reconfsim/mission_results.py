@@ -10,12 +10,12 @@ import numpy as np
 import pinocchio as pin
 
 from . import checkpoints
+from .collision import clearance_arrays, clearance_summary
 from .errors import ReconfsimError
 from .mission import PSI_NAMES, MissionResult, Runner
 from .model import CYLINDERS, EE_FRAME
 from .phases import Mission
-from .collision import clearance_summary
-from .results import clearance_rows, saturation_text, package_versions
+from .results import clearance_rows, motor_saturation, package_versions, saturation_text
 
 
 def gather(runner, partial: bool, message: str, setup_s: float) -> MissionResult:
@@ -56,10 +56,7 @@ def gather(runner, partial: bool, message: str, setup_s: float) -> MissionResult
         "model_urdf": np.array(full.urdf),
         # q is in the full order: no joint is removed for the whole run (for viz.load_run)
         "locked_joints": np.zeros(0, dtype="<U16"), "locked_values": np.zeros(0),
-        "clearance_satellite": clearance.satellite, "clearance_self": clearance.self,
-        "clearance_satellite_pair": clearance.satellite_pair,
-        "clearance_self_pair": clearance.self_pair,
-        "clearance_pairs": np.array([p.label for p in runner.clearance.pairs]),
+        **clearance_arrays(clearance, runner.clearance),
     }
     summary = summarize(runner, arrays, partial, message, setup_s)
     summary["clearance"] = clearance_summary(t, clearance, runner.clearance)
@@ -70,18 +67,10 @@ def saturation(runner, t: np.ndarray, tau: np.ndarray) -> dict:
     """When the motors were at their URDF effort [N m] (every phase clips there, so a saturated
     torque equals its limit): first and last time [s], joints, samples and the phases."""
     arm = runner.full
-    effort = arm.model.effortLimit[arm.active]
-    at_limit = np.abs(tau[:, arm.active]) >= effort
-    hit = np.flatnonzero(at_limit.any(axis=1))
-    names = [arm.joint_names[j] for j in arm.active]
+    out, hit = motor_saturation(arm, t, tau, arm.model.effortLimit[arm.active])
     phase = np.asarray(runner.log.phase)
-    return {"enabled": True, "active": bool(len(hit)),
-            "first_s": float(t[hit[0]]) if len(hit) else None,
-            "last_s": float(t[hit[-1]]) if len(hit) else None,
-            "joints": [n for n, a in zip(names, at_limit.any(axis=0)) if a],
-            "samples": int(len(hit)),
-            "phases": sorted({int(phase[i]) for i in hit}),
-            "effort_Nm": dict(zip(names, effort.tolist()))}
+    out["phases"] = sorted({int(phase[i]) for i in hit})
+    return out
 
 
 def run_mission(mission: Mission, interrupts=None, on_start=None) -> MissionResult:

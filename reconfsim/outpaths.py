@@ -7,6 +7,7 @@ import os
 import re
 from pathlib import Path
 
+from .cache import create_error
 from .errors import ReconfsimError
 from .store import FIGURES, MANIFEST, SUMMARY, TRAJECTORY
 
@@ -60,22 +61,11 @@ def _check_path(path: Path, flag: str) -> Path:
         raise ReconfsimError.at(_shown(text), flag, f"{anchor} is a file, not a folder")
     if not os.access(anchor, os.W_OK | os.X_OK):
         raise ReconfsimError.at(_shown(text), flag, f"no permission to write in {anchor}")
-    _probe(anchor, text, flag)
+    error = create_error(anchor)
+    if error is not None:
+        raise ReconfsimError.at(_shown(text), flag, f"cannot create files in {anchor} "
+                                f"({error.strerror or error})")
     return resolved
-
-
-def _probe(folder: Path, text: str, flag: str) -> None:
-    """Create and remove an empty file in ``folder``: permissions do not tell a file system that
-    takes no new files (/proc, /sys, a read-only mount: root may "write" there)."""
-    import tempfile
-
-    try:
-        fd, name = tempfile.mkstemp(prefix=".reconfsim-probe-", dir=folder)
-    except OSError as exc:
-        raise ReconfsimError.at(_shown(text), flag, f"cannot create files in {folder} "
-                                f"({exc.strerror or exc})") from None
-    os.close(fd)
-    os.unlink(name)
 
 
 def check_out(out: Path, flag: str = "--out") -> Path:

@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .model import EE_FRAME
+from .model import EE_FRAME, Arm
 from .store import strict_json
 
 if TYPE_CHECKING:  # annotations only: experiment.py does not import this module either
@@ -83,11 +83,9 @@ def trajectory_arrays(exp: Experiment, traj: Trajectory, diag: dict) -> dict[str
                        "closure_residual": diag["closure_residual"][:, len(c.rows):],
                        "closure_wrench": diag["closure_wrench"]})
     if "clearance" in diag:
-        cl, pairs = diag["clearance"], exp.clearance.pairs
-        arrays.update({"clearance_satellite": cl.satellite, "clearance_self": cl.self,
-                       "clearance_satellite_pair": cl.satellite_pair,
-                       "clearance_self_pair": cl.self_pair,
-                       "clearance_pairs": np.array([p.label for p in pairs])})
+        from .collision import clearance_arrays
+
+        arrays.update(clearance_arrays(diag["clearance"], exp.clearance))
     if "psi_hat" in diag:
         arrays["psi_hat"] = diag["psi_hat"]
         arrays["psi_target"] = exp.psi_target
@@ -191,8 +189,14 @@ def saturation(exp: Experiment, t: np.ndarray, tau: np.ndarray) -> dict[str, Any
     law, arm = exp.system.law, exp.arm
     if law is None or law.effort is None:
         return {"enabled": False, "active": False}
-    effort = np.asarray(law.effort, dtype=float)
-    # a clipped torque equals its limit exactly (min/max in the kernel)
+    return motor_saturation(arm, t, tau, np.asarray(law.effort, dtype=float))[0]
+
+
+def motor_saturation(arm: Arm, t: np.ndarray, tau: np.ndarray,
+                     effort: np.ndarray) -> tuple[dict[str, Any], np.ndarray]:
+    """(the figures of :func:`saturation`, the indices of the samples at a limit) for torques
+    ``tau`` (N, nv) clipped at ``effort`` (per active joint) [N m]: a clipped torque equals its
+    limit exactly (min/max in the kernel, np.clip in a move)."""
     at_limit = np.abs(tau[:, arm.active]) >= effort
     hit = np.flatnonzero(at_limit.any(axis=1))
     names = [arm.joint_names[j] for j in arm.active]
@@ -201,7 +205,7 @@ def saturation(exp: Experiment, t: np.ndarray, tau: np.ndarray) -> dict[str, Any
             "last_s": float(t[hit[-1]]) if len(hit) else None,
             "samples": int(len(hit)),
             "joints": [n for n, a in zip(names, at_limit.any(axis=0)) if a],
-            "effort_Nm": dict(zip(names, effort.tolist()))}
+            "effort_Nm": dict(zip(names, effort.tolist()))}, hit
 
 
 def limit_excursions(exp: Experiment, traj: Trajectory) -> dict[str, float]:

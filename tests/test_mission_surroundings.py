@@ -35,6 +35,12 @@ duration = {duration}
 STOWED = "[0.0, -1.3, 1.4, -0.8, 0.0, 0.0]"
 INTO_SATELLITE = "[0.0, 0.6, 1.4, -0.8, 0.0, 0.0]"
 GJK = 1e-6  # [m] coal's scatter between two evaluations of one distance, with margin
+# Docked at the canonical start (PHYSICS.md section 2), both cylinders locked.
+DOCKED_START = """
+[initial]
+theta = [0.0, -0.7227342478134157, 1.4454684956268313, -0.7227342478134157, 0.0, 0.0]
+docked = true
+"""
 
 
 def run(tmp_path, name, top="", theta=STOWED, goal=INTO_SATELLITE, duration=4.0, plots=False):
@@ -99,10 +105,7 @@ def test_on_collision_stop_ends_the_mission_at_the_first_contact(tmp_path, exact
 def test_on_collision_stop_ends_a_docked_reconfiguration_in_the_satellite(tmp_path, exact):
     """The paper's unfold from the canonical dock drives link 1 into the satellite from about
     5.3 s (issue 12): the docked phase stops at the first sample in contact."""
-    docked = """
-[initial]
-theta = [0.0, -0.7227342478134157, 1.4454684956268313, -0.7227342478134157, 0.0, 0.0]
-docked = true
+    docked = DOCKED_START + """
 [[phase]]
 kind = "unlock"
 [[phase]]
@@ -184,10 +187,7 @@ def test_a_lock_that_settles_before_a_contact_is_not_stopped_by_it(tmp_path):
     """The lock integrates in 10 s chunks and locks at the first sample that settles; a contact
     later in the chunk is never reached (the arm is locked and still by then). One cylinder
     unlocked (cyl2): the monitor maps the 8-joint plant to the full order."""
-    text = """
-[initial]
-theta = [0.0, -0.7227342478134157, 1.4454684956268313, -0.7227342478134157, 0.0, 0.0]
-docked = true
+    text = DOCKED_START + """
 [[phase]]
 kind = "unlock"
 cylinders = ["cyl2"]
