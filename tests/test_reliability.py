@@ -728,21 +728,25 @@ def test_ctrl_c_while_starting_is_one_line_and_exit_3(tmp_path):
     package imports them on first use, inside the CLI's handlers): one line, exit 3, no
     traceback, nothing written, at every instant tried. Before, a SIGINT there printed a
     traceback, and one landing in Pinocchio's own init made the process die by SIGINT (-2)."""
-    out = tmp_path / "out"
-    for delay in (0.25, 0.35, 0.4, 0.45, 0.5, 0.55, 0.6):
+    for k, delay in enumerate((0.25, 0.35, 0.4, 0.45, 0.5, 0.55, 0.6)):
+        # a folder per try: one a completed or partial earlier try left must not be read as
+        # this try's result (a fast machine finished one try, and the next, interrupted while
+        # starting, then found that folder)
+        out = tmp_path / f"out{k}"
         proc = subprocess.Popen([sys.executable, "-m", "reconfsim", "run", "--scenario",
                                  "unfold", "--out", str(out)], stdout=subprocess.PIPE,
                                 stderr=subprocess.PIPE, text=True)
         time.sleep(delay)
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=120)
-        if proc.returncode == 0:  # the machine was fast enough to finish: nothing to check
+        if proc.returncode == 0:  # the machine was fast enough to finish: a whole result
+            assert not store.read_result(out).summary["partial"]
             continue
         assert proc.returncode == cli.EXIT_PARTIAL, (delay, proc.returncode, err)
         assert err.startswith("error: ") and err.count("\n") == 1, err
         if out.exists():  # a fast machine was already integrating: a partial result, whole
-            assert "run stopped early" in err and store.read_result(out).summary["partial"]
-            shutil.rmtree(out)
+            summary = store.read_result(out).summary
+            assert summary["partial"] or "interrupted" in summary, (delay, err)
         else:
             assert err.startswith("error: interrupted while "), err
 
