@@ -20,13 +20,21 @@ Every joint is 1-DOF here (nq = nv), so dq lives in the same space as q'.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Sequence
 
 import numpy as np
 import pinocchio as pin
 
+from .closure_rows import (KIND_POINT, KIND_WELD, stack_jacobian, stack_motion,
+                           stack_residual, stack_residual_jacobian)
 from .errors import ReconfsimError, SingularConfigurationError
+from .projection import correction, velocity_projection
+
+# Gauss-Newton stops when |g| is below this [m, rad]: round-off of log6 is ~1e-15.
+PROJECTION_TOL = 1e-12
+PROJECTION_MAX_ITER = 20
 
 LOCAL = pin.ReferenceFrame.LOCAL
 WORLD_ALIGNED = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
@@ -110,15 +118,39 @@ def check_closure(c: Closure, model: pin.Model, source: str, key: str) -> None:
                                 + ALLOWED_SETS)
 
 
+class Terms:
+    """Buffers for what Pinocchio gives per slot (a frame a closure reads) and per closure.
+
+    Attributes:
+        J: (F, 6, nv) frame Jacobians in LOCAL; acc: (F, 6) bias accelerations in LOCAL
+            [m/s^2, rad/s^2]; R, p: (F, 3, 3), (F, 3) poses in B [m]; logs: (K, 6) each weld's
+            log6(t_M_a) [m, rad]; jlogs: (K, 6, 6) each weld's Jlog6(t_M_a).
+    """
+
+    def __init__(self, slots: int, closures: int, nv: int):
+        self.J = np.zeros((slots, 6, nv))
+        self.acc = np.zeros((slots, 6))
+        self.R = np.zeros((slots, 3, 3))
+        self.R[:] = np.eye(3)
+        self.p = np.zeros((slots, 3))
+        self.logs = np.zeros((closures, 6))
+        self.jlogs = np.zeros((closures, 6, 6))
+
+
 class ClosureSet:
     """The stacked closures of one model: m rows in declaration order, each closure's rows in
-    the canonical order of its directions.
+    the canonical order of its directions. Every kind of run builds one: the arm's dock is its
+    first closure (a weld of the EE to a fixed pose), a mechanism's loops are closures like any.
+
+    Python reads Pinocchio's quantities per slot (each frame a closure reads); the kernels of
+    :mod:`reconfsim.closure_rows` stack the rows.
 
     Args:
-        model: the mechanism's model. A frame is added to it for each closure whose reference
-            sits on a moving body at a placement other than that frame's origin (``<name>_ref``),
-            so that its Jacobians come from Pinocchio; the caller creates its Data afterwards.
+        model: the model. A frame is added to it for each closure whose reference sits on a
+            moving body at a placement other than that frame's origin (``<name>_<i>_ref``), so
+            that its Jacobians come from Pinocchio; the caller creates its Data afterwards.
         closures: the declared closures (checked with :func:`check_closure`).
+        source: named in error messages.
     """
 
     def __init__(self, model: pin.Model, closures: Sequence[Closure], source: str = "closures"):
@@ -144,7 +176,39 @@ class ClosureSet:
             self.slices.append(slice(m, m + len(rows)))
             m += len(rows)
         self.m = m
-        self.sel = np.arange(m)  # the rows the kernels take from what :meth:`terms` returns
+        # the kernels' layout (reconfsim.closure_rows)
+        slot_ids: list[int] = []
+
+        def slot(fid: int) -> int:
+            if fid not in slot_ids:
+                slot_ids.append(fid)
+            return slot_ids.index(fid)
+
+        K = len(self.closures)
+        self.kind = np.array([KIND_WELD if c.kind == "weld" else KIND_POINT
+                              for c in self.closures], dtype=np.intp)
+        self.a = np.array([slot(f) for f in self.frames], dtype=np.intp)
+        self.t = np.array([-1 if t is None else slot(t) for t in self.targets], dtype=np.intp)
+        self.slot_frames = tuple(slot_ids)
+        self.ref_p = np.zeros((K, 3))
+        for k, M in enumerate(self.oM_fixed):
+            if M is not None:
+                self.ref_p[k] = M.translation
+        self.start = np.array([s.start for s in self.slices] + [m], dtype=np.intp)
+        self.axes = (np.concatenate(self.closure_rows) if K else np.zeros(0)).astype(np.intp)
+        self.layout = (self.kind, self.a, self.t, self.start, self.axes)
+        # poses are read where a kernel needs them: a moving reference, or a point's world rows
+        needs = set()
+        for k in range(K):
+            if self.targets[k] is not None or self.kind[k] == KIND_POINT:
+                needs.add(int(self.a[k]))
+                if self.t[k] >= 0:
+                    needs.add(int(self.t[k]))
+        self._pose_slots = tuple(sorted(needs))
+        self._welds = tuple(k for k in range(K) if self.kind[k] == KIND_WELD)
+        self._fixedM_o = [None if M is None else M.inverse() for M in self.oM_fixed]
+        self.data = model.createData()
+        self._own = self.buffers()
 
     def _reference_frame(self, c: Closure, i: int) -> int:
         fid = self.model.getFrameId(c.to)
@@ -156,151 +220,183 @@ class ClosureSet:
                           pin.FrameType.OP_FRAME)
         return self.model.addFrame(frame, False)
 
-    # --- positions --------------------------------------------------------------------------
-    def _relative_pose(self, data: pin.Data, k: int) -> pin.SE3:
-        """t_M_a of weld k from current ``data.oMf``."""
-        t = self.targets[k]
-        oM_t = self.oM_fixed[k] if t is None else data.oMf[t]
-        return oM_t.actInv(data.oMf[self.frames[k]])
+    def buffers(self) -> Terms:
+        """A new set of buffers (one per Data a caller keeps: e.g. the plant's and the
+        controller's)."""
+        return Terms(len(self.slot_frames), len(self.closures), self.model.nv)
 
-    def _point_offset(self, data: pin.Data, k: int) -> np.ndarray:
-        """p_a - p_t [m] in B of point closure k."""
-        t = self.targets[k]
-        p_t = self.oM_fixed[k].translation if t is None else data.oMf[t].translation
-        return data.oMf[self.frames[k]].translation - p_t
+    # --- gathering Pinocchio's per-frame quantities ------------------------------------------
+    def _gather_poses(self, data: pin.Data, buf: Terms) -> None:
+        for f in self._pose_slots:
+            M = pin.updateFramePlacement(self.model, data, self.slot_frames[f])
+            buf.R[f] = M.rotation
+            buf.p[f] = M.translation
 
-    def update_placements(self, data: pin.Data) -> None:
-        """Frame poses of every frame the closures read, from current ``data.oMi``."""
-        for k, fid in enumerate(self.frames):
-            pin.updateFramePlacement(self.model, data, fid)
-            if self.targets[k] is not None:
-                pin.updateFramePlacement(self.model, data, self.targets[k])
-
-    def residual_at(self, data: pin.Data, out: np.ndarray | None = None) -> np.ndarray:
-        """g (m,) [m, rad] from ``data`` with current placements (:meth:`update_placements`)."""
-        g = np.empty(self.m) if out is None else out
-        for k, c in enumerate(self.closures):
-            if c.kind == "point":
-                g[self.slices[k]] = self._point_offset(data, k)[self.closure_rows[k]]
-            else:
-                g[self.slices[k]] = pin.log6(self._relative_pose(data, k)).vector[self.closure_rows[k]]
-        return g
-
-    # --- Jacobians (after pin.computeJointJacobians or computeAllTerms at q) ----------------
-    def _weld_jacobian(self, data: pin.Data, k: int) -> tuple[np.ndarray, pin.SE3]:
-        """(J_a - Ad(a_M_t) J_t in frame a (6 x nv), t_M_a): the relative twist's Jacobian."""
-        J = pin.getFrameJacobian(self.model, data, self.frames[k], LOCAL)
-        tMa = self._relative_pose(data, k)
-        t = self.targets[k]
-        if t is not None:
-            J = J - tMa.inverse().action @ pin.getFrameJacobian(self.model, data, t, LOCAL)
-        return J, tMa
-
-    def _point_jacobian(self, data: pin.Data, k: int) -> np.ndarray:
-        """d(p_a - p_t)/dq in B (3 x nv)."""
-        J = pin.getFrameJacobian(self.model, data, self.frames[k], WORLD_ALIGNED)[:3]
-        t = self.targets[k]
-        if t is not None:
-            J = J - pin.getFrameJacobian(self.model, data, t, WORLD_ALIGNED)[:3]
-        return J
-
-    def residual_jacobian_at(self, data: pin.Data, out: np.ndarray) -> np.ndarray:
-        """dg/dq (m x nv), exact off the manifold: S Jlog6(t_M_a) J_rel for welds."""
-        for k, c in enumerate(self.closures):
-            if c.kind == "point":
-                out[self.slices[k]] = self._point_jacobian(data, k)[self.closure_rows[k]]
-            else:
-                J, tMa = self._weld_jacobian(data, k)
-                out[self.slices[k]] = (pin.Jlog6(tMa) @ J)[self.closure_rows[k]]
-        return out
-
-    def velocity_terms(self, data: pin.Data, v: np.ndarray, A: np.ndarray,
-                       gamma: np.ndarray) -> None:
-        """Fill A (m x nv), Eq. (8) per closure, and gamma = A' q' (m,) [m/s^2, rad/s^2].
-
-        Needs ``pin.computeAllTerms(model, data, q, v)`` (joint Jacobians, ``data.a`` at q'' = 0)
-        and :meth:`update_placements`. Point rows: the difference of the two origins' classical
-        accelerations in B. Weld rows, with X = Ad(a_M_t), v_rel = v_a - X v_t (frame a):
-        d/dt v_rel = a_a - X a_t + v_rel x (X v_t), since d/dt X = -ad(v_rel) X.
-        """
+    def gather_motion(self, data: pin.Data, buf: Terms) -> Terms:
+        """Fill J, acc (and the poses a kernel reads) after ``pin.computeAllTerms`` at (q, q'),
+        whose ``data.a`` is the bias acceleration at q'' = 0."""
         model = self.model
-        for k, c in enumerate(self.closures):
-            rows, sl, t = self.closure_rows[k], self.slices[k], self.targets[k]
-            fa = self.frames[k]
-            if c.kind == "point":
-                A[sl] = self._point_jacobian(data, k)[rows]
-                acc = pin.getFrameClassicalAcceleration(model, data, fa, WORLD_ALIGNED).linear
-                if t is not None:
-                    acc = acc - pin.getFrameClassicalAcceleration(model, data, t,
-                                                                  WORLD_ALIGNED).linear
-                gamma[sl] = acc[rows]
-            else:
-                J, tMa = self._weld_jacobian(data, k)
-                A[sl] = J[rows]
-                acc = pin.getFrameAcceleration(model, data, fa, LOCAL)
-                if t is not None:
-                    aMt = tMa.inverse()
-                    v_t = aMt.act(pin.getFrameVelocity(model, data, t, LOCAL))
-                    v_rel = pin.Motion(J @ v)
-                    acc = acc - aMt.act(pin.getFrameAcceleration(model, data, t, LOCAL)) \
-                        + v_rel.cross(v_t)
-                gamma[sl] = acc.vector[rows]
+        for f, fid in enumerate(self.slot_frames):
+            buf.J[f] = pin.getFrameJacobian(model, data, fid, LOCAL)
+            buf.acc[f] = pin.getFrameAcceleration(model, data, fid, LOCAL).vector
+        if self._pose_slots:
+            self._gather_poses(data, buf)
+        return buf
 
-    # --- the stacked rows as the closed-loop kernels take them ---------------------------------
-    def jacobian_at(self, data: pin.Data, out: np.ndarray) -> np.ndarray:
-        """A (m x nv), Eq. (8) per closure, from joint Jacobians and placements in ``data``."""
-        for k, c in enumerate(self.closures):
-            rows, sl = self.closure_rows[k], self.slices[k]
-            out[sl] = (self._point_jacobian(data, k) if c.kind == "point"
-                       else self._weld_jacobian(data, k)[0])[rows]
-        return out
+    def gather_pose(self, data: pin.Data, buf: Terms, jlog: bool = False,
+                    jacobians: bool = True) -> Terms:
+        """Fill J, the poses and every weld's log6 (and Jlog6 with ``jlog``) after the joint
+        Jacobians and placements of ``data`` are current (``pin.computeJointJacobians``; without
+        ``jacobians``, the placements suffice: ``pin.forwardKinematics``)."""
+        model = self.model
+        if jacobians:
+            for f, fid in enumerate(self.slot_frames):
+                buf.J[f] = pin.getFrameJacobian(model, data, fid, LOCAL)
+        if self._pose_slots:
+            self._gather_poses(data, buf)
+        for k in self._welds:
+            oM_a = pin.updateFramePlacement(model, data, self.frames[k])
+            t = self.targets[k]
+            # t_M_a: the relative pose whose log is the weld's residual (Eq. 5, with the log)
+            tMa = (self._fixedM_o[k] * oM_a if t is None
+                   else pin.updateFramePlacement(model, data, t).actInv(oM_a))
+            buf.logs[k] = pin.log6(tMa).vector
+            if jlog:
+                buf.jlogs[k] = pin.Jlog6(tMa)
+        return buf
 
-    def terms(self, data: pin.Data, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(A (m x nv), A' q' (m,)) after ``pin.computeAllTerms`` at (q, q'): the rows
-        :attr:`sel` of these are what Eqs. (9)-(10) stack (here all of them)."""
-        A, gamma = np.empty((self.m, self.model.nv)), np.empty(self.m)
-        self.update_placements(data)
-        self.velocity_terms(data, v, A, gamma)
-        return A, gamma
+    # --- the stacked rows ----------------------------------------------------------------------
+    def motion_terms(self, data: pin.Data, v: np.ndarray, buf: Terms | None = None
+                     ) -> tuple[np.ndarray, np.ndarray]:
+        """(A (m x nv), A' q' (m,)) after ``pin.computeAllTerms`` at (q, q'): Eq. (8) and the
+        bias acceleration of Eqs. (9)-(10)."""
+        b = self.gather_motion(data, self._own if buf is None else buf)
+        return stack_motion(b.J, b.acc, b.R, b.p, v, *self.layout)
 
-    def kinematics(self, data: pin.Data, q: np.ndarray | None = None
-                   ) -> tuple[np.ndarray, None, np.ndarray]:
-        """(A (m x nv), None, g (m,)) at q (or at the joint Jacobians already in ``data``): the
-        stacked counterpart of a single dock's (J_ee, dMee, log6)."""
+    def pose_terms(self, data: pin.Data, q: np.ndarray | None = None,
+                   buf: Terms | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(A (m x nv), g (m,)) at q, or at the joint Jacobians already in ``data``: Eq. (8)
+        and the residual, Eq. (5) generalised [m, rad]."""
         if q is not None:
             pin.computeJointJacobians(self.model, data, q)
-        self.update_placements(data)
-        return self.jacobian_at(data, np.empty((self.m, self.model.nv))), None, \
-            self.residual_at(data)
+        b = self.gather_pose(data, self._own if buf is None else buf)
+        kind, a, t, start, axes = self.layout
+        return (stack_jacobian(b.J, b.R, b.p, *self.layout),
+                stack_residual(b.p, b.logs, kind, a, t, self.ref_p, start, axes))
 
-    def project_on(self, data: pin.Data, q: np.ndarray, v: np.ndarray, tol: float,
-                   max_iter: int) -> tuple[np.ndarray, np.ndarray, int]:
-        """Drift compensation on the stacked rows, Eqs. (15)-(19): Gauss-Newton
-        q <- q - G^+ g with G = dg/dq (exact off the manifold) until |g| < tol, then
-        v <- v - A^+ A v. Full row rank is required (the arm's closures; a rank-deficient
-        mechanism has :class:`reconfsim.mechanisms.MechanismSystem`'s projection).
+    def residual_at(self, data: pin.Data, buf: Terms | None = None) -> np.ndarray:
+        """g (m,) [m, rad] at the placements in ``data`` (after forward kinematics); the welds'
+        logs are left in ``buf``."""
+        b = self.gather_pose(data, self._own if buf is None else buf, jacobians=False)
+        kind, a, t, start, axes = self.layout
+        return stack_residual(b.p, b.logs, kind, a, t, self.ref_p, start, axes)
+
+    def residual(self, q: np.ndarray) -> np.ndarray:
+        """g(q) (m,) [m, rad]."""
+        return self.pose_terms(self.data, q)[1]
+
+    def velocity_jacobian(self, q: np.ndarray) -> np.ndarray:
+        """A(q) (m x nv), Eq. (8): its null space is the tangent space on the manifold."""
+        return self.pose_terms(self.data, q)[0]
+
+    def residual_terms(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(g (m,), dg/dq (m x nv)) at q; dg/dq exact off the manifold (Gauss-Newton)."""
+        pin.computeJointJacobians(self.model, self.data, q)
+        b = self.gather_pose(self.data, self._own, jlog=True)
+        kind, a, t, start, axes = self.layout
+        return (stack_residual(b.p, b.logs, kind, a, t, self.ref_p, start, axes),
+                stack_residual_jacobian(b.J, b.R, b.p, b.jlogs, *self.layout))
+
+    def residual_jacobian(self, q: np.ndarray) -> np.ndarray:
+        """dg/dq (m x nv) at q, exact off the manifold: S Jlog6(t_M_a) J_rel for welds."""
+        return self.residual_terms(q)[1]
+
+    # --- the one Gauss-Newton solve --------------------------------------------------------------
+    def solve(self, q: np.ndarray, tol: float = PROJECTION_TOL,
+              max_iter: int = PROJECTION_MAX_ITER, columns: np.ndarray | None = None,
+              rank_rtol: float | None = None, damping: float | None = None,
+              max_step: float | None = None, lower: np.ndarray | None = None,
+              upper: np.ndarray | None = None, strict: bool = True
+              ) -> tuple[np.ndarray, int, float]:
+        """q with g(q) = 0 near the given q: Gauss-Newton on the exact residual Jacobian G,
+        Eqs. (15)-(18), dq = -G^+ g until |g| < tol [m, rad].
+
+        The variants every caller needs are options of this one iteration:
+
+        Args:
+            columns: the coordinates moved (e.g. theta with psi held, the continuation of a
+                path); default all.
+            rank_rtol: None: G has full row rank, G^+ = G^T (G G^T)^-1 (the arm's closures);
+                a number: rank-revealing G^+ by SVD, singular values <= rank_rtol sigma_max
+                count as zero (redundant closures, singular positions).
+            damping: damped least squares, dq = -G^T (G G^T + lambda I)^-1 g with Sugihara's
+                lambda = |g|^2 + damping (robust far from a solution, quadratic near it; an
+                inverse-kinematics solve is this with the goal as a weld closure).
+            max_step: the largest |dq_i| of an iteration [m, rad]; a longer step is scaled.
+            lower, upper: the moved coordinates are clipped to these after each step.
+            strict: raise when it does not converge; else return the last iterate.
+
+        Returns:
+            (q, iterations, |g|).
 
         Raises:
-            SingularConfigurationError: the rows lost rank, or no convergence in max_iter.
+            SingularConfigurationError: strict, and no convergence in max_iter iterations or G
+                lost rank (full-rank mode).
         """
-        q, G = q.copy(), np.empty((self.m, self.model.nv))
+        q = np.array(q, dtype=float)
+        cols = np.arange(self.model.nv) if columns is None else np.asarray(columns)
+        norm = math.inf
+        for it in range(max_iter + 1):
+            g, G = self.residual_terms(q)
+            norm = math.sqrt(g @ g)
+            if norm < tol or it == max_iter:
+                break
+            G = np.ascontiguousarray(G[:, cols]) if columns is not None else G
+            try:
+                dq = correction(G, g, -1.0 if rank_rtol is None else rank_rtol,
+                                -1.0 if damping is None else damping)
+            except np.linalg.LinAlgError:
+                if strict:
+                    raise SingularConfigurationError("the closures' Jacobian lost rank") from None
+                break
+            if max_step is not None:
+                largest = np.abs(dq).max()
+                if largest > max_step:
+                    dq *= max_step / largest
+            # every joint is 1-DOF (revolute or prismatic), so q - dq is pin.integrate
+            q[cols] -= dq
+            if lower is not None:
+                q[cols] = np.clip(q[cols], lower, upper)
+        if norm >= tol and strict:
+            raise SingularConfigurationError(
+                f"drift compensation did not converge: |Phi| = {norm:.3e}")
+        return q, it, norm
+
+    def project(self, q: np.ndarray, v: np.ndarray, tol: float = PROJECTION_TOL,
+                rank_rtol: float | None = None) -> tuple[np.ndarray, np.ndarray, int]:
+        """Drift compensation, Eqs. (15)-(19): :meth:`solve` on q, then v <- P v at the new q.
+
+        Returns:
+            (q, v, iterations): q on the manifold (|g| < tol), v in null(A(q)).
+
+        Raises:
+            SingularConfigurationError: A lost rank (full-rank mode) or no convergence.
+        """
+        return self.project_state(q, v, tol, rank_rtol)[:3]
+
+    def project_state(self, q: np.ndarray, v: np.ndarray, tol: float = PROJECTION_TOL,
+                      rank_rtol: float | None = None) -> tuple[np.ndarray, np.ndarray, int, int]:
+        """:meth:`project`, and the numerical rank of A(q) as a fourth value (rank_rtol: the
+        rank-revealing mode of :mod:`reconfsim.projection`)."""
+        q, it, _ = self.solve(q, tol, rank_rtol=rank_rtol)
+        b = self._own  # the last iterate's Jacobians and poses: at q
+        A = stack_jacobian(b.J, b.R, b.p, *self.layout)
         try:
-            for it in range(max_iter + 1):
-                pin.computeJointJacobians(self.model, data, q)
-                self.update_placements(data)
-                g = self.residual_at(data)
-                norm = float(np.sqrt(g @ g))
-                if norm < tol:
-                    break
-                if it == max_iter:
-                    raise SingularConfigurationError(
-                        f"drift compensation did not converge: |Phi| = {norm:.3e}")
-                self.residual_jacobian_at(data, G)
-                q -= G.T @ np.linalg.solve(G @ G.T, g)
-            A = self.jacobian_at(data, G)
-            return q, v - A.T @ np.linalg.solve(A @ A.T, A @ v), it
+            v, rank = velocity_projection(A, np.ascontiguousarray(v, dtype=float),
+                                          -1.0 if rank_rtol is None else rank_rtol)
         except np.linalg.LinAlgError:
             raise SingularConfigurationError("the closures' Jacobian lost rank") from None
+        return q, v, it, rank
 
     def labels(self) -> list[str]:
         """One label per row, e.g. ``"loop1.x"``."""

@@ -1,31 +1,28 @@
-"""The docking constraint: Phi (Eq. 5, via the SE(3) log), A (Eq. 8), the projector (Eq. 7) and
-drift compensation (Eqs. 15-19).
+"""The arm's docking constraint: the dock is the first closure of the arm's closure set, a weld
+of the EE to the dock pose, Phi = S log6(oM_dock^-1 oM_ee) (Eq. 5 with the SE(3) log) and
+A = S J_ee (Eq. 8) in the EE (LOCAL) frame; Eq. (3)'s counts; the singular values of A's blocks.
 
 Frames: B = universe, EE = frame ``ee``, D = the dock pose (the EE pose at docking). Spatial
-vectors are [linear; angular] in the EE (LOCAL) frame. ``directions`` selects r rows of the
-6-vector ``log6(dMee)`` = (x, y, z, rx, ry, rz); the selection is what the dock holds.
+vectors are [linear; angular]. ``directions`` selects r rows of the 6-vector
+``log6(dMee)`` = (x, y, z, rx, ry, rz); the selection is what the dock holds.
 """
 
 from __future__ import annotations
 
-from typing import Sequence
-
 import math
+from typing import Sequence
 
 import numpy as np
 import pinocchio as pin
 from numba import njit
 
-from .dense import spd_solve, spd_solve_vector
-from .closures import ALLOWED_SETS, Closure, ClosureSet, is_lower_pair  # the dock: a weld
-from .errors import ReconfsimError, SingularConfigurationError
+from .closures import (ALLOWED_SETS, PROJECTION_MAX_ITER, PROJECTION_TOL,  # noqa: F401
+                       Closure, ClosureSet, is_lower_pair)
+from .errors import ReconfsimError
 from .model import Arm
+from .projection import projector  # noqa: F401  (part of the package's API)
 
 DIRECTIONS = ("x", "y", "z", "rx", "ry", "rz")
-LOCAL = pin.ReferenceFrame.LOCAL
-# Drift compensation stops when |Phi| is below this [m, rad]: round-off of log6 is ~1e-15.
-PROJECTION_TOL = 1e-12
-PROJECTION_MAX_ITER = 20
 
 
 def direction_rows(directions: Sequence[str], source: str = "dock") -> np.ndarray:
@@ -61,13 +58,10 @@ def check_counts(n_active: int, m_unlocked: int, r: int, source: str = "scenario
 
 
 class DockConstraint(ClosureSet):
-    """The arm's closures: the dock, Phi(q) = S log6(oM_dock^-1 oM_ee), a weld of the EE to a
-    fixed pose, first; then any further closures (:mod:`reconfsim.closures`), stacked by rows.
-
-    With the dock alone (``stacked`` False) every method takes the one-frame path: the EE
-    Jacobian, pose and log in LOCAL, r = len(rows) of the 6-vectors; the kernels select
-    :attr:`sel` = rows from the 6-vectors :meth:`terms` returns. With more closures they get the
-    m stacked rows (sel = 0..m-1) from the closure set's methods, and r = m.
+    """The arm's closures: the dock first, Phi(q) = S log6(oM_dock^-1 oM_ee), a weld of the EE to
+    the fixed pose D (Eq. 5 with the SE(3) log, corrected, see PHYSICS.md); then any further
+    closures (:mod:`reconfsim.closures`), stacked by rows. It is a :class:`ClosureSet` like a
+    mechanism's, with no path of its own.
 
     Args:
         arm: the loaded arm.
@@ -75,6 +69,11 @@ class DockConstraint(ClosureSet):
         directions: constrained EE directions (subset of :data:`DIRECTIONS`, a lower pair).
         extra: further closures on the arm's model (frame names), after the dock's rows.
         source: the file named in errors.
+
+    Attributes:
+        frame: the EE frame id; rows: the dock's rows into the LOCAL 6-vector
+            (x, y, z, rx, ry, rz), the first of the stacked rows; r: every stacked row (the
+            dock's and the other closures').
     """
 
     def __init__(self, arm: Arm, oM_dock: pin.SE3, directions: Sequence[str] = DIRECTIONS,
@@ -87,128 +86,8 @@ class DockConstraint(ClosureSet):
                        self.oM_dock, "dock")
         super().__init__(arm.model, (dock, *extra), source)
         self.frame = arm.ee_frame
-        self.rows = rows  # the dock's rows into the LOCAL 6-vector (x, y, z, rx, ry, rz)
-        self.stacked = bool(extra)
+        self.rows = rows
         self.r = self.m
-        if not self.stacked:
-            self.sel = rows
-        self.data = self.model.createData()
-
-    def terms(self, data: pin.Data, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """After ``pin.computeAllTerms`` at (q, q'): (J, gamma) whose rows :attr:`sel` are A
-        (Eq. 8) and A' q'; the dock alone: the EE Jacobian and bias acceleration in LOCAL."""
-        if self.stacked:
-            return ClosureSet.terms(self, data, v)
-        return (pin.getFrameJacobian(self.model, data, self.frame, LOCAL),
-                pin.getFrameAcceleration(self.model, data, self.frame, LOCAL).vector)
-
-    def kinematics(self, data: pin.Data, q: np.ndarray | None = None
-                   ) -> tuple[np.ndarray, pin.SE3 | None, np.ndarray]:
-        """(J, dMee, err) whose rows :attr:`sel` are A and Phi. The dock alone: J_ee in LOCAL
-        (6 x nv), dMee = oM_dock^-1 oM_ee and log6(dMee) (6,) [m, rad], the one place where
-        the EE Jacobian, pose and SE(3) log are read (Eq. 5 with the log, corrected, see
-        PHYSICS.md); stacked: (A, None, g) of :meth:`ClosureSet.kinematics`.
-
-        Args:
-            data: a Data of this model. With ``q``, its joint Jacobians and placements are
-                computed at q first; without, they must be current (e.g. after computeAllTerms).
-        """
-        if self.stacked:
-            return ClosureSet.kinematics(self, data, q)
-        if q is not None:
-            # computeFrameJacobian(model, data, q, ...) would not leave data at q for the pose
-            pin.computeJointJacobians(self.model, data, q)
-        J = pin.getFrameJacobian(self.model, data, self.frame, LOCAL)
-        dMee = self.dockM_o * pin.updateFramePlacement(self.model, data, self.frame)
-        return J, dMee, pin.log6(dMee).vector
-
-    def residual(self, q: np.ndarray) -> np.ndarray:
-        """Phi(q) = S log6(dMee), stacked with the other closures' residuals [m, rad] (r,)."""
-        return self.kinematics(self.data, q)[2][self.sel]
-
-    def velocity_jacobian(self, q: np.ndarray) -> np.ndarray:
-        """A(q) (r x nv): the selected rows of the EE Jacobian in LOCAL (and the other closures'
-        rows), Eq. (8) on the manifold."""
-        return self.kinematics(self.data, q)[0][self.sel]
-
-    def residual_jacobian(self, q: np.ndarray) -> np.ndarray:
-        """dPhi/dq (r x nv) = S Jlog6(dMee) J_ee_local (stacked: dg/dq): exact off the manifold."""
-        if self.stacked:
-            pin.computeJointJacobians(self.model, self.data, q)
-            self.update_placements(self.data)
-            return self.residual_jacobian_at(self.data, np.empty((self.m, self.model.nv)))
-        J, dMee, _ = self.kinematics(self.data, q)
-        return (pin.Jlog6(dMee) @ J)[self.rows]
-
-    def project(self, q: np.ndarray, v: np.ndarray,
-                tol: float = PROJECTION_TOL) -> tuple[np.ndarray, np.ndarray, int]:
-        """Drift compensation, Eqs. (15)-(19): Gauss-Newton on q, then v <- P v.
-
-        Returns:
-            (q, v, iterations). q is moved by the minimum-norm step dq = -A^+ Phi until
-            |Phi| < tol; v is projected onto null(A(q)).
-
-        Raises:
-            SingularConfigurationError: A lost rank or the iteration did not converge.
-        """
-        if self.stacked:
-            return self.project_on(self.data, q, v, tol, PROJECTION_MAX_ITER)
-        rows = self.rows
-        q = q.copy()
-        try:
-            for it in range(PROJECTION_MAX_ITER + 1):
-                J, dMee, err = self.kinematics(self.data, q)
-                norm = selected_norm(err, rows)
-                if norm < tol:
-                    break
-                if it == PROJECTION_MAX_ITER:
-                    raise SingularConfigurationError(
-                        f"drift compensation did not converge: |Phi| = {norm:.3e}")
-                # every joint is 1-DOF (revolute or prismatic), so q + dq is pin.integrate
-                q -= gauss_newton_step(pin.Jlog6(dMee), J, err, rows)
-            return q, velocity_projection(J, rows, v), it
-        except np.linalg.LinAlgError:
-            raise SingularConfigurationError("the constraint Jacobian A lost rank") from None
-
-
-@njit(cache=True)
-def selected_norm(err, rows):
-    """|S err|: the Euclidean norm of the constrained rows of a 6-vector."""
-    s = 0.0
-    for i in rows:
-        s += err[i] * err[i]
-    return math.sqrt(s)
-
-
-@njit(cache=True)
-def gauss_newton_step(Jlog, J, err, rows):
-    """dq = A^+ Phi with A = S Jlog6 J (r x nv) and Phi = S err: the minimum-norm correction,
-    Eqs. (15)-(18); q - dq is the next iterate."""
-    A = (Jlog @ J)[rows]
-    return A.T @ spd_solve_vector(A @ A.T, err[rows])
-
-
-@njit(cache=True)
-def velocity_projection(J, rows, v):
-    """P v = v - A^+ A v with A = S J (Eq. 19): v moved onto null(A), the tangent space."""
-    A = J[rows]
-    return v - A.T @ spd_solve_vector(A @ A.T, A @ v)
-
-
-@njit(cache=True)
-def projector_parts(A):
-    """(X, P) with X = (A A^T)^-1 A, so that A^+ = X^T, and P = I - A^+ A, Eq. (7): the one
-    place the projector is built (A of full row rank; else LinAlgError from the Cholesky)."""
-    X = spd_solve(A @ A.T, A)
-    P = -(A.T @ X)
-    for i in range(P.shape[0]):
-        P[i, i] += 1.0
-    return X, P
-
-
-def projector(A: np.ndarray) -> np.ndarray:
-    """P = I - A^+ A, Eq. (7), with A^+ = A^T (A A^T)^-1 (A of full row rank)."""
-    return projector_parts(np.ascontiguousarray(A, dtype=float))[1]
 
 
 def singular_values(A: np.ndarray, arm: Arm) -> tuple[float, float]:

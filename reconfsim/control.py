@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .constraint import projector_parts
+from .projection import projector_parts
 from .dense import spd_solve_vector
 
 # pinv(P_aa) cut-off: P_aa has rank n + 2m - r (4 for the paper's case), its zero eigenvalues are

@@ -39,3 +39,23 @@ def spd_solve(G, B):
 def spd_solve_vector(G, b):
     """x = G^-1 b for symmetric positive definite G (n x n) and b (n,)."""
     return np.ascontiguousarray(spd_solve(G, b.copy().reshape((b.shape[0], 1)))[:, 0])
+
+
+@njit(cache=True)
+def rank_revealing(A, rtol):
+    """(A^+ (nv x m), N (nv x (nv - rank)), rank, singular values (min(m, nv),)) of A by SVD:
+    singular values at or below ``rtol * sigma_max`` count as zero.
+
+    N is an orthonormal basis of null(A), so P = N N^T = I - A^+ A (Eq. 7) for any rank.
+    """
+    nv = A.shape[1]
+    if A.shape[0] == 0:
+        return np.zeros((nv, 0)), np.eye(nv), 0, np.zeros(0)
+    U, s, Vt = np.linalg.svd(A)
+    rank = 0
+    if s[0] > 0:
+        for sigma in s:
+            if sigma > rtol * s[0]:
+                rank += 1
+    pinv = (Vt[:rank].T / s[:rank]) @ np.ascontiguousarray(U[:, :rank].T)
+    return pinv, np.ascontiguousarray(Vt[rank:].T), rank, s

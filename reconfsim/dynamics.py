@@ -1,8 +1,10 @@
-"""Closed-chain forward dynamics by the projection method, Eqs. (1), (7), (9), (10), (20).
+"""Closed-chain forward dynamics by the projection method, Eqs. (1), (7), (9), (10), (20), for any
+closure set (the arm's dock and closures, or a mechanism's loops).
 
-One Pinocchio pass (``computeAllTerms``) per evaluation gives M, V = C(q, v) v + G(q), the EE
-Jacobian and the EE bias acceleration; the small dense algebra runs in a numba kernel.
-Joint order is Pinocchio's; spatial vectors are [linear; angular] in the EE (LOCAL) frame.
+One Pinocchio pass (``computeAllTerms``) per evaluation gives M, V = C(q, v) v + G(q) and, per
+frame the closures read, the Jacobian and bias acceleration; the closures' rows and the small
+dense algebra run in one numba kernel. Joint order is Pinocchio's; spatial vectors are
+[linear; angular].
 """
 
 from __future__ import annotations
@@ -11,62 +13,59 @@ import numpy as np
 import pinocchio as pin
 from numba import njit
 
-from .constraint import DockConstraint, projector_parts
+from .closure_rows import stack_motion
+from .closures import ClosureSet
+from .projection import closed_chain_acceleration
 
-LOCAL = pin.ReferenceFrame.LOCAL
+FULL_RANK = -1.0  # the ``rtol`` of reconfsim.projection for closures of full row rank
 
 
 @njit(cache=True)
 def projected_acceleration(M, V, A, gamma, tau):
-    """q'' from Eqs. (9)-(10) and the constraint wrench.
-
-    M_C q'' = P (tau - V) + C_C q',  M_C = M + P M - (P M)^T,  C_C q' = -M A^+ (A' q'),
-    with P = I - A^+ A (7) and A^+ = A^T (A A^T)^-1.
-
-    Args:
-        M: joint-space inertia (nv x nv) [kg, kg m, kg m^2].
-        V: nonlinear effects C(q, v) v + G(q) (nv,) [N, N m].
-        A: constraint Jacobian (r x nv), full row rank.
-        gamma: A' q', the EE bias acceleration at q'' = 0 (r,) [m/s^2, rad/s^2].
-        tau: generalized forces (nv,) [N, N m].
-
-    Returns:
-        (qdd (nv,), lam (r,)): lam is the wrench the dock exerts on the EE in the EE frame,
-        [N; N m], solving M q'' + V = tau + A^T lam.
-    """
-    X, P = projector_parts(A)  # A^+ = X^T, P of Eq. (7)
-    PM = P @ M
-    M_C = M + PM - PM.T
-    rhs = P @ (tau - V) - M @ (X.T @ gamma)
-    qdd = np.linalg.solve(M_C, rhs)
-    lam = X @ (M @ qdd + V - tau)
+    """(q'' (nv,), lambda (m,)) of Eqs. (9)-(10) for A of full row rank: M_C q'' = P (tau - V)
+    + C_C q', M_C = M + P M - (P M)^T, C_C q' = -M A^+ (A' q'); lambda, the closures' force
+    along their rows (the dock's wrench on the EE in the EE frame [N; N m]), solves
+    M q'' + V = tau + A^T lambda (:func:`reconfsim.projection.closed_chain_acceleration`)."""
+    qdd, lam, _ = closed_chain_acceleration(M, V, A, gamma, tau, FULL_RANK)
     return qdd, lam
 
 
+@njit(cache=True)
+def slot_acceleration(M, V, J, acc, R, p, v, layout, tau, rtol):
+    """(q'', lambda, rank) of Eqs. (9)-(10) from the closures' gathered slots (one dispatch)."""
+    A, gamma = stack_motion(J, acc, R, p, v, layout[0], layout[1], layout[2], layout[3],
+                            layout[4])
+    return closed_chain_acceleration(M, V, A, gamma, tau, rtol)
+
+
 class ClosedChainDynamics:
-    """The docked arm's dynamics: q'' = f(q, q', tau) on the constraint manifold.
+    """q'' = f(q, q', tau) on the constraint manifold of a closure set.
 
     Args:
-        constraint: the docking constraint (arm model, EE frame, dock pose, directions).
+        closures: the closures (for the arm, its :class:`reconfsim.constraint.DockConstraint`).
+        rank_rtol: None: the closures keep full row rank (Cholesky); a number: the SVD rank
+            threshold of :mod:`reconfsim.projection` (redundant closures, singular positions).
     """
 
-    def __init__(self, constraint: DockConstraint):
-        self.constraint = constraint
-        self.model = constraint.model
+    def __init__(self, closures: ClosureSet, rank_rtol: float | None = None):
+        self.constraint = self.closures = closures
+        self.model = closures.model
         self.data = self.model.createData()
-        self.frame = constraint.frame
-        self.rows = constraint.sel  # of what constraint.terms returns
+        self.rtol = FULL_RANK if rank_rtol is None else float(rank_rtol)
+        self._terms = closures.buffers()
 
     def evaluate(self, q: np.ndarray, v: np.ndarray,
                  tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(q'' [m/s^2, rad/s^2] (nv,), docking wrench on the EE in EE frame [N; N m] (r,)).
+        """(q'' [m/s^2, rad/s^2] (nv,), the closures' force along their rows (m,)).
 
-        Implements Eqs. (9)-(10): one Pinocchio pass, then :func:`projected_acceleration`.
+        Implements Eqs. (9)-(10): one Pinocchio pass, then :func:`slot_acceleration`.
         """
-        model, data = self.model, self.data
-        pin.computeAllTerms(model, data, q, v)  # M, nle, J, and data.a at q'' = 0
-        J, gamma = self.constraint.terms(data, v)
-        return projected_acceleration(data.M, data.nle, J[self.rows], gamma[self.rows], tau)
+        model, data, c = self.model, self.data, self.closures
+        pin.computeAllTerms(model, data, q, v)  # M, nle, joint Jacobians, data.a at q'' = 0
+        b = c.gather_motion(data, self._terms)
+        qdd, lam, _ = slot_acceleration(data.M, data.nle, b.J, b.acc, b.R, b.p, v, c.layout,
+                                        tau, self.rtol)
+        return qdd, lam
 
     def acceleration(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """q'' of Eq. (9) [m/s^2, rad/s^2] (nv,)."""

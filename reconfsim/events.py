@@ -22,7 +22,8 @@ import numpy as np
 import pinocchio as pin
 from scipy.linalg import cho_factor, cho_solve, LinAlgError
 
-from .constraint import LOCAL, DockConstraint
+from .closures import LOCAL
+from .constraint import DockConstraint
 from .errors import ReconfsimError, SingularConfigurationError
 from .model import Arm
 from .motion import ee_pose

@@ -87,7 +87,7 @@ def prepare(sc: Scenario) -> Experiment:
                                 _closures_at(sc, model, data), src)
     A0 = constraint.velocity_jacobian(q0)
     rank = np.linalg.matrix_rank(A0)
-    if constraint.stacked and rank < constraint.r:
+    if len(constraint.closures) > 1 and rank < constraint.r:
         raise ReconfsimError.at(src, "closure", f"the dock's and the closures' {constraint.r} "
                                 f"rows have rank {rank} at the initial configuration: a closure "
                                 "repeats what the others hold; drop it or some of its directions")
@@ -189,28 +189,26 @@ CHECKPOINT_EVERY = 256
 
 
 @njit(cache=True)
-def _chunk_terms(X, M, V, J, gamma, J_hat, phi_hat, g_hat, rows, law, active, passive, psi_d,
+def _chunk_terms(X, M, V, A, gamma, A_hat, phi_hat, g_hat, law, active, passive, psi_d,
                  psi_d_dot, kp, kd, K_omega, rcond, damping, effort, tau, wrench, energy):
-    """tau, the docking wrench and K = 1/2 q'^T M q' (20) for a chunk of samples, in place.
+    """tau, the closures' forces and K = 1/2 q'^T M q' (20) for a chunk of samples, in place.
 
     The same kernels as the right-hand side (:func:`reconfsim.rates.control_rates`, Eq. (12)
     corrected, and :func:`reconfsim.dynamics.projected_acceleration`, Eq. (9)), so one sample's
-    tau and wrench are what the integrator saw there; law = False: tau = 0 (free mode).
+    tau and forces are what the integrator saw there; law = False: tau = 0 (free mode).
+    A, gamma: the stacked rows at each sample; A_hat, phi_hat, g_hat: at its estimate.
     psi_d, psi_d_dot: the setpoint at each sample of the chunk (N, k) [m, rad], [m/s, rad/s].
     """
     nv = M.shape[1]
     for i in range(M.shape[0]):
         v = X[i, nv:2 * nv]
         if law:
-            tau[i] = control_rates(v, X[i, 2 * nv:], J_hat[i], phi_hat[i], g_hat[i], rows,
-                                   active, passive, psi_d[i], psi_d_dot[i], kp, kd, K_omega,
-                                   rcond, damping, effort)[0]
+            tau[i] = control_rates(v, X[i, 2 * nv:], A_hat[i], phi_hat[i], g_hat[i], active,
+                                   passive, psi_d[i], psi_d_dot[i], kp, kd, K_omega, rcond,
+                                   damping, effort)[0]
         else:
             tau[i] = 0.0
-        lam = projected_acceleration(M[i], V[i], J[i][rows], gamma[i][rows], tau[i])[1]
-        wrench[i] = 0.0
-        for j in range(rows.shape[0]):
-            wrench[i, rows[j]] = lam[j]
+        wrench[i] = projected_acceleration(M[i], V[i], A[i], gamma[i], tau[i])[1]
         energy[i] = 0.5 * (v @ (M[i] @ v))
 
 
@@ -230,9 +228,7 @@ def diagnose(exp: Experiment, traj: Trajectory) -> dict[str, np.ndarray]:
     system, arm, c = exp.system, exp.arm, exp.constraint
     model, data = arm.model, system.dynamics.data
     n = len(traj.t)
-    nq, nv, sel, frame = system.nq, system.nv, c.sel, c.frame
-    # what c.terms returns per sample: the EE's 6-vectors (dock alone) or the m stacked rows
-    width = c.m if c.stacked else 6
+    nq, nv, m = system.nq, system.nv, c.m
     law = system.law is not None
     if law:  # the controller's arguments, and its setpoint at every sample
         gains = system._gains
@@ -245,24 +241,25 @@ def diagnose(exp: Experiment, traj: Trajectory) -> dict[str, np.ndarray]:
         psi_d = psi_d_dot = np.zeros((n, 0))
     tau = np.full((n, nv), np.nan)
     phi = np.full((n, 6), np.nan)
-    wrench = np.full((n, width), np.nan)
-    residual = np.full((n, c.m), np.nan) if c.stacked else None
+    wrench = np.full((n, m), np.nan)
+    residual = np.full((n, m), np.nan)
     sigma = np.full((n, 2), np.nan)
     energy = np.full(n, np.nan)
     size = min(n, SVD_CHUNK)  # Pinocchio's terms of one chunk
-    M, V, J = np.zeros((size, nv, nv)), np.zeros((size, nv)), np.zeros((size, width, nv))
-    gamma, J_hat = np.zeros((size, width)), np.zeros((size if law else 1, width, nv))
-    phi_hat, g_hat = np.zeros((len(J_hat), width)), np.zeros((len(J_hat), nv))
+    M, V, A = np.zeros((size, nv, nv)), np.zeros((size, nv)), np.zeros((size, m, nv))
+    gamma, A_hat = np.zeros((size, m)), np.zeros((size if law else 1, m, nv))
+    phi_hat, g_hat = np.zeros((len(A_hat), m)), np.zeros((len(A_hat), nv))
+    terms = c.buffers()
 
     def finish(first: int, lo: int, hi: int) -> None:
         """The compiled kernel and the SVDs for rows lo:hi of the chunk at sample ``first``."""
         chunk, rows_ = slice(first + lo, first + hi), slice(lo, hi)
         hat = rows_ if law else slice(None)  # free mode: the kernel reads no estimate terms
-        _chunk_terms(X[rows_], M[rows_], V[rows_], J[rows_], gamma[rows_], J_hat[hat],
-                     phi_hat[hat], g_hat[hat], sel, law, arm.active, arm.passive,
+        _chunk_terms(X[rows_], M[rows_], V[rows_], A[rows_], gamma[rows_], A_hat[hat],
+                     phi_hat[hat], g_hat[hat], law, arm.active, arm.passive,
                      np.ascontiguousarray(psi_d[chunk]), np.ascontiguousarray(psi_d_dot[chunk]),
                      *gains, tau[chunk], wrench[chunk], energy[chunk])
-        sigma[chunk] = singular_values_batch(J[rows_][:, sel], arm)
+        sigma[chunk] = singular_values_batch(A[rows_], arm)
 
     def salvage(first: int, k: int) -> int:
         """After a failure in the chunk at ``first``: its first k gathered samples one by one,
@@ -282,14 +279,12 @@ def diagnose(exp: Experiment, traj: Trajectory) -> dict[str, np.ndarray]:
                 if (first + j) % CHECKPOINT_EVERY == 0:
                     checkpoints.reached("diagnose")
                 if law:
-                    J_hat[j], phi_hat[j], g_hat[j] = system._estimate_terms(x)
+                    A_hat[j], phi_hat[j], g_hat[j] = system._estimate_terms(x)
                 pin.computeAllTerms(model, data, x[:nq], x[nq:nq + nv])
                 M[j], V[j] = data.M, data.nle
-                J[j], gamma[j] = c.terms(data, x[nq:nq + nv])
-                if residual is not None:  # every closure's rows (placements from c.terms)
-                    residual[first + j] = c.residual_at(data)
-                phi[first + j] = pin.log6(c.dockM_o * pin.updateFramePlacement(model, data,
-                                                                               frame)).vector
+                A[j], gamma[j] = c.motion_terms(data, x[nq:nq + nv], terms)
+                residual[first + j] = c.residual_at(data, terms)
+                phi[first + j] = terms.logs[0]  # the dock, closure 0: all six of its log6
             j = len(X)
             finish(first, 0, j)
             done, j = first + len(X), 0
@@ -306,31 +301,31 @@ def diagnose(exp: Experiment, traj: Trajectory) -> dict[str, np.ndarray]:
                 if done else "interrupted while diagnosing, before the first sample")
     # a finite state can still give non-finite diagnostics (K = inf at q' = 1e200): stop there
     bad = ~(np.isfinite(tau[:done]).all(1) & np.isfinite(phi[:done]).all(1)
-            & (True if residual is None else np.isfinite(residual[:done]).all(1))
+            & np.isfinite(residual[:done]).all(1)
             & np.isfinite(wrench[:done]).all(1) & np.isfinite(sigma[:done]).all(1)
             & np.isfinite(energy[:done]))
     if bad.any():
         done = int(bad.argmax())
         stop = ("failed", f"the state is no longer physical at t = {traj.t[done]:g} s "
                 "(non-finite torque, wrench, residual or energy)")
-    for arr in (tau, phi, wrench, sigma, energy) + (() if residual is None else (residual,)):
+    for arr in (tau, phi, wrench, sigma, energy, residual):
         arr[done:] = np.nan
     q = traj.x[:, :nq]
-    extra = {}
-    if c.stacked:  # the dock's wrench in its 6 directions; the other closures' rows apart
-        r_dock = len(c.rows)
-        dock = np.full((n, 6), np.nan)
-        dock[:, c.rows] = wrench[:, :r_dock]
-        dock[:done][:, [i for i in range(6) if i not in set(c.rows)]] = 0.0
-        extra = {"closure_wrench": wrench[:, r_dock:], "closure_residual": residual}
-        wrench = dock
+    # the dock's wrench in its 6 directions (0 where it holds nothing); other closures apart
+    r_dock = len(c.rows)
+    dock = np.full((n, 6), np.nan)
+    dock[:, c.rows] = wrench[:, :r_dock]
+    dock[:done][:, [i for i in range(6) if i not in set(c.rows)]] = 0.0
+    extra = ({"closure_wrench": wrench[:, r_dock:], "closure_residual": residual}
+             if len(c.closures) > 1 else {})
+    wrench = dock
     out = {"tau": tau, "phi": phi, "wrench": wrench, "sigma_min_A_theta": sigma[:, 0],
            "sigma_min_A_psi": sigma[:, 1], "kinetic_energy": energy, "psi": q[:, arm.passive]}
     if law:
         out["psi_hat"] = traj.x[:, nq + nv:]
         if system.timed:
             out["psi_setpoint"] = psi_d
-    out["phi_norm"] = np.linalg.norm(phi[:, c.rows] if residual is None else residual, axis=1)
+    out["phi_norm"] = np.linalg.norm(residual, axis=1)
     out.update(extra)
     out["diagnosed"] = done
     if stop is None and exp.clearance is not None:

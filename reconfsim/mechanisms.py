@@ -25,55 +25,17 @@ from typing import Sequence
 
 import numpy as np
 import pinocchio as pin
-from numba import njit
 
-from .closures import Closure, ClosureSet
-from .constraint import PROJECTION_MAX_ITER, PROJECTION_TOL
+from .closures import PROJECTION_TOL, Closure, ClosureSet
 from .errors import ReconfsimError, SingularConfigurationError
 from .forces import ForceSet, JointTorque, Spring
+from .projection import closed_chain_acceleration
 
 # Rank-revealing threshold, relative to the largest singular value of A. A redundant closure's
 # extra singular values sit at round-off (measured <= 1e-15 sigma_max on the double
 # parallelogram of tests/test_mechanisms.py); the same 1e-8 as the controller's pinv rcond keeps
 # A^+ within 1e8 of sigma_max^-1 where a closure is merely close to singular.
 RANK_RTOL = 1e-8
-
-
-@njit(cache=True)
-def rank_revealing(A, rtol):
-    """(A^+ (nv x m), N (nv x (nv - rank)), rank, singular values (min(m, nv),)) of A by SVD.
-
-    N is an orthonormal basis of null(A), so P = N N^T = I - A^+ A (Eq. 7) for any rank.
-    """
-    nv = A.shape[1]
-    if A.shape[0] == 0:
-        return np.zeros((nv, 0)), np.eye(nv), 0, np.zeros(0)
-    U, s, Vt = np.linalg.svd(A)
-    rank = 0
-    if s[0] > 0:
-        for sigma in s:
-            if sigma > rtol * s[0]:
-                rank += 1
-    pinv = (Vt[:rank].T / s[:rank]) @ np.ascontiguousarray(U[:, :rank].T)
-    return pinv, np.ascontiguousarray(Vt[rank:].T), rank, s
-
-
-@njit(cache=True)
-def projected_dynamics(M, V, tau, A, gamma, rtol):
-    """(q'', lambda, rank) of Eqs. (9)-(10) with a rank-revealing A^+ (see the module docstring).
-
-    Args:
-        M: inertia (nv x nv); V: C(q, q') q' + G(q) (nv,); tau: generalized forces (nv,).
-        A: stacked closure Jacobian (m x nv); gamma: A' q' (m,).
-        rtol: the rank threshold relative to sigma_max (:data:`RANK_RTOL`).
-    """
-    pinv, N, rank, _ = rank_revealing(A, rtol)
-    P = N @ N.T
-    PM = P @ M
-    M_C = M + PM - PM.T
-    qdd = np.linalg.solve(M_C, P @ (tau - V) - M @ (pinv @ gamma))
-    lam = pinv.T @ (M @ qdd + V - tau)
-    return qdd, lam, rank
 
 
 @dataclass(frozen=True)
@@ -116,7 +78,7 @@ class MechanismSystem:
         self.clock = self.forces.time_dependent
         self.nx = 2 * self.nv + (1 if self.clock else 0)
         self.A = np.zeros((self.m, self.nv))  # the stacked A of the last evaluate
-        self._gamma = np.zeros(self.m)
+        self._terms = self.closures.buffers()
         self._tau = np.zeros(self.nv)
         self.evaluations = 0
 
@@ -127,14 +89,15 @@ class MechanismSystem:
 
     def evaluate(self, t: float, q: np.ndarray, v: np.ndarray):
         """(q'' (nv,), lambda (m,), rank, tau (nv,)) at (t, q, q'): one Pinocchio pass, then
-        :func:`projected_dynamics`. Leaves ``data`` at (q, q') with M and the frame poses."""
+        Eqs. (9)-(10) with the rank-revealing projector
+        (:func:`reconfsim.projection.closed_chain_acceleration`). Leaves ``data`` at (q, q')
+        with M and the frame poses."""
         model, data, cs = self.model, self.data, self.closures
         pin.computeAllTerms(model, data, q, v)
-        cs.update_placements(data)
-        cs.velocity_terms(data, v, self.A, self._gamma)
+        self.A, gamma = cs.motion_terms(data, v, self._terms)
         tau = self.forces.generalized(data, t, v, self._tau)
-        qdd, lam, rank = projected_dynamics(data.M, data.nle, tau, self.A, self._gamma,
-                                            RANK_RTOL)
+        qdd, lam, rank = closed_chain_acceleration(data.M, data.nle, self.A, gamma, tau,
+                                                   RANK_RTOL)
         return qdd, lam, rank, tau
 
     def rhs(self, x: np.ndarray) -> np.ndarray:
@@ -153,40 +116,19 @@ class MechanismSystem:
     # --- the manifold -------------------------------------------------------------------------
     def residual(self, q: np.ndarray) -> np.ndarray:
         """g(q) (m,) [m, rad]."""
-        pin.forwardKinematics(self.model, self.data, q)
-        self.closures.update_placements(self.data)
-        return self.closures.residual_at(self.data)
+        return self.closures.residual(q)
 
     def jacobian(self, q: np.ndarray) -> np.ndarray:
         """A(q) (m x nv) (= dg/dq on the manifold)."""
-        pin.computeJointJacobians(self.model, self.data, q)
-        self.closures.update_placements(self.data)
-        A = np.zeros((self.m, self.nv))
-        self.closures.velocity_terms(self.data, np.zeros(self.nv), A, np.zeros(self.m))
-        return A
+        return self.closures.velocity_jacobian(q)
 
     def project_qv(self, q: np.ndarray, v: np.ndarray,
                    tol: float = PROJECTION_TOL) -> tuple[np.ndarray, np.ndarray, int]:
-        """Drift compensation, Eqs. (15)-(19), rank-revealing: Gauss-Newton dq = -A^+ g on the
-        exact residual Jacobian until |g| < tol [m, rad], then v <- P v. Returns (q, v, rank)."""
-        model, data, cs = self.model, self.data, self.closures
-        q = q.copy()
-        G = np.zeros((self.m, self.nv))
-        for it in range(PROJECTION_MAX_ITER + 1):
-            pin.computeJointJacobians(model, data, q)
-            cs.update_placements(data)
-            g = cs.residual_at(data)
-            cs.residual_jacobian_at(data, G)
-            pinv, N, rank, _ = rank_revealing(G, RANK_RTOL)
-            norm = math.sqrt(g @ g)
-            if norm < tol:
-                break
-            if it == PROJECTION_MAX_ITER:
-                raise SingularConfigurationError(
-                    f"drift compensation did not converge: |g| = {norm:.3e}")
-            q -= pinv @ g  # 1-DOF joints: q + dq is pin.integrate
-        # on the manifold G = A, so N spans null(A): P v = N N^T v
-        return q, N @ (N.T @ v), rank
+        """Drift compensation, Eqs. (15)-(19), rank-revealing: the closure set's Gauss-Newton
+        (:meth:`reconfsim.closures.ClosureSet.project`) with singular values at or below
+        ``RANK_RTOL sigma_max`` counting as zero. Returns (q, v, rank of A(q))."""
+        q, v, _, rank = self.closures.project_state(q, v, tol, RANK_RTOL)
+        return q, v, rank
 
     def project(self, x: np.ndarray) -> np.ndarray:
         """x with (q, q') moved onto the constraint manifold; the clock untouched."""

@@ -24,6 +24,7 @@ from typing import Mapping, Sequence
 import numpy as np
 import pinocchio as pin
 
+from .closures import WELD_DIRECTIONS, Closure, ClosureSet
 from .errors import ReconfsimError, SingularConfigurationError
 from .model import CYLINDERS, Arm, load_arm
 
@@ -37,6 +38,7 @@ IK_MAX_ITER = 300
 IK_DAMPING_FLOOR = 1e-8
 IK_MAX_STEP = 0.5  # [rad] per iteration; a longer DLS step is cut (keeps the iteration local)
 SHOULDER_JOINT = "th2"
+POSITION = ("x", "y", "z")  # a position-only goal: the translation rows of the weld
 
 
 def locked_arm(urdf: str, psi: Mapping[str, float], gravity: Sequence[float]) -> Arm:
@@ -71,28 +73,16 @@ def shoulder_position(arm: Arm) -> np.ndarray:
     return data.oMi[arm.model.getJointId(SHOULDER_JOINT)].translation.copy()
 
 
-def _dls(arm: Arm, oM_goal: pin.SE3, q: np.ndarray, rows: np.ndarray,
+def _dls(arm: Arm, oM_goal: pin.SE3, q: np.ndarray, directions: tuple[str, ...],
          tol: float) -> tuple[np.ndarray, float]:
-    """Damped least squares from q; returns (q, |S e|) at the last iterate."""
-    model, data, frame = arm.model, arm.model.createData(), arm.ee_frame
-    goalM_o = oM_goal.inverse()
-    lo, hi = model.lowerPositionLimit, model.upperPositionLimit
-    q = q.copy()
-    norm = math.inf
-    for _ in range(IK_MAX_ITER):
-        pin.computeJointJacobians(model, data, q)
-        dM = goalM_o * pin.updateFramePlacement(model, data, frame)
-        e = pin.log6(dM).vector[rows]
-        norm = float(np.linalg.norm(e))
-        if norm < tol:
-            break
-        J = (pin.Jlog6(dM) @ pin.getFrameJacobian(model, data, frame, LOCAL))[rows]
-        lam = norm * norm + IK_DAMPING_FLOOR
-        dq = J.T @ np.linalg.solve(J @ J.T + lam * np.eye(len(rows)), e)
-        step = np.abs(dq).max()
-        if step > IK_MAX_STEP:
-            dq *= IK_MAX_STEP / step
-        q = np.clip(pin.integrate(model, q, -dq), lo, hi)
+    """Damped least squares from q towards the EE weld to ``oM_goal`` in ``directions``: the
+    closures' one solve (:meth:`reconfsim.closures.ClosureSet.solve`); returns (q, |S e|)."""
+    model = arm.model
+    goal = ClosureSet(model, [Closure(model.frames[arm.ee_frame].name, None, "weld",
+                                      directions, oM_goal, "goal")], "goal")
+    q, _, norm = goal.solve(q, tol, IK_MAX_ITER, damping=IK_DAMPING_FLOOR, max_step=IK_MAX_STEP,
+                            lower=model.lowerPositionLimit, upper=model.upperPositionLimit,
+                            strict=False)
     return q, norm
 
 
@@ -111,11 +101,11 @@ def solve_ik(arm: Arm, oM_goal: pin.SE3, seed: np.ndarray, orientation: bool = T
             error of a position-only solve, i.e. how far the goal is from the reachable set in
             that direction, its distance from the shoulder (th2) and the arm's psi.
     """
-    rows = np.arange(6) if orientation else np.arange(3)
+    rows = WELD_DIRECTIONS if orientation else POSITION
     q, norm = _dls(arm, oM_goal, seed, rows, IK_TOL)
     if norm < IK_TOL:
         return q
-    q_pos, gap = _dls(arm, oM_goal, seed, np.arange(3), IK_TOL)
+    q_pos, gap = _dls(arm, oM_goal, seed, POSITION, IK_TOL)
     reach = np.linalg.norm(ee_pose(arm, q_pos).translation - shoulder_position(arm))
     dist = np.linalg.norm(oM_goal.translation - shoulder_position(arm))
     psi = ", ".join(f"{j}={v:.4g}" for j, v in arm.locked_q.items())
@@ -127,15 +117,6 @@ def solve_ik(arm: Arm, oM_goal: pin.SE3, seed: np.ndarray, orientation: bool = T
         what = (f"the position is reachable but not with that orientation: DLS ends "
                 f"{norm:.3g} (|log6| [m, rad]) from the goal")
     raise ReconfsimError.at(source, key, f"{what}; IK on the controller's model ({psi})")
-
-
-def reach_from_shoulder(arm: Arm, direction: Sequence[float], seed: np.ndarray) -> float:
-    """How far [m] the EE gets from the shoulder along ``direction`` (position-only IK to a
-    point far outside the workspace): the arm's reach in that direction."""
-    d = np.asarray(direction, float) / np.linalg.norm(direction)
-    far = pin.SE3(np.eye(3), shoulder_position(arm) + 10.0 * d)
-    q, _ = _dls(arm, far, seed, np.arange(3), IK_TOL)
-    return float(np.linalg.norm(ee_pose(arm, q).translation - shoulder_position(arm)))
 
 
 @dataclass(frozen=True)

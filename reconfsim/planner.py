@@ -33,12 +33,14 @@ from .experiment import prepare
 from .scenarios import Scenario
 
 PSI_STEP = 0.02          # largest change of any psi coordinate per continuation step [m, rad]
-EE_STEP = 0.02           # largest EE move per step of the dock search [m]
 JOINT_STEP = 0.02        # checks of the stowed arm's clearance: at most this joint motion [rad]
 GN_TOL = 1e-10           # |Phi| at which a continuation step has converged [m, rad]
 GN_MAX_ITER = 30
 IK_MAX_ITER = 200
-IK_DAMPING = 1e-3        # damped least squares far from the goal
+IK_DAMPING = 1e-3        # damped least squares: the damping floor is its square
+IK_STEP = 0.3            # the largest joint step of an IK iteration [rad]
+# Continuation steps' Gauss-Newton on theta: the rank cut of numpy's lstsq (eps max(m, n))
+LSTSQ_RTOL = 6 * np.finfo(float).eps
 SPEED_LIMIT = {"L": 0.05, "alpha": 0.1}   # of a written path [m/s], [rad/s]
 SETTLE_S = 40.0          # simulated time after the path ends in a written scenario [s]
 DOCK_CANDIDATES = 3      # docks printed
@@ -122,19 +124,17 @@ class Continuation:
         self.hi = model.upperPositionLimit[arm.active]
 
     def solve(self, theta: np.ndarray, psi: np.ndarray) -> np.ndarray:
-        """theta with Phi(theta, psi) = 0, by Gauss-Newton on theta from ``theta``.
+        """theta with Phi(theta, psi) = 0, by the closures' Gauss-Newton on theta alone from
+        ``theta`` (:meth:`reconfsim.closures.ClosureSet.solve`, psi held).
 
         Raises:
             SingularConfigurationError: no convergence (a singularity or out of reach).
         """
-        arm, c = self.arm, self.c
-        q = arm.q_from(theta, psi)
-        for _ in range(GN_MAX_ITER):
-            err = c.residual(q)
-            if np.linalg.norm(err) < GN_TOL:
-                return q[arm.active]
-            J = c.residual_jacobian(q)[:, arm.active]
-            q[arm.active] -= np.linalg.lstsq(J, err, rcond=None)[0]
+        arm = self.arm
+        q, _, norm = self.c.solve(arm.q_from(theta, psi), GN_TOL, GN_MAX_ITER,
+                                  columns=arm.active, rank_rtol=LSTSQ_RTOL, strict=False)
+        if norm < GN_TOL:
+            return q[arm.active]
         raise SingularConfigurationError(f"no closed-chain configuration near psi = "
                                          f"{np.round(psi, 3).tolist()}")
 
@@ -269,18 +269,16 @@ def why_not(dock_plan: DockPlan, margins: Margins) -> str:
 
 
 def stowed_ik(cont: "Continuation", seed: np.ndarray, psi: np.ndarray) -> np.ndarray | None:
-    """theta of the (stowed) arm at psi with its EE at ``cont.c``'s dock: damped least squares
-    from ``seed``, steps of at most 0.3 rad; None if it does not converge."""
-    arm, c = cont.arm, cont.c
-    q = arm.q_from(seed, psi)
-    for _ in range(IK_MAX_ITER):
-        err = c.residual(q)
-        if np.linalg.norm(err) < GN_TOL:
-            theta = q[arm.active]
-            return theta if np.all((theta >= cont.lo) & (theta <= cont.hi)) else None
-        J = c.residual_jacobian(q)[:, arm.active]
-        step = J.T @ np.linalg.solve(J @ J.T + IK_DAMPING ** 2 * np.eye(len(err)), err)
-        q[arm.active] -= step * min(1.0, 0.3 / max(np.abs(step).max(), 1e-300))
+    """theta of the (stowed) arm at psi with its EE at ``cont.c``'s dock: the closures'
+    damped least squares (:meth:`reconfsim.closures.ClosureSet.solve`, Sugihara's damping with a
+    floor) from ``seed`` in steps of at most 0.3 rad; None if it does not converge or ends outside
+    the joint ranges."""
+    arm = cont.arm
+    q, _, norm = cont.c.solve(arm.q_from(seed, psi), GN_TOL, IK_MAX_ITER, columns=arm.active,
+                              damping=IK_DAMPING ** 2, max_step=IK_STEP, strict=False)
+    theta = q[arm.active]
+    if norm < GN_TOL and np.all((theta >= cont.lo) & (theta <= cont.hi)):
+        return theta
     return None
 
 

@@ -23,7 +23,7 @@ from .control import PINV_RCOND, SELF_MOTION_DAMPING
 from .dynamics import ClosedChainDynamics
 from .errors import ReconfsimError, SingularConfigurationError
 from .model import Arm
-from .rates import closed_loop_rates, control_rates, free_rates
+from .rates import closed_loop_rates, control_rates, estimate_rows, free_rates
 from .stability import StepSizeError, StepSizeMonitor
 
 # Below this sigma_min(A_theta) or sigma_min(A_psi) the closed chain is treated as singular: the
@@ -82,6 +82,8 @@ class ClosedLoop:
         self.nx = self.nq + self.nv + self.k
         self._data = self.dynamics.data
         self._data_hat = model.createData()
+        # the closures' per-frame quantities: the plant's at q, the controller's at q_hat
+        self._plant, self._hat = constraint.buffers(), constraint.buffers()
         self._has_gravity = bool(np.any(model.gravity.linear != 0.0))
         self._zero_tau = np.zeros(self.nv)
         # x indices of q_hat = (theta, psi_hat): q's own entries, the passive ones from psi_hat
@@ -112,14 +114,23 @@ class ClosedLoop:
         return x[self._q_hat_index]  # one gather: theta from q, psi from psi_hat
 
     # --- controller and estimator -------------------------------------------------------------
-    def _estimate_terms(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(J_ee (6 x nv), log6 error (6,), G) at q_hat: what the controller can compute."""
+    def _gather_estimate(self, x: np.ndarray):
+        """(the closures' slots, G) at q_hat: what the controller can compute."""
         model, data = self.arm.model, self._data_hat
         q_hat = self.q_hat(x)
-        J_hat, _, phi_hat = self.constraint.kinematics(data, q_hat)
+        pin.computeJointJacobians(model, data, q_hat)
+        hat = self.constraint.gather_pose(data, self._hat)
         g_hat = (pin.computeGeneralizedGravity(model, data, q_hat) if self._has_gravity
                  else self._zero_tau)
-        return J_hat, phi_hat, g_hat
+        return hat, g_hat
+
+    def _estimate_terms(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(A (r x nv), Phi (r,), G (nv,)) at q_hat: the closures' stacked rows and residual
+        and gravity, as the controller computes them."""
+        hat, g_hat = self._gather_estimate(x)
+        A_hat, phi_hat = estimate_rows(hat.J, hat.R, hat.p, hat.logs, self.constraint.layout,
+                                       self.constraint.ref_p)
+        return A_hat, phi_hat, g_hat
 
     def setpoint(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """(psi_d, psi_d') at t [s]: the law's path, or its step."""
@@ -130,8 +141,8 @@ class ClosedLoop:
         if self.law is None:
             return self._zero_tau, np.zeros(0)
         _, v, psi_hat = self.split(x)
-        return control_rates(v, psi_hat, *self._estimate_terms(x), self.constraint.sel,
-                             *self._law_args, *self.setpoint(t), *self._gains)
+        return control_rates(v, psi_hat, *self._estimate_terms(x), *self._law_args,
+                             *self.setpoint(t), *self._gains)
 
     def rhs(self, x: np.ndarray, t: float = 0.0) -> np.ndarray:
         """x' = [q', q'', psi_hat'] with q'' from Eq. (9): two Pinocchio passes (the plant at q,
@@ -142,12 +153,14 @@ class ClosedLoop:
         nq = self.nq
         v = x[nq:nq + self.nv]
         pin.computeAllTerms(model, data, x[:nq], v)
-        J, gamma = c.terms(data, v)  # rows c.sel: the dock's (and any other closure's)
+        b = c.gather_motion(data, self._plant)
         if self.law is None:
-            return free_rates(x, data.M, data.nle, J, gamma, c.sel)
+            return free_rates(x, data.M, data.nle, b.J, b.acc, b.R, b.p, c.layout)
         psi_d, psi_d_dot = self.law.path(t) if self.timed else self._step
-        return closed_loop_rates(x, data.M, data.nle, J, gamma, *self._estimate_terms(x),
-                                 c.sel, *self._law_args, psi_d, psi_d_dot, *self._gains)
+        hat, g_hat = self._gather_estimate(x)
+        return closed_loop_rates(x, data.M, data.nle, b.J, b.acc, b.R, b.p, hat.J, hat.R,
+                                 hat.p, hat.logs, g_hat, c.layout, c.ref_p, *self._law_args,
+                                 psi_d, psi_d_dot, *self._gains)
 
     def project(self, x: np.ndarray) -> np.ndarray:
         """x with (q, q') moved onto the constraint manifold, Eqs. (15)-(19); psi_hat untouched.

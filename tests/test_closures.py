@@ -93,9 +93,7 @@ def test_jacobians_and_bias_against_finite_differences(talos):
     for _ in range(3):
         q = q0 + 0.2 * rng.normal(size=system.nv)  # off the manifold
         v = rng.normal(size=system.nv)
-        pin.computeJointJacobians(system.model, system.data, q)
-        system.closures.update_placements(system.data)
-        G = system.closures.residual_jacobian_at(system.data, np.zeros((system.m, system.nv)))
+        G = system.closures.residual_jacobian(q)
         G_fd = np.array([(system.residual(q + h * dq) - system.residual(q - h * dq)) / (2 * h)
                          for dq in np.eye(system.nv)]).T
         assert np.abs(G - G_fd).max() < 1e-7 * np.abs(G).max()
@@ -103,9 +101,7 @@ def test_jacobians_and_bias_against_finite_differences(talos):
         # consistent states) then counts
         q = system.project_qv(q0 + 0.05 * rng.normal(size=system.nv), v)[0]
         pin.computeAllTerms(system.model, system.data, q, v)
-        system.closures.update_placements(system.data)
-        A, gamma = np.zeros((system.m, system.nv)), np.zeros(system.m)
-        system.closures.velocity_terms(system.data, v, A, gamma)
+        A, gamma = system.closures.motion_terms(system.data, v)
         gamma_fd = (system.jacobian(q + h * v) @ v - system.jacobian(q - h * v) @ v) / (2 * h)
         assert np.abs(gamma - gamma_fd).max() < 1e-6 * max(1.0, np.abs(gamma).max())
 
@@ -136,17 +132,14 @@ def test_partial_closures_kinematics_and_kkt(talos):
         G_fd = np.array([(system.residual(q + h * dq) - system.residual(q - h * dq)) / (2 * h)
                          for dq in np.eye(system.nv)]).T
         pin.computeAllTerms(system.model, system.data, q, v)
-        system.closures.update_placements(system.data)
-        A, gamma = np.zeros((5, system.nv)), np.zeros(5)
-        system.closures.velocity_terms(system.data, v, A, gamma)
+        A, gamma = system.closures.motion_terms(system.data, v)
         gamma_fd = (system.jacobian(q + h * v) @ v - system.jacobian(q - h * v) @ v) / (2 * h)
         assert np.abs(A - G_fd).max() < 1e-7 * np.abs(A).max()
         assert np.abs(gamma - gamma_fd).max() < 1e-6 * max(1.0, np.abs(gamma).max())
         v = system.project_qv(q, v)[1]
         qdd, lam, rank = forced(system, q, v, tau)
         pin.computeAllTerms(system.model, system.data, q, v)
-        system.closures.update_placements(system.data)
-        system.closures.velocity_terms(system.data, v, A, gamma)
+        A, gamma = system.closures.motion_terms(system.data, v)
         qdd_kkt, lam_kkt = kkt_with(system.model, kkt_data, q, v, tau, A, gamma)
         assert rank == 5
         assert np.abs(qdd - qdd_kkt).max() < 1e-9 * np.abs(qdd_kkt).max()
@@ -189,7 +182,7 @@ def test_arm_dock_and_a_second_closure_match_constraint_dynamics(arm, q0):
     with two RigidConstraintModels (CONTACT_6D, CONTACT_3D) on random consistent states.
     Tolerance: two exact solvers, cond(KKT) ~1e4 times eps on |q''| ~ 10 (measured ~1e-12)."""
     c = elbow_closures(arm, q0)
-    assert c.stacked and c.r == 9 and list(c.sel) == list(range(9))
+    assert c.r == c.m == 9 and len(c.closures) == 2
     oracle = ProximalClosures(arm.model, c)
     dyn = rs.ClosedChainDynamics(c)
     for q, v, tau in consistent_states(c, q0, 12, seed=8, spread=0.2):

@@ -53,13 +53,16 @@ def test_every_accepted_direction_set_conserves_energy(directions):
     assert s["max_phi"] <= PHI_TOL
 
 
-def test_a_refused_set_would_lose_energy(arm, constraint, q0):
+def test_a_refused_set_would_lose_energy(arm, constraint, q0, monkeypatch):
     """Why x y z rx is refused: forced past the check, A = S J_local is not the tangent of
     S log6 = 0, and the projection after each step removes energy (7.7 % in 10 s)."""
+    from reconfsim import closures, constraint as dock
+
     with pytest.raises(rs.ReconfsimError, match="not a lower pair"):
         rs.load_scenario("energy-high", ['dock.directions=["x", "y", "z", "rx"]'])
-    c = rs.DockConstraint(arm, constraint.oM_dock)
-    c.rows, c.r = np.array([0, 1, 2, 3]), 4  # bypass direction_rows
+    for module in (closures, dock):  # forced past the check
+        monkeypatch.setattr(module, "is_lower_pair", lambda rows: True)
+    c = rs.DockConstraint(arm, constraint.oM_dock, ("x", "y", "z", "rx"))
     system = ClosedLoop(arm, c)
     (q, v, _), = consistent_states(c, q0, 1, seed=30, spread=0.0)
     v *= np.sqrt(3.2 / system.dynamics.kinetic_energy(q, v))
