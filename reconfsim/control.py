@@ -18,7 +18,7 @@ import numpy as np
 from numba import njit
 
 from .projection import projector_parts
-from .dense import spd_solve_vector
+from .dense import cholesky, cholesky_solve_vector, lu_solve_matrix, matvec, spd_solve_vector
 
 # pinv(P_aa) cut-off: P_aa has rank n + 2m - r (4 for the paper's case), its zero eigenvalues are
 # round-off (~1e-16) and its smallest true one is O(0.1) away from singularities.
@@ -61,11 +61,27 @@ def reconfiguration_torque(A_hat, psi_hat, psi_rate, theta_rate, psi_d, kp, kd, 
         tau (nv,) [N, N m].
     """
     u = -kp * (psi_hat - psi_d) - kd * psi_rate + g_hat[passive]
-    A_theta = A_hat[:, active]
-    A_psi = A_hat[:, passive]
-    if A_hat.shape[0] == active.shape[0]:
-        Q = -np.ascontiguousarray(np.linalg.solve(A_theta, A_psi))
-        tau_theta = Q @ spd_solve_vector(Q.T @ Q, u)
+    n, k = active.shape[0], passive.shape[0]
+    A_theta = np.empty((A_hat.shape[0], n))
+    for i in range(A_hat.shape[0]):
+        for j in range(n):
+            A_theta[i, j] = A_hat[i, active[j]]
+    if A_hat.shape[0] == n:
+        # Q = -A_theta^-1 A_psi, column by column; tau_theta = Q (Q^T Q)^-1 u
+        A_psi = np.empty((n, k))
+        for i in range(n):
+            for c in range(k):
+                A_psi[i, c] = -A_hat[i, passive[c]]
+        Q = lu_solve_matrix(A_theta, A_psi)
+        H = np.empty((k, k))
+        for a in range(k):
+            for c in range(a + 1):
+                s = 0.0
+                for i in range(n):
+                    s += Q[i, a] * Q[i, c]
+                H[a, c] = s
+                H[c, a] = s
+        tau_theta = matvec(Q, cholesky_solve_vector(cholesky(H), u))
     else:
         tau_theta = (_pinv_form(A_hat, u, active, passive, rcond)
                      - self_motion_damping(A_theta, theta_rate, damping))

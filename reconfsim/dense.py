@@ -1,24 +1,104 @@
-"""Small dense solves for the numba kernels (matrices of size <= nv, about 10).
+"""Small dense linear algebra for the numba kernels (matrices of size <= nv, about 10).
 
-numba's ``np.linalg.solve`` copies, checks and pivots; for the symmetric positive definite Gram
-matrices of the projection method a Cholesky factor (LAPACK ``potrf`` through numba) and two
-triangular sweeps are a third of its cost.
+numba's ``np.linalg`` and ``@`` call LAPACK and BLAS, which for 6 x 10 or 10 x 10 operands cost
+more in copies, checks and calls (about 1 us each) than in arithmetic; these loops do the same
+algebra in place. Cholesky for the symmetric positive definite Gram matrices of the projection
+method, Gaussian elimination with partial pivoting for the closed chain's M_C.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
+LinAlgError = np.linalg.LinAlgError  # raised from the kernels as numpy would
+
 
 @njit(cache=True)
-def spd_solve(G, B):
-    """X = G^-1 B for symmetric positive definite G (n x n) and B (n x k).
+def matmul(A, B):
+    """A B for A (n x k), B (k x m)."""
+    n, k = A.shape
+    m = B.shape[1]
+    C = np.zeros((n, m))
+    for i in range(n):
+        for p in range(k):
+            a = A[i, p]
+            if a != 0.0:
+                for j in range(m):
+                    C[i, j] += a * B[p, j]
+    return C
+
+
+@njit(cache=True)
+def matvec(A, x):
+    """A x for A (n x k), x (k,)."""
+    n, k = A.shape
+    y = np.zeros(n)
+    for i in range(n):
+        s = 0.0
+        for p in range(k):
+            s += A[i, p] * x[p]
+        y[i] = s
+    return y
+
+
+@njit(cache=True)
+def tmatvec(A, x):
+    """A^T x for A (n x k), x (n,)."""
+    n, k = A.shape
+    y = np.zeros(k)
+    for i in range(n):
+        xi = x[i]
+        for p in range(k):
+            y[p] += A[i, p] * xi
+    return y
+
+
+@njit(cache=True)
+def gram(A):
+    """A A^T (n x n) for A (n x k)."""
+    n, k = A.shape
+    G = np.empty((n, n))
+    for i in range(n):
+        for j in range(i + 1):
+            s = 0.0
+            for p in range(k):
+                s += A[i, p] * A[j, p]
+            G[i, j] = s
+            G[j, i] = s
+    return G
+
+
+@njit(cache=True)
+def cholesky(G):
+    """The lower Cholesky factor L of a symmetric positive definite G (L L^T = G).
 
     Raises:
         np.linalg.LinAlgError: G is not positive definite (e.g. A lost row rank).
     """
-    L = np.linalg.cholesky(G)
+    n = G.shape[0]
+    L = np.zeros((n, n))
+    for j in range(n):
+        s = G[j, j]
+        for k in range(j):
+            s -= L[j, k] * L[j, k]
+        if not s > 0.0:  # also NaN
+            raise LinAlgError("Matrix is not positive definite.")
+        d = math.sqrt(s)
+        L[j, j] = d
+        for i in range(j + 1, n):
+            s = G[i, j]
+            for k in range(j):
+                s -= L[i, k] * L[j, k]
+            L[i, j] = s / d
+    return L
+
+
+@njit(cache=True)
+def cholesky_solve(L, B):
+    """X = (L L^T)^-1 B for B (n x k), in a copy of B."""
     n, k = B.shape
     X = B.copy()
     for c in range(k):
@@ -36,9 +116,113 @@ def spd_solve(G, B):
 
 
 @njit(cache=True)
+def cholesky_solve_vector(L, b):
+    """x = (L L^T)^-1 b for b (n,)."""
+    n = b.shape[0]
+    x = b.copy()
+    for i in range(n):
+        s = x[i]
+        for j in range(i):
+            s -= L[i, j] * x[j]
+        x[i] = s / L[i, i]
+    for i in range(n - 1, -1, -1):
+        s = x[i]
+        for j in range(i + 1, n):
+            s -= L[j, i] * x[j]
+        x[i] = s / L[i, i]
+    return x
+
+
+@njit(cache=True)
+def spd_solve(G, B):
+    """X = G^-1 B for symmetric positive definite G (n x n) and B (n x k).
+
+    Raises:
+        np.linalg.LinAlgError: G is not positive definite (e.g. A lost row rank).
+    """
+    return cholesky_solve(cholesky(G), B)
+
+
+@njit(cache=True)
 def spd_solve_vector(G, b):
     """x = G^-1 b for symmetric positive definite G (n x n) and b (n,)."""
-    return np.ascontiguousarray(spd_solve(G, b.copy().reshape((b.shape[0], 1)))[:, 0])
+    return cholesky_solve_vector(cholesky(G), b)
+
+
+@njit(cache=True)
+def lu_solve_matrix(A, B):
+    """X = A^-1 B for B (n x k) by Gaussian elimination with partial pivoting (one
+    elimination for every column; A and B are not modified).
+
+    Raises:
+        np.linalg.LinAlgError: A is singular (a zero pivot) or not finite.
+    """
+    n, k = B.shape
+    U = A.copy()
+    X = B.copy()
+    for c in range(n):
+        p, big = c, abs(U[c, c])
+        for i in range(c + 1, n):
+            if abs(U[i, c]) > big:
+                p, big = i, abs(U[i, c])
+        if not big > 0.0:
+            raise LinAlgError("Matrix is singular.")
+        if p != c:
+            for j in range(c, n):
+                U[c, j], U[p, j] = U[p, j], U[c, j]
+            for j in range(k):
+                X[c, j], X[p, j] = X[p, j], X[c, j]
+        d = U[c, c]
+        for i in range(c + 1, n):
+            f = U[i, c] / d
+            if f != 0.0:
+                for j in range(c + 1, n):
+                    U[i, j] -= f * U[c, j]
+                for j in range(k):
+                    X[i, j] -= f * X[c, j]
+    for i in range(n - 1, -1, -1):
+        for j in range(k):
+            s = X[i, j]
+            for m in range(i + 1, n):
+                s -= U[i, m] * X[m, j]
+            X[i, j] = s / U[i, i]
+    return X
+
+
+@njit(cache=True)
+def lu_solve(A, b):
+    """x = A^-1 b by Gaussian elimination with partial pivoting (A (n x n) is not modified).
+
+    Raises:
+        np.linalg.LinAlgError: A is singular (a zero pivot) or not finite.
+    """
+    n = A.shape[0]
+    U = A.copy()
+    x = b.copy()
+    for k in range(n):
+        p, big = k, abs(U[k, k])
+        for i in range(k + 1, n):
+            if abs(U[i, k]) > big:
+                p, big = i, abs(U[i, k])
+        if not big > 0.0:
+            raise LinAlgError("Matrix is singular.")
+        if p != k:
+            for j in range(k, n):
+                U[k, j], U[p, j] = U[p, j], U[k, j]
+            x[k], x[p] = x[p], x[k]
+        d = U[k, k]
+        for i in range(k + 1, n):
+            f = U[i, k] / d
+            if f != 0.0:
+                for j in range(k + 1, n):
+                    U[i, j] -= f * U[k, j]
+                x[i] -= f * x[k]
+    for i in range(n - 1, -1, -1):
+        s = x[i]
+        for j in range(i + 1, n):
+            s -= U[i, j] * x[j]
+        x[i] = s / U[i, i]
+    return x
 
 
 @njit(cache=True)

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .dense import spd_solve_vector
+from .dense import cholesky, cholesky_solve_vector, matvec
 
 
 def estimator_gain(gain: float, r: int, W: np.ndarray | None = None) -> np.ndarray:
@@ -36,8 +36,32 @@ def passive_rate_terms(A_hat, phi_hat, v, K_omega, active, passive):
         (Q theta', -A_psi^T K_omega Phi), both (k,) [m/s, rad/s], with Q = -pinv(A_psi) A_theta:
         the kinematic rate the measured theta' implies, and the closure correction.
     """
-    A_theta = A_hat[:, active]
-    A_psi = A_hat[:, passive]
+    r, k = A_hat.shape[0], passive.shape[0]
     # pinv(A_psi) b by the normal equations: A_psi has full column rank away from singularities
-    kinematic = -spd_solve_vector(A_psi.T @ A_psi, A_psi.T @ (A_theta @ v[active]))
-    return kinematic, -(A_psi.T @ (K_omega @ phi_hat))
+    b = np.zeros(r)  # A_theta theta'
+    for i in range(r):
+        s = 0.0
+        for j in range(active.shape[0]):
+            s += A_hat[i, active[j]] * v[active[j]]
+        b[i] = s
+    H = np.empty((k, k))  # A_psi^T A_psi
+    rhs = np.zeros(k)
+    weighted = matvec(K_omega, phi_hat)
+    correction = np.zeros(k)
+    for a in range(k):
+        pa = passive[a]
+        for c in range(a + 1):
+            pc = passive[c]
+            s = 0.0
+            for i in range(r):
+                s += A_hat[i, pa] * A_hat[i, pc]
+            H[a, c] = s
+            H[c, a] = s
+        s = 0.0
+        w = 0.0
+        for i in range(r):
+            s += A_hat[i, pa] * b[i]
+            w += A_hat[i, pa] * weighted[i]
+        rhs[a] = s
+        correction[a] = -w
+    return -cholesky_solve_vector(cholesky(H), rhs), correction

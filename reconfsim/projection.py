@@ -13,16 +13,23 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .dense import rank_revealing, spd_solve, spd_solve_vector
+from .dense import (cholesky, cholesky_solve, gram, lu_solve, matmul, matvec, rank_revealing,
+                    spd_solve_vector, tmatvec)
 
 
 @njit(cache=True)
 def projector_parts(A):
     """(X, P) with X = (A A^T)^-1 A, so that A^+ = X^T, and P = I - A^+ A, Eq. (7), for A of
     full row rank (else LinAlgError from the Cholesky)."""
-    X = spd_solve(A @ A.T, A)
-    P = -(A.T @ X)
-    for i in range(P.shape[0]):
+    m, n = A.shape
+    X = cholesky_solve(cholesky(gram(A)), A)
+    P = np.empty((n, n))
+    for i in range(n):
+        for j in range(n):
+            s = 0.0
+            for k in range(m):
+                s += A[k, i] * X[k, j]
+            P[i, j] = -s
         P[i, i] += 1.0
     return X, P
 
@@ -49,11 +56,25 @@ def closed_chain_acceleration(M, V, A, gamma, tau, rtol):
         rtol: < 0: A of full row rank (Cholesky); > 0: the rank threshold (SVD).
     """
     if rtol < 0:
-        X, P = projector_parts(A)  # A^+ = X^T
-        PM = P @ M
-        M_C = M + PM - PM.T
-        qdd = np.linalg.solve(M_C, P @ (tau - V) - M @ (X.T @ gamma))
-        return qdd, X @ (M @ qdd + V - tau), A.shape[0]
+        m, n = A.shape
+        X = cholesky_solve(cholesky(gram(A)), A)  # A^+ = X^T
+        # P M = M - A^T (X M), so with M symmetric M_C = M - A^T Y + Y^T A, Y = X M: the same
+        # matrix as M + P M - (P M)^T without forming P
+        Y = matmul(X, M)
+        Z = np.zeros((n, n))  # A^T Y
+        for k in range(m):
+            for i in range(n):
+                a = A[k, i]
+                for j in range(n):
+                    Z[i, j] += a * Y[k, j]
+        M_C = np.empty((n, n))
+        for i in range(n):
+            for j in range(n):
+                M_C[i, j] = M[i, j] - Z[i, j] + Z[j, i]
+        f = tau - V
+        rhs = f - tmatvec(A, matvec(X, f)) - matvec(M, tmatvec(X, gamma))  # P f - M A^+ gamma
+        qdd = lu_solve(M_C, rhs)
+        return qdd, matvec(X, matvec(M, qdd) - f), m
     pinv, N, rank, _ = rank_revealing(A, rtol)
     P = N @ N.T
     PM = P @ M
