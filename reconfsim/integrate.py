@@ -19,12 +19,23 @@ _A, _B, _C, _E, _P = RK45.A, RK45.B, RK45.C, RK45.E, RK45.P
 ORDER_ERROR_ESTIMATE = RK45.error_estimator_order  # 4
 
 
-def rk4_step(f: Rhs, x: np.ndarray, h: float) -> np.ndarray:
-    """One classical Runge-Kutta step of size h [s]; local error O(h^5)."""
-    k1 = f(x)
-    k2 = f(x + (0.5 * h) * k1)
-    k3 = f(x + (0.5 * h) * k2)
-    k4 = f(x + h * k3)
+def rk4_step(f: Callable, x: np.ndarray, h: float, t: float | None = None) -> np.ndarray:
+    """One classical Runge-Kutta step of size h [s]; local error O(h^5).
+
+    Args:
+        f: x' = f(x), or x' = f(x, t) when the step's start time ``t`` [s] is given (each stage
+            is then evaluated at its own time: t, t + h/2, t + h/2, t + h).
+    """
+    if t is None:
+        k1 = f(x)
+        k2 = f(x + (0.5 * h) * k1)
+        k3 = f(x + (0.5 * h) * k2)
+        k4 = f(x + h * k3)
+    else:
+        k1 = f(x, t)
+        k2 = f(x + (0.5 * h) * k1, t + 0.5 * h)
+        k3 = f(x + (0.5 * h) * k2, t + 0.5 * h)
+        k4 = f(x + h * k3, t + h)
     return x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
 

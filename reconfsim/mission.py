@@ -34,6 +34,7 @@ from .errors import ReconfsimError
 from .estimator import estimator_gain
 from .model import CYLINDERS, Arm, load_arm
 from .phases import Mission, Phase
+from .setpoint import QuinticPath
 from .simulate import ClosedLoop, ControlLaw, IntegratorSettings, simulate
 
 PSI_NAMES = tuple(n for pairs in CYLINDERS.values() for n, _ in pairs)
@@ -236,7 +237,7 @@ class Runner:
                                 self.mission.gravity)
         theta = events.to_model(plant, self.names, self.q)
         dtheta = events.to_model(plant, self.names, self.v)
-        path = motion.QuinticPath(theta, q_goal, duration)
+        path = QuinticPath.between(theta, q_goal, duration)
         # the plant's motors: the law's torque clipped at their URDF effort
         law = motion.ComputedTorque(hat.model, path, p.kp, p.kd,
                                     effort=plant.model.effortLimit.copy())

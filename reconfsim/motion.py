@@ -5,12 +5,11 @@ locked, a 6-DOF open chain.
   at the true psi, the controller's model at its estimate psi_hat.
 * :func:`solve_ik`: damped least squares on the SE(3) log error in the EE (LOCAL) frame, with
   Sugihara's error-dependent damping; failure says how far the goal is from what the arm reaches.
-* :class:`QuinticPath`: a minimum-jerk joint path (zero rate and acceleration at both ends).
 * :class:`ComputedTorque`: ``tau = M_hat(q) (q''_d + K_d (q'_d - q') + K_p (q_d - q)) + h_hat(q, q')``
   on the controller's model (Spong, Hutchinson, Vidyasagar, *Robot Modeling and Control*, 2006,
   Sec. 8.3), computed in one RNEA pass.
 * :func:`simulate_motion`: the plant's forward dynamics (``pin.aba``) under that law, classical
-  RK4 with a fixed step, sampled every step.
+  RK4 (:func:`reconfsim.integrate.rk4_step`) with a fixed step, sampled every step.
 
 Joint order: the locked arm's q = theta = [th1 .. th6] (rad); frames: B = universe, EE = ``ee``.
 """
@@ -25,10 +24,11 @@ import numpy as np
 import pinocchio as pin
 
 from .closures import WELD_DIRECTIONS, Closure, ClosureSet
+from .integrate import rk4_step
 from .errors import ReconfsimError, SingularConfigurationError
 from .model import CYLINDERS, Arm, load_arm
+from .setpoint import QuinticPath
 
-LOCAL = pin.ReferenceFrame.LOCAL
 # IK stops when |S log6(goal^-1 oM_ee)| is below this [m, rad]: log6 round-off is ~1e-15.
 IK_TOL = 1e-10
 IK_MAX_ITER = 300
@@ -119,30 +119,6 @@ def solve_ik(arm: Arm, oM_goal: pin.SE3, seed: np.ndarray, orientation: bool = T
     raise ReconfsimError.at(source, key, f"{what}; IK on the controller's model ({psi})")
 
 
-@dataclass(frozen=True)
-class QuinticPath:
-    """q_d(t) = q0 + (q1 - q0) s(t / T), s(u) = 10 u^3 - 15 u^4 + 6 u^5: zero rate and acceleration
-    at t = 0 and T; q_d = q1 after T.
-
-    Attributes:
-        q0, q1: start and goal (nv,) [rad]; duration: T > 0 [s].
-    """
-
-    q0: np.ndarray
-    q1: np.ndarray
-    duration: float
-
-    def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(q_d, q'_d, q''_d) at time t [s] from the path's start."""
-        T = self.duration
-        u = min(max(t / T, 0.0), 1.0)
-        s = u ** 3 * (10.0 - 15.0 * u + 6.0 * u * u)
-        ds = 30.0 * u * u * (1.0 - u) ** 2 / T
-        dds = 60.0 * u * (1.0 - u) * (1.0 - 2.0 * u) / (T * T)
-        dq = self.q1 - self.q0
-        return self.q0 + s * dq, ds * dq, dds * dq
-
-
 class ComputedTorque:
     """tau = M_hat(q) (q''_d + K_d (q'_d - q') + K_p (q_d - q)) + h_hat(q, q') (PHYSICS.md section 6).
 
@@ -150,7 +126,7 @@ class ComputedTorque:
 
     Args:
         model_hat: the controller's model (built at psi_hat: the only psi it knows).
-        path: q_d(t).
+        path: q_d(t), a :class:`reconfsim.setpoint.QuinticPath` (its ``state``).
         kp, kd: gains [1/s^2], [1/s] (scalars: the same for every joint).
         effort: the motors' torque limits [N m] (nv,), the plant's URDF ``effort``: the torque
             applied is the law's clipped to them (a motor delivers no more); None: unlimited.
@@ -164,7 +140,7 @@ class ComputedTorque:
 
     def __call__(self, t: float, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """The applied tau [N m] (nv,) from the measured theta, theta' at time t [s]."""
-        q_d, v_d, a_d = self.path(t)
+        q_d, v_d, a_d = self.path.state(t)
         a = a_d + self.kd * (v_d - v) + self.kp * (q_d - q)
         # RNEA(q, v, a) = M(q) a + C(q, v) v + G(q): M_hat a + h_hat in one pass
         tau = pin.rnea(self.model, self.data, q, v, a).copy()
@@ -203,16 +179,18 @@ def simulate_motion(plant: pin.Model, law, q0: np.ndarray, v0: np.ndarray, durat
     n = int(round(duration / dt)) + 1
     t = dt * np.arange(n)
     Q, V, TAU = np.empty((n, nv)), np.empty((n, nv)), np.empty((n, nv))
-    q, v = np.array(q0, float), np.array(v0, float)
+    x = np.concatenate((np.asarray(q0, float), np.asarray(v0, float)))
     count = 0
 
-    def f(tk, qk, vk):
+    def f(xk, tk):
         nonlocal count
         count += 1
-        tau = law(tk, qk, vk)
-        return vk, pin.aba(plant, data, qk, vk, tau).copy()  # data.ddq is reused
+        qk, vk = xk[:nv], xk[nv:]
+        # data.ddq is reused: the copy keeps this stage's acceleration
+        return np.concatenate((vk, pin.aba(plant, data, qk, vk, law(tk, qk, vk))))
 
     for i in range(n):
+        q, v = x[:nv], x[nv:]
         Q[i], V[i], TAU[i] = q, v, law(t[i], q, v)
         if monitor is not None:
             try:
@@ -222,13 +200,7 @@ def simulate_motion(plant: pin.Model, law, q0: np.ndarray, v0: np.ndarray, durat
                 return MotionSamples(t[:k], Q[:k], V[:k], TAU[:k], count, str(exc))
         if i == n - 1:
             break
-        h = dt
-        k1q, k1v = f(t[i], q, v)
-        k2q, k2v = f(t[i] + h / 2, q + h / 2 * k1q, v + h / 2 * k1v)
-        k3q, k3v = f(t[i] + h / 2, q + h / 2 * k2q, v + h / 2 * k2v)
-        k4q, k4v = f(t[i] + h, q + h * k3q, v + h * k3v)
-        q = q + h / 6 * (k1q + 2 * k2q + 2 * k3q + k4q)
-        v = v + h / 6 * (k1v + 2 * k2v + 2 * k3v + k4v)
-        if not (np.isfinite(q).all() and np.isfinite(v).all()):
+        x = rk4_step(f, x, dt, t[i])
+        if not np.isfinite(x).all():
             raise SingularConfigurationError(f"the state became non-finite at t = {t[i + 1]:g} s")
     return MotionSamples(t, Q, V, TAU, count)

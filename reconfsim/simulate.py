@@ -418,7 +418,6 @@ def _staged(system, t0: float, h: float, nodes):
     return lambda x: system.rhs(x, next(times))
 
 
-RK4_NODES = (0.0, 0.5, 0.5, 1.0)
 DOPRI_NODES = tuple(RK45.C[1:6]) + (1.0,)  # stages 2..7 (the first is given, FSAL)
 
 
@@ -427,7 +426,7 @@ def _rk4_samples(system, x, t, settings, traj):
     h = settings.dt
     project = system.project if settings.drift_compensation else _identity
     for i in range(1, len(t)):
-        x = project(integrate.rk4_step(_staged(system, t[i - 1], h, RK4_NODES), x, h))
+        x = project(integrate.rk4_step(system.rhs, x, h, t[i - 1] if system.timed else None))
         traj.steps += 1
         yield i, x
 

@@ -5,6 +5,7 @@ import pinocchio as pin
 import pytest
 
 import reconfsim as rs
+from reconfsim.setpoint import QuinticPath
 from reconfsim import motion
 
 STOWED = motion.psi_dict([1.0, 0.0, 1.0, 0.0])
@@ -49,25 +50,25 @@ def test_ik_with_orientation_matches_the_goal_pose(urdf):
 
 def test_quintic_path_ends_at_rest():
     q0, q1 = np.zeros(2), np.array([1.0, -2.0])
-    p = motion.QuinticPath(q0, q1, 4.0)
+    p = QuinticPath.between(q0, q1, 4.0)
     for t in (0.0, 4.0):
-        qd, vd, ad = p(t)
+        qd, vd, ad = p.state(t)
         assert np.allclose(vd, 0.0, atol=1e-15) and np.allclose(ad, 0.0, atol=1e-15)
-    assert np.allclose(p(4.0)[0], q1) and np.allclose(p(2.0)[0], 0.5 * q1)  # symmetric
+    assert np.allclose(p.state(4.0)[0], q1) and np.allclose(p.state(2.0)[0], 0.5 * q1)  # symmetric
     # rate and acceleration are the derivatives of the position (central differences, O(h^2))
     h = 1e-5
     for t in (0.7, 1.9, 3.3):
-        assert np.allclose((p(t + h)[0] - p(t - h)[0]) / (2 * h), p(t)[1], atol=1e-8)
-        assert np.allclose((p(t + h)[1] - p(t - h)[1]) / (2 * h), p(t)[2], atol=1e-8)
+        assert np.allclose((p.state(t + h)[0] - p.state(t - h)[0]) / (2 * h), p.state(t)[1], atol=1e-8)
+        assert np.allclose((p.state(t + h)[1] - p.state(t - h)[1]) / (2 * h), p.state(t)[2], atol=1e-8)
 
 
 def test_computed_torque_with_a_perfect_model_tracks_to_round_off(urdf):
     arm6 = motion.locked_arm(urdf, UNFOLDED, (0.0, 0.0, -1.0))  # some gravity: h must be right
     q1 = motion.solve_ik(arm6, far_goal(arm6), SEED, orientation=False)
-    path = motion.QuinticPath(SEED, q1, 5.0)
+    path = QuinticPath.between(SEED, q1, 5.0)
     run = motion.simulate_motion(arm6.model, motion.ComputedTorque(arm6.model, path, 100.0, 20.0),
                                  SEED, np.zeros(6), 6.0, 0.005)
-    err = np.array([run.q[i] - path(t)[0] for i, t in enumerate(run.t)])
+    err = np.array([run.q[i] - path.state(t)[0] for i, t in enumerate(run.t)])
     # the error dynamics e'' + Kd e' + Kp e = 0 start at e = 0: only RK4's O(h^4) truncation on a
     # degree-5 path remains, ~1e-11 rad at 5 ms; a missing term in tau gives >= 1e-4 rad
     assert np.abs(err).max() < 1e-9
@@ -75,7 +76,7 @@ def test_computed_torque_with_a_perfect_model_tracks_to_round_off(urdf):
     fresh = rs.load_arm(urdf=urdf, unlocked=(), locked_psi=UNFOLDED, gravity=(0.0, 0.0, -1.0))
     data = fresh.model.createData()
     i = len(run.t) // 3
-    qd, vd, ad = path(run.t[i])
+    qd, vd, ad = path.state(run.t[i])
     M = pin.crba(fresh.model, data, qd)
     M = np.triu(M) + np.triu(M, 1).T
     h = pin.nonLinearEffects(fresh.model, data, qd, vd)
@@ -94,7 +95,7 @@ def test_a_model_built_at_a_wrong_psi_hat_gives_the_predicted_ee_error(urdf):
     goal = far_goal(ctrl)
     q1 = motion.solve_ik(ctrl, goal, SEED, orientation=False)
     run = motion.simulate_motion(plant.model, motion.ComputedTorque(
-        ctrl.model, motion.QuinticPath(SEED, q1, 5.0), 100.0, 20.0), SEED, np.zeros(6), 8.0, 0.005)
+        ctrl.model, QuinticPath.between(SEED, q1, 5.0), 100.0, 20.0), SEED, np.zeros(6), 8.0, 0.005)
     p_end = motion.ee_pose(plant, run.q[-1]).translation
     miss = p_end - goal.translation
     # first order: the full model's EE Jacobian column of cyl1_length (LOCAL_WORLD_ALIGNED)

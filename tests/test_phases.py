@@ -11,6 +11,7 @@ import pinocchio as pin
 import pytest
 
 import reconfsim as rs
+from reconfsim.setpoint import QuinticPath
 from reconfsim import cli, motion, scenarios
 from reconfsim.phases import Mission
 
@@ -299,9 +300,9 @@ def test_a_move_uses_the_belief_and_the_plant_the_truth(tmp_path, full_arm):
     # on the way, computed torque with the wrong inertia leaves the quintic path; with the
     # right model it follows it to RK4's round-off (test_motion: < 1e-9 rad)
     s = json.loads((tmp_path / "out" / "summary.json").read_text())
-    path = motion.QuinticPath(a["q"][0][full_arm.active],
+    path = QuinticPath.between(a["q"][0][full_arm.active],
                               np.array(s["moves"][0]["theta_goal_rad"]), 3.0)
-    off = max(np.abs(a["q"][i][full_arm.active] - path(t)[0]).max()
+    off = max(np.abs(a["q"][i][full_arm.active] - path.state(t)[0]).max()
               for i, t in enumerate(a["t"]))
     assert off > 1e-6
 
