@@ -134,16 +134,6 @@ def cholesky_solve_vector(L, b):
 
 
 @njit(cache=True)
-def spd_solve(G, B):
-    """X = G^-1 B for symmetric positive definite G (n x n) and B (n x k).
-
-    Raises:
-        np.linalg.LinAlgError: G is not positive definite (e.g. A lost row rank).
-    """
-    return cholesky_solve(cholesky(G), B)
-
-
-@njit(cache=True)
 def spd_solve_vector(G, b):
     """x = G^-1 b for symmetric positive definite G (n x n) and b (n,)."""
     return cholesky_solve_vector(cholesky(G), b)

@@ -16,8 +16,6 @@ import numpy as np
 
 from .errors import ReconfsimError
 
-# RK4's stability interval on the negative real axis: |R(-x)| = 1 at x = 2.7853 (Hairer-Wanner II).
-RK4_REAL_BOUND = 2.785293563405282
 # Forward-difference step relative to max(1, |x_j|): truncation and round-off both ~1e-8 relative,
 # far finer than the pole's change along a run.
 FD_STEP = 1e-7
@@ -146,7 +144,7 @@ class StepSizeMonitor:
         self.rhs, self.dt, self.system = rhs, dt, system
         self.next_t = 0.0
         self.checks = 0
-        self.h_max, self.pole, self.t_checked = math.inf, 0j, 0.0
+        self.h_max, self.pole = math.inf, 0j
 
     def bound(self, x: np.ndarray, t: float = 0.0) -> tuple[float, complex]:
         """(h_max [s], limiting pole [1/s]) at state x and time t [s] (a setpoint path makes
@@ -170,7 +168,6 @@ class StepSizeMonitor:
     def check(self, x: np.ndarray, t: float) -> None:
         """Raise StepSizeError if dt is outside RK4's region at x; schedule the next check."""
         self.h_max, self.pole = self.bound(x, t)
-        self.t_checked = t
         self.checks += 1
         if self.dt > self.h_max:
             raise self.error(t, self.h_max, self.pole)

@@ -1,6 +1,6 @@
 """The compiled hot path against plain numpy and Pinocchio: the Q-form of the controller
 (PHYSICS.md section 1) against pinv(P_aa) P_ap, gravity compensation, saturation, the fused
-right-hand side against an independent computation, the small SPD solve."""
+right-hand side against an independent computation, the small dense algebra."""
 
 import numpy as np
 import pinocchio as pin
@@ -9,7 +9,8 @@ import scipy.linalg
 
 import reconfsim as rs
 from reconfsim.control import PINV_RCOND, reconfiguration_torque
-from reconfsim.dense import spd_solve, spd_solve_vector
+from reconfsim import dense
+from reconfsim.dense import spd_solve_vector
 from reconfsim.oracles import kkt_acceleration
 from conftest import consistent_states
 
@@ -129,14 +130,33 @@ def test_rhs_matches_an_independent_numpy_and_kkt_computation():
         assert np.abs(system.rhs(x) - expected).max() <= 1e-9 * max(1.0, np.abs(qdd).max())
 
 
-def test_spd_solve_matches_scipy():
+def test_dense_kernels_match_scipy_and_numpy():
+    """The hot path's hand-written algebra (reconfsim.dense) against LAPACK through scipy and
+    numpy: Cholesky and its solves, Gaussian elimination with pivoting (also for a matrix whose
+    first pivot is 0), the products. Exact formulas on cond ~1e2: 1e-10 relative."""
     rng = np.random.default_rng(7)
     for n, k in ((6, 10), (4, 1), (10, 3)):
         B = rng.normal(size=(n, n + 2))
         G = B @ B.T
         R = rng.normal(size=(n, k))
         ref = scipy.linalg.cho_solve(scipy.linalg.cho_factor(G), R)
-        assert np.abs(spd_solve(G, R) - ref).max() <= REL * np.abs(ref).max()
+        L = dense.cholesky(G)
+        assert np.abs(L - np.linalg.cholesky(G)).max() <= REL * np.abs(L).max()
+        assert np.abs(dense.cholesky_solve(L, R) - ref).max() <= REL * np.abs(ref).max()
         assert np.abs(spd_solve_vector(G, R[:, 0]) - ref[:, 0]).max() <= REL * np.abs(ref).max()
+        M = rng.normal(size=(n, n))
+        M[0, 0] = 0.0  # pivoting needed
+        sol = scipy.linalg.solve(M, R)
+        assert np.abs(dense.lu_solve_matrix(M, R) - sol).max() <= REL * np.abs(sol).max()
+        assert np.abs(dense.lu_solve(M, R[:, 0]) - sol[:, 0]).max() <= REL * np.abs(sol).max()
+        assert np.abs(dense.gram(B) - G).max() <= REL * np.abs(G).max()
+        assert np.abs(dense.matmul(B.T, R) - B.T @ R).max() <= REL * np.abs(B.T @ R).max()
+        assert np.abs(dense.matvec(B, B[0]) - B @ B[0]).max() <= REL * np.abs(B @ B[0]).max()
+        assert np.abs(dense.tmatvec(B, R[:, 0]) - B.T @ R[:, 0]).max() <= REL * np.abs(
+            B.T @ R[:, 0]).max()
     with pytest.raises(np.linalg.LinAlgError):
-        spd_solve(np.diag([1.0, -1.0]), np.ones((2, 1)))
+        dense.cholesky(np.diag([1.0, -1.0]))
+    with pytest.raises(np.linalg.LinAlgError):
+        dense.cholesky(np.full((2, 2), np.nan))
+    with pytest.raises(np.linalg.LinAlgError):
+        dense.lu_solve(np.array([[1.0, 2.0], [2.0, 4.0]]), np.ones(2))
