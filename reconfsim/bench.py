@@ -275,7 +275,7 @@ def bench_command(json_path: Path | None = None, check: bool = False) -> int:
     clear = clearance_cost()
     studies = sweep_speed()
     targets = _targets(calls, ratios, runs, clear)
-    from .mission_results import bench_mission  # the whole cycle of Fig. 1 (issue 13)
+    from .mission_run import bench_mission  # the whole cycle of Fig. 1 (issue 13)
 
     mission = bench_mission(repeats=MISSION_REPEATS)
     targets["mission_wall_s"] = {"value": mission["wall_s"], "limit": TARGETS["mission_wall_s"]}

@@ -202,60 +202,62 @@ def _scenarios() -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from . import experiment, outpaths, pipeline, scenarios, store
+    from . import outpaths, pipeline, scenarios, store
     from .sweep import single_thread_blas
 
     single_thread_blas()  # a run's numbers must not depend on the core count (sweep.py)
     checkpoints.enter("loading")
     sc = scenarios.load(args.scenario, args.set)
-    if sc.mode == "mechanism":  # closed-chain mechanisms: reconfsim.mechanism_run
-        from .mechanism_run import run_command
-
-        return run_command(sc, args, _progress)
-    if sc.mode == "mission":  # a [[phase]] list: the whole cycle of Fig. 1 (issue 13)
-        from .mission_results import run_command
-
-        return run_command(sc, args)
+    kind = pipeline.kind_of(sc)
     # every input check, the output paths included, happens before anything is simulated
+    if args.viz and not kind.live_view:
+        raise ReconfsimError.at(sc.source, "--viz", "no live view of this kind of scenario; "
+                                "allowed: a single run of the arm (reconfigure or free); write "
+                                "a replay with --html FILE or run: python -m reconfsim replay DIR"
+                                if kind.html_replay else "no live view of this kind of scenario "
+                                "(the viewer shows the arm only); see its figures/")
+    if args.html is not None and not kind.html_replay:
+        raise ReconfsimError.at(sc.source, "--html", "no replay of this kind of scenario (the "
+                                "replay shows the arm only: its runs and missions); see its "
+                                "figures/ or read its trajectory.npz")
     out = outpaths.check_out(args.out if args.out is not None
                              else Path("runs") / outpaths.folder_name(sc.name))
     html = outpaths.check_file(args.html, "--html") if args.html is not None else None
-    checkpoints.enter("preparing")
-    exp = experiment.prepare(sc)
-    try:
-        staging = store.Staging(out).create()
-    except OSError as exc:
-        raise ReconfsimError.at(str(args.out or out), "--out", "cannot create the result "
-                                f"folder: {exc.strerror or exc}") from None
+    with pipeline.Interrupts() as irq:
+        exp = pipeline.prepare(kind, sc, irq)
+        try:
+            staging = store.Staging(out).create()
+        except OSError as exc:
+            raise ReconfsimError.at(str(args.out or out), "--out", "cannot create the result "
+                                    f"folder: {exc.strerror or exc}") from None
+        print(kind.header(sc), flush=True)
+        try:
+            live = None
+            if args.viz:
+                from . import viz
 
-    print(f"reconfsim: {sc.name} ({sc.source}): {sc.duration:g} s, {sc.integrator}, "
-          f"dt = {sc.dt:g} s", flush=True)
-    try:
-        live = None
-        if args.viz:
+                live = viz.LiveView(exp.arm, exp.constraint.oM_dock)  # prints its URL
+            with _progress(getattr(sc, "duration", None), live) as progress:
+                result = pipeline.execute(kind, exp, progress, irq)
+                pipeline.save(result, staging, plots=not args.no_plots, interrupts=irq)
+        except BaseException:
+            staging.discard()
+            raise
+        stopped = pipeline.stopped_message(result)
+        if html is not None:
             from . import viz
 
-            live = viz.LiveView(exp.arm, exp.constraint.oM_dock)  # prints its URL
-        with pipeline.Interrupts() as irq, _progress(sc.duration, live) as progress:
-            result = pipeline.execute(exp, progress, irq)
-            saved = pipeline.save(result, staging, plots=not args.no_plots, interrupts=irq)
-    except BaseException:
-        staging.discard()
-        raise
-    stopped = pipeline.stopped_message(result, saved)
-    if html is not None:
-        from . import viz
-
-        try:
-            checkpoints.enter("html")
-            viz.write_replay_html(out, html)
-            print(f"replay: {html}")
-        except KeyboardInterrupt:
-            stopped = stopped or (f"{sc.source}: interrupted while writing {html}: the result "
-                                  f"is complete in {out}/, the HTML replay was not written")
-    from .results import format_summary
-
-    print(format_summary(result.summary))
+            try:
+                irq.arm()
+                checkpoints.enter("html")
+                viz.write_replay_html(out, html)
+                irq.hold()
+                print(f"replay: {html}")
+            except KeyboardInterrupt:
+                stopped = stopped or (f"{sc.source}: interrupted while writing {html}: the "
+                                      f"result is complete in {out}/, the HTML replay was not "
+                                      "written")
+    print(result.format())
     print(f"results: {out}/")
     if stopped:
         print(f"error: {_one_line(stopped)}", file=sys.stderr)
@@ -264,13 +266,14 @@ def _run(args: argparse.Namespace) -> int:
 
 
 class _progress:
-    """A tqdm bar on a terminal and/or a live meshcat view; called with (t [s], state x)."""
+    """A tqdm bar on a terminal (for a run of known duration) and/or a live meshcat view;
+    called with (t [s], state x)."""
 
-    def __init__(self, total: float, live=None):
+    def __init__(self, total: float | None, live=None):
         self.total, self.bar, self.last, self.live = total, None, 0.0, live
 
     def __enter__(self):
-        if sys.stderr.isatty():
+        if sys.stderr.isatty() and self.total is not None:
             from tqdm import tqdm
 
             self.bar = tqdm(total=self.total, unit="s", unit_scale=True, leave=False,

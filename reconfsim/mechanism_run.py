@@ -13,53 +13,68 @@ scd = -log10 max_i |q_i - q_ref,i| / (1 + |q_ref,i|).
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from . import checkpoints
-from .errors import ReconfsimError
 from .mechanism_scenarios import MechanismExperiment, MechanismScenario, prepare
 from .results import package_versions
+from .runkind import RunKind
 from .simulate import Trajectory, simulate
 
+# How often (in samples) the diagnostics pass their checkpoint (reconfsim.checkpoints).
+CHECKPOINT_EVERY = 256
+# What a state no longer physical makes the diagnostics raise: the run is cut there.
+NUMERIC_ERRORS = (np.linalg.LinAlgError, ArithmeticError, ValueError)
 
-def diagnose(exp: MechanismExperiment, traj: Trajectory,
-             done: list[int] | None = None) -> dict[str, np.ndarray]:
+
+def diagnose(exp: MechanismExperiment, traj: Trajectory) -> dict[str, np.ndarray]:
     """Per sample: q'', multipliers, rank and singular values of A, residual g, tau of the
     force elements, K, U, W, D and the energy balance E - E(0).
 
-    Args:
-        done: if given, ``done[0]`` counts the samples diagnosed (for a Ctrl-C midway).
+    Stops, never raising, on Ctrl-C or at the first sample whose diagnostics fail (a state no
+    longer physical): the arrays are NaN from there (``diagnosed`` says how many samples are
+    done; ``stop`` why), as :func:`reconfsim.experiment.diagnose` does.
     """
     system = exp.system
     nv, m, n = system.nv, system.m, len(traj.t)
-    out = {k: np.zeros((n, nv)) for k in ("qdd", "tau")}
-    out.update({"multipliers": np.zeros((n, m)), "residual": np.zeros((n, m)),
-                "sigma": np.zeros((n, min(m, nv))), "rank": np.zeros(n, dtype=np.intp)})
+    out = {k: np.full((n, nv), np.nan) for k in ("qdd", "tau")}
+    out.update({"multipliers": np.full((n, m), np.nan), "residual": np.full((n, m), np.nan),
+                "sigma": np.full((n, min(m, nv)), np.nan),
+                "rank": np.full(n, -1, dtype=np.intp)})  # -1: not diagnosed
     for k in ("kinetic_energy", "potential_energy", "torque_power", "damper_power",
               "constant_work"):
-        out[k] = np.zeros(n)
+        out[k] = np.full(n, np.nan)
     q0 = traj.x[0, :nv]
     forces = system.forces
-    for i, (t, x) in enumerate(zip(traj.t, traj.x)):
-        q, v = x[:nv], x[nv:2 * nv]
-        qdd, lam, rank, tau = system.evaluate(t, q, v)  # data now at (q, v), frames placed
-        out["qdd"][i], out["multipliers"][i], out["rank"][i], out["tau"][i] = qdd, lam, rank, tau
-        out["residual"][i] = system.closures.residual_at(system.data)
-        if m:
-            out["sigma"][i] = np.linalg.svd(system.A, compute_uv=False)
-        out["damper_power"][i] = forces.damper_power(system.data, v)
-        out["torque_power"][i] = forces.torque_power(t, v)
-        out["constant_work"][i] = forces.constant_torque_work(q, q0)
-        out["kinetic_energy"][i] = system.kinetic_energy(q, v)
-        out["potential_energy"][i] = system.potential_energy(q)
-        if done is not None:
-            done[0] = i + 1
-            if i % 256 == 255:
+    done, stop = 0, None
+    try:
+        for i, (t, x) in enumerate(zip(traj.t, traj.x)):
+            if i % CHECKPOINT_EVERY == 0 and i:
                 checkpoints.reached("diagnose")
+            q, v = x[:nv], x[nv:2 * nv]
+            qdd, lam, rank, tau = system.evaluate(t, q, v)  # data at (q, v), frames placed
+            out["qdd"][i], out["multipliers"][i], out["rank"][i], out["tau"][i] = (qdd, lam,
+                                                                                  rank, tau)
+            out["residual"][i] = system.closures.residual_at(system.data)
+            if m:
+                out["sigma"][i] = np.linalg.svd(system.A, compute_uv=False)
+            out["damper_power"][i] = forces.damper_power(system.data, v)
+            out["torque_power"][i] = forces.torque_power(t, v)
+            out["constant_work"][i] = forces.constant_torque_work(q, q0)
+            out["kinetic_energy"][i] = system.kinetic_energy(q, v)
+            out["potential_energy"][i] = system.potential_energy(q)
+            if not all(np.isfinite(out[k][i]).all() for k in ("qdd", "multipliers",
+                                                               "kinetic_energy")):
+                raise FloatingPointError("non-finite accelerations, multipliers or energy")
+            done = i + 1
+    except KeyboardInterrupt:
+        stop = ("interrupted", f"interrupted while diagnosing, at t = "
+                f"{traj.t[max(done, 1) - 1]:g} s")
+    except NUMERIC_ERRORS as exc:
+        stop = ("failed", f"diagnostics failed at t = {traj.t[min(done, n - 1)]:g} s ({exc})")
     t = traj.t
     # the sinusoidal torques' power and the dampers' loss, by the trapezoidal rule
     varying = out["torque_power"] - np.array([sum(tq.value * v[j] for j, tq in zip(
@@ -71,6 +86,9 @@ def diagnose(exp: MechanismExperiment, traj: Trajectory,
     out["residual_norm"] = np.linalg.norm(out["residual"], axis=1)
     if exp.testset_index is not None:
         out["testset_q"] = exp.to_testset(traj.x[:, :nv])
+    out["diagnosed"] = done
+    if stop is not None:
+        out["stop"] = stop
     return out
 
 
@@ -196,75 +214,41 @@ def format_summary(s: dict[str, Any]) -> str:
     return "\n".join(f"  {k:<{width}}  {v}" for k, v in rows)
 
 
-def _interruptible(exp: MechanismExperiment, progress_factory, irq) -> tuple[Trajectory, dict]:
-    """Integrate and diagnose under Ctrl-C (:class:`reconfsim.pipeline.Interrupts`): the
-    samples integrated before it (``simulate`` stops itself) or, in the diagnostics, the samples
-    diagnosed before it (at least the first), marked partial."""
-    sc = exp.scenario
-    try:
-        irq.arm()
-        checkpoints.enter("integrating")
+class MechanismRun(RunKind):
+    """A closed-chain mechanism: any model, its closures and force elements
+    (:mod:`reconfsim.mechanism_scenarios`), integrated by :func:`reconfsim.simulate.simulate`."""
 
-        with progress_factory(sc.duration) as progress:
-            def report(t: float, x: np.ndarray) -> None:
-                checkpoints.reached("progress")
-                if progress is not None:
-                    progress(t, x)
+    html_replay = False  # the replay shows the arm only
 
-            traj = simulate(exp.system, exp.x0, sc.duration, exp.settings, report)
-        irq.hold()
-    except KeyboardInterrupt:  # before simulate's own handler was in place
-        irq.hold()
-        traj = Trajectory(t=np.zeros(1), x=exp.x0[None, :].copy(), partial=True,
-                          message="interrupted at t = 0 s")
-    done = [0]
-    try:
-        irq.arm()
-        checkpoints.enter("diagnosing")
-        diag = diagnose(exp, traj, done)
-        irq.hold()
-        return traj, diag
-    except KeyboardInterrupt:
-        irq.hold()
-    k = max(done[0], 1)
-    message = (f"interrupted while diagnosing, at t = {traj.t[k - 1]:g} s: the {k} samples "
-               f"diagnosed are kept of {len(traj.t)} integrated"
-               + (f"; before: {traj.message}" if traj.partial else ""))
-    head = replace(traj, t=traj.t[:k], x=traj.x[:k], partial=True, message=message)
-    return head, diagnose(exp, head)
+    def header(self, sc: MechanismScenario) -> str:
+        return (f"reconfsim: {sc.name} ({sc.source}): {sc.duration:g} s, {sc.integrator}, "
+                f"dt = {sc.dt:g} s")
 
+    def prepare(self, sc: MechanismScenario) -> MechanismExperiment:
+        return prepare(sc)
 
-def run_command(sc: MechanismScenario, args, progress_factory) -> int:
-    """``run`` for a mechanism scenario (called by :mod:`reconfsim.cli`); returns the exit code:
-    0 done, 3 stopped early (Ctrl-C, a singularity, a non-finite state: the computed samples are
-    written, ``partial`` in summary.json; or a Ctrl-C while writing: the result is complete)."""
-    import sys
+    def warm_up(self, exp: MechanismExperiment) -> None:
+        exp.system.warm_up(exp.x0)
 
-    from .pipeline import Interrupts, stopped_line, write_arrays
+    def initial(self, exp: MechanismExperiment) -> Trajectory:
+        return Trajectory(t=np.zeros(1), x=exp.x0[None, :].copy())
 
-    if args.viz or args.html is not None:
-        raise ReconfsimError.at(sc.source, "--viz/--html", "not available for mechanism "
-                                "scenarios (the meshcat replay knows the arm only)")
-    from .outpaths import check_out, folder_name
+    def integrate(self, exp: MechanismExperiment, report) -> Trajectory:
+        return simulate(exp.system, exp.x0, exp.scenario.duration, exp.settings, report)
 
-    # every input check, the output path included, before anything is simulated
-    out = check_out(args.out if args.out is not None else Path("runs") / folder_name(sc.name))
-    with Interrupts() as irq:
-        checkpoints.enter("preparing")
-        exp = prepare(sc)  # a Ctrl-C here is held: the run then keeps the initial state
-        print(f"reconfsim: {sc.name} ({sc.source}): {sc.duration:g} s, {sc.integrator}, "
-              f"dt = {sc.dt:g} s", flush=True)
-        traj, diag = _interruptible(exp, progress_factory, irq)
-        summary = summarize(exp, traj, diag)
-        arrays = trajectory_arrays(exp, traj, diag)
+    def diagnose(self, exp: MechanismExperiment, traj: Trajectory) -> dict:
+        return diagnose(exp, traj)
+
+    def summarize(self, exp: MechanismExperiment, traj: Trajectory, diag: dict) -> dict:
+        return summarize(exp, traj, diag)
+
+    def arrays(self, exp: MechanismExperiment, traj: Trajectory, diag: dict) -> dict:
+        return trajectory_arrays(exp, traj, diag)
+
+    def figures(self, arrays: dict, summary: dict, folder: Path) -> None:
         from .mechanism_plots import mechanism_figures
 
-        interrupted = write_arrays(out, arrays, summary, None if args.no_plots else
-                                   lambda folder: mechanism_figures(arrays, folder), irq)
-    print(format_summary(summary))
-    print(f"results: {out}/")
-    line = stopped_line(sc.source, out, traj.partial, traj.message, interrupted)
-    if line:
-        print("error: " + " ".join(line.split()), file=sys.stderr)
-        return 3
-    return 0
+        mechanism_figures(arrays, folder)
+
+    def format_summary(self, summary: dict) -> str:
+        return format_summary(summary)

@@ -110,6 +110,8 @@ class Runner:
         self.reconf = None  # (arm, constraint, system, psi_d) of the last reconfigure
         self.sim_wall = 0.0
         self.current = 0  # the index of the phase running
+        # called with (mission time [s], the docked phase's state) during its integration
+        self.progress = None
         self._phase_start = 0.0  # [s] when it started (a lock integrates in chunks after it)
         if warm_up:
             self._warm_up()
@@ -178,6 +180,13 @@ class Runner:
         since = "the phase's start" if t0 == self._phase_start else "this part of the phase"
         return MissionStopped(f"phase[{p.index}] ({p.kind}): {message}; t from {since}, at "
                               f"{t0:g} s of the mission")
+
+    def _progress(self, t0: float):
+        """The integrator's progress callback for a docked phase starting at ``t0`` [s]:
+        :attr:`progress` with the mission's time, or the checkpoint alone."""
+        if self.progress is None:
+            return lambda t, x: checkpoints.reached("progress")
+        return lambda t, x: self.progress(t0 + t, x)
 
     def _where(self, p: Phase) -> str:
         return f"{self.mission.source}: phase[{p.index}] ({p.kind})"
@@ -356,8 +365,7 @@ class Runner:
         hat_idx = np.array([PSI_NAMES.index(n) for n in arm.passive_names])
         x0 = np.concatenate((events.to_model(arm, self.names, self.q),
                              events.to_model(arm, self.names, self.v), self.psi_hat[hat_idx]))
-        traj = simulate(system, x0, duration, self.settings,
-                        lambda t, x: checkpoints.reached("progress"))
+        traj = simulate(system, x0, duration, self.settings, self._progress(t0))
         nq, nv = system.nq, system.nv
         controls = [system.control(x) for x in traj.x]
         tau_arm = np.array([u[0] for u in controls])

@@ -1,12 +1,15 @@
-"""One run, in one place: prepare -> simulate -> diagnose -> summarize, then the result folder.
+"""One run, whatever its kind: prepare -> compile -> integrate -> diagnose -> summarize, then the
+result folder (arrays, figures, summary, manifest).
 
-The CLI's ``run``, :func:`run_scenario` (notebooks, tests) and future sweeps all go through
-:func:`execute` and :func:`save`. A run that is interrupted (Ctrl-C) or whose state stops being
-finite ends early in whichever phase it is (see :mod:`reconfsim.checkpoints`), and keeps what it
-computed, marked ``partial``:
+A kind of run (a single reconfiguration or energy test, a mission, a mechanism) is a
+:class:`RunKind`: what it adds is its preparation, its integration, its per-sample diagnostics,
+its summary, its arrays and figures. Everything else is here, once, and the same for every kind.
+A run interrupted (Ctrl-C) or whose state stops being finite ends early in whichever phase it is
+(see :mod:`reconfsim.checkpoints`), and keeps what it computed, marked ``partial``:
 
-- compiling (the kernels' first calls): the initial state only;
-- integrating: the samples up to the last finite one (``simulate`` stops itself);
+- preparing: the Ctrl-C is held until the model is built; the run keeps its initial state;
+- compiling (the kernels' first calls): the initial state only; a numeric failure there too;
+- integrating: the samples up to the last finite one (the kind's integrator stops itself);
 - diagnosing: on Ctrl-C every integrated sample, with the per-sample diagnostics NaN after the
   last one diagnosed and the summary's figures over the diagnosed part; on a non-physical state
   (non-finite diagnostics) the samples before it;
@@ -21,66 +24,89 @@ import signal
 import threading
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
 from . import checkpoints
-from .errors import SingularConfigurationError
-from .experiment import Experiment, diagnose, prepare
-from .results import summarize, trajectory_arrays
-from .scenarios import Scenario
-from .simulate import Trajectory, simulate
+from .errors import ReconfsimError, SingularConfigurationError
+from .runkind import RunKind
+from .simulate import Trajectory
 from .store import FIGURES, Staging
-
-
-@dataclass
-class RunResult:
-    """Everything one simulation produced: the experiment, its samples, diagnostics and summary."""
-
-    experiment: Experiment
-    trajectory: Trajectory
-    diagnostics: dict
-    summary: dict
-
-
-@dataclass
-class Saved:
-    """What :func:`save` wrote.
-
-    Attributes:
-        out: the result folder.
-        figures: the figure files written, relative to ``out``.
-        interrupted: the phase a Ctrl-C stopped (``"writing"`` or ``"figures"``), or None.
-    """
-
-    out: Path
-    figures: list[str] = field(default_factory=list)
-    interrupted: str | None = None
-
-
-def run_scenario(scenario: "Scenario | str", overrides: list[str] | None = None,
-                 progress=None) -> RunResult:
-    """Load (if a name or path), prepare, simulate, diagnose and summarize; writes nothing.
-
-    Args:
-        scenario: a :class:`Scenario`, a built-in name or a ``.toml`` path.
-        overrides: ``"table.key=value"`` strings, as the CLI's ``--set``.
-        progress: called with (simulated time [s], state x) about every 0.5 % of the run.
-    """
-    from . import scenarios
-
-    sc = scenario if isinstance(scenario, Scenario) else scenarios.load(scenario, overrides)
-    return execute(prepare(sc), progress)
-
-
-def _stopped(exp: Experiment, message: str) -> Trajectory:
-    """A trajectory of the initial state alone, marked partial."""
-    return Trajectory(t=np.zeros(1), x=exp.x0[None, :].copy(), partial=True, message=message)
-
 
 # What the numerics raise when a state stops being finite or a factorization fails: the run
 # stops there (exit 3), it is not an internal error.
 NUMERIC_ERRORS = (SingularConfigurationError, np.linalg.LinAlgError, ArithmeticError, ValueError)
+
+
+def kind_for(mode: str) -> RunKind:
+    """The run kind of a scenario's ``mode`` ("reconfigure" and "free": the arm's single run;
+    "mission"; "mechanism")."""
+    # imported on use: a run of one kind does not load the others' modules
+    if mode == "mission":
+        from .mission_run import MissionRun
+
+        return MissionRun()
+    if mode == "mechanism":
+        from .mechanism_run import MechanismRun
+
+        return MechanismRun()
+    from .arm_run import ArmRun
+
+    return ArmRun()
+
+
+def kind_of(sc) -> RunKind:
+    """The run kind of a loaded scenario."""
+    return kind_for(sc.mode)
+
+
+def format_summary(summary: dict) -> str:
+    """The plain-text table of any kind's summary (by its ``mode``)."""
+    return kind_for(summary.get("mode", "")).format_summary(summary)
+
+
+@dataclass
+class RunResult:
+    """Everything one run produced.
+
+    Attributes:
+        kind: the :class:`RunKind`; experiment: what it prepared; trajectory: its samples;
+        diagnostics: per-sample arrays; summary: the figures (as in summary.json).
+        out: the result folder, if it was written; figures: the figure files written (relative
+        to ``out``); interrupted: the phase a Ctrl-C stopped while writing (``"writing"`` or
+        ``"figures"``), or None.
+    """
+
+    kind: RunKind
+    experiment: Any
+    trajectory: Trajectory
+    diagnostics: dict
+    summary: dict
+    out: Path | None = None
+    figures: list[str] = field(default_factory=list)
+    interrupted: str | None = None
+    _arrays: dict | None = None
+
+    @property
+    def scenario(self):
+        """The scenario that ran."""
+        return self.experiment.scenario
+
+    @property
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The arrays of ``trajectory.npz`` (computed once)."""
+        if self._arrays is None:
+            self._arrays = self.kind.arrays(self.experiment, self.trajectory, self.diagnostics)
+        return self._arrays
+
+    @property
+    def partial(self) -> bool:
+        return bool(self.trajectory.partial)
+
+    def format(self) -> str:
+        """The summary as the plain-text table ``run`` prints."""
+        return self.kind.format_summary(self.summary)
 
 
 class Interrupts:
@@ -122,8 +148,20 @@ class Interrupts:
         self.armed = False
 
 
-def execute(exp: Experiment, progress=None, interrupts: Interrupts | None = None) -> RunResult:
-    """Simulate a prepared experiment, diagnose and summarize it (module docstring: early ends).
+def _stopped(traj: Trajectory, message: str) -> Trajectory:
+    """``traj`` (the initial state) marked partial."""
+    return replace(traj, partial=True, message=message)
+
+
+def prepare(kind: RunKind, sc, interrupts: Interrupts):
+    """The kind's preparation with Ctrl-C held (the run then keeps its initial state)."""
+    interrupts.hold()
+    checkpoints.enter("preparing")
+    return kind.prepare(sc)
+
+
+def execute(kind: RunKind, exp, progress=None, interrupts: Interrupts | None = None) -> RunResult:
+    """Compile, integrate, diagnose and summarize a prepared run (module docstring: early ends).
 
     Args:
         progress: called with (simulated time [s], state x) about every 0.5 % of the run.
@@ -131,18 +169,23 @@ def execute(exp: Experiment, progress=None, interrupts: Interrupts | None = None
     """
     if interrupts is None:
         with Interrupts() as irq:
-            return execute(exp, progress, irq)
-    irq, sc = interrupts, exp.scenario
+            return execute(kind, exp, progress, irq)
+    irq = interrupts
     traj = None
-    try:
-        irq.arm()
-        checkpoints.enter("compiling")
-        exp.system.warm_up(exp.x0)  # numba compiles (or loads) every kernel here, once
-        irq.hold()
-    except KeyboardInterrupt:
-        traj = _stopped(exp, "interrupted while compiling, at t = 0 s")
-    except NUMERIC_ERRORS as exc:
-        traj = _stopped(exp, f"the initial state cannot be integrated: {exc}")
+    if irq.pending:  # held while preparing
+        irq.pending = 0
+        traj = _stopped(kind.initial(exp), "interrupted while preparing, at t = 0 s")
+    else:
+        try:
+            irq.arm()
+            checkpoints.enter("compiling")
+            kind.warm_up(exp)  # numba compiles (or loads) every kernel here, once
+            irq.hold()
+        except KeyboardInterrupt:
+            traj = _stopped(kind.initial(exp), "interrupted while compiling, at t = 0 s")
+        except NUMERIC_ERRORS as exc:
+            irq.hold()
+            traj = _stopped(kind.initial(exp), f"the initial state cannot be integrated: {exc}")
     if traj is None:
         def report(t: float, x: np.ndarray) -> None:
             checkpoints.reached("progress")
@@ -152,69 +195,70 @@ def execute(exp: Experiment, progress=None, interrupts: Interrupts | None = None
         try:
             irq.arm()
             checkpoints.enter("integrating")
-            traj = simulate(exp.system, exp.x0, sc.duration, exp.settings, report)
+            traj = kind.integrate(exp, report)
             irq.hold()
-        except KeyboardInterrupt:  # before simulate's own handler was in place
-            traj = _stopped(exp, "interrupted at t = 0 s")
-        except NUMERIC_ERRORS as exc:  # simulate keeps its samples for the errors it knows
-            traj = _stopped(exp, f"the integration failed ({type(exc).__name__}: {exc}); "
-                            "only the initial state is kept")
+        except KeyboardInterrupt:  # before the integrator's own handler was in place
+            traj = _stopped(kind.initial(exp), "interrupted at t = 0 s")
+        except NUMERIC_ERRORS as exc:  # the integrators keep their samples for what they know
+            irq.hold()
+            traj = _stopped(kind.initial(exp), f"the integration failed ({type(exc).__name__}: "
+                            f"{exc}); only the initial state is kept")
     try:
         irq.arm()
         checkpoints.enter("diagnosing")
-        diag = diagnose(exp, traj)  # catches Ctrl-C itself, at the sample it reached
+        diag = kind.diagnose(exp, traj)  # catches Ctrl-C itself, at the sample it reached
     except KeyboardInterrupt:
         diag = {"diagnosed": 0, "stop": ("interrupted", "interrupted while diagnosing, before "
                                          "the first sample")}
     irq.hold()
+    return _summarized(kind, exp, traj, diag)
+
+
+def _summarized(kind: RunKind, exp, traj: Trajectory, diag: dict) -> RunResult:
+    """The run's result from its diagnostics, however they ended."""
     done = diag.pop("diagnosed")
-    kind, message = diag.pop("stop", (None, None))
-    if kind == "interrupted" and done == 0:  # x0 is always diagnosable: keep it diagnosed
-        head = diagnose(exp, replace(traj, t=traj.t[:1], x=traj.x[:1]))
-        diag = _padded(exp, traj, head)
+    why, message = diag.pop("stop", (None, None))
+    if why == "interrupted" and done == 0:  # x0 is always diagnosable: keep it diagnosed
+        head = kind.diagnose(exp, replace(traj, t=traj.t[:1], x=traj.x[:1]))
+        head.pop("diagnosed")
+        head.pop("stop", None)
+        diag = kind.pad(exp, traj, head)
         done = 1
-    if kind == "failed":  # the samples from `done` on are not physical: drop them
+    if why == "failed":  # the samples from `done` on are not physical: drop them
         done = max(done, 1)
+        diag = _head(diag, done, len(traj.t))
         traj = replace(traj, t=traj.t[:done], x=traj.x[:done], partial=True,
                        message=message + (f"; then: {traj.message}" if traj.partial else ""))
-        diag = {k: v[:done] for k, v in diag.items()}
-    if kind == "interrupted" and done == len(traj.t):  # in the clearances: all else is whole
+    if why == "interrupted" and done == len(traj.t):  # in a last pass (clearances): all kept
         traj = replace(traj, partial=True, message=message + (
             f"; before: {traj.message}" if traj.partial else ""))
-        summary = summarize(exp, traj, diag)
-    elif kind == "interrupted":
+        summary = kind.summarize(exp, traj, diag)
+    elif why == "interrupted":
         t_done = traj.t[done - 1]
         traj = replace(traj, partial=True, message=(
             f"interrupted while diagnosing, at t = {t_done:g} s: all {len(traj.t)} samples to "
-            f"t = {traj.t[-1]:g} s are kept; tau, phi, dock_wrench, sigma_min and K are NaN "
-            f"after t = {t_done:g} s and the summary's figures cover t <= {t_done:g} s"
+            f"t = {traj.t[-1]:g} s are kept; the diagnostics are NaN after t = {t_done:g} s "
+            f"and the summary's figures cover t <= {t_done:g} s"
             + (f"; before: {traj.message}" if traj.partial else "")))
         head = replace(traj, t=traj.t[:done], x=traj.x[:done])
-        summary = summarize(exp, head, {k: v[:done] for k, v in diag.items()})
+        summary = kind.summarize(exp, head, _head(diag, done, len(traj.t)))
         summary.update(samples=len(traj.t), duration_s=float(traj.t[-1]))
     else:
-        summary = summarize(exp, traj, diag)
+        summary = kind.summarize(exp, traj, diag)
     summary["diagnosed_samples"] = done
-    return RunResult(exp, traj, diag, summary)
+    return RunResult(kind, exp, traj, diag, summary)
 
 
-def _padded(exp: Experiment, traj: Trajectory, head: dict) -> dict:
-    """Diagnostics of the first sample (``head``) over all of ``traj``: NaN after it."""
-    n, out = len(traj.t), {}
-    for key, value in head.items():
-        if isinstance(value, np.ndarray):
-            out[key] = np.full((n,) + value.shape[1:], np.nan)
-            out[key][:1] = value[:1]
-    nq, nv = exp.system.nq, exp.system.nv
-    out["psi"] = traj.x[:, :nq][:, exp.arm.passive]
-    if "psi_hat" in out:
-        out["psi_hat"] = traj.x[:, nq + nv:]
-    return out
+def _head(diag: dict, done: int, n: int) -> dict:
+    """The per-sample arrays of ``diag`` (leading dimension n) cut to their first ``done``."""
+    return {k: (v[:done] if isinstance(v, np.ndarray) and v.ndim and len(v) == n else v)
+            for k, v in diag.items()}
 
 
 def save(result: RunResult, staging: Staging, plots: bool = True,
-         interrupts: Interrupts | None = None) -> Saved:
-    """Write ``result`` into ``staging`` (trajectory, figures, summary, manifest) and commit it.
+         interrupts: Interrupts | None = None) -> RunResult:
+    """Write ``result`` into ``staging`` (trajectory, figures, summary, manifest) and commit it;
+    fills ``result.out``, ``figures`` and ``interrupted``.
 
     Raises:
         KeyboardInterrupt: a second Ctrl-C while writing; the staging folder is left for the
@@ -224,127 +268,143 @@ def save(result: RunResult, staging: Staging, plots: bool = True,
     if interrupts is None:
         with Interrupts() as irq:
             return save(result, staging, plots, irq)
-    irq, exp = interrupts, result.experiment
-    saved, failure = Saved(staging.out), None
+    irq, failure = interrupts, None
     irq.hold()  # the first Ctrl-C while writing is held: the write finishes
     checkpoints.enter("writing")
-    arrays = trajectory_arrays(exp, result.trajectory, result.diagnostics)
+    arrays = result.arrays
     staging.write_trajectory(arrays)
     if irq.pending:
-        saved.interrupted = "writing"
+        result.interrupted = "writing"
     elif plots:
-        from . import plots as figures
-
-        draw = (figures.energy_figures if exp.scenario.mode == "free"
-                else figures.reconfiguration_figures)
         try:
             irq.arm()
             checkpoints.enter("figures")
-            draw(arrays, staging.path / FIGURES)
+            result.kind.figures(arrays, result.summary, staging.path / FIGURES)
             irq.hold()
         except KeyboardInterrupt:
-            saved.interrupted = "figures"
+            result.interrupted = "figures"
         except Exception as exc:  # a plotting bug must not lose the result: commit, then raise
             failure = exc
         irq.hold()
         folder = staging.path / FIGURES
-        saved.figures = sorted(f"{FIGURES}/{p.name}" for p in folder.glob("*.png")) \
+        result.figures = sorted(f"{FIGURES}/{p.name}" for p in folder.glob("*.png")) \
             if folder.is_dir() else []
-    summary = dict(result.summary, figures=saved.figures)
-    if saved.interrupted:
-        summary["interrupted"] = saved.interrupted
+    summary = dict(result.summary, figures=result.figures)
+    if result.interrupted:
+        summary["interrupted"] = result.interrupted
     if failure is not None:
         summary["figures_error"] = f"{type(failure).__name__}: {failure}"
     checkpoints.enter("writing")
     staging.write_summary(summary)
-    staging.commit()
-    if irq.pending and saved.interrupted is None:
-        saved.interrupted = "writing"
+    result.out = staging.commit()
+    result.summary = summary
+    if irq.pending and result.interrupted is None:
+        result.interrupted = "writing"
     irq.pending = 0
     if failure is not None:
         checkpoints.enter("figures", checkpoint=False)  # the error names where it happened
         raise failure
-    return saved
+    return result
 
 
-def stopped_message(result: RunResult, saved: Saved | None) -> str | None:
+def stopped_message(result: RunResult) -> str | None:
     """The one line the CLI prints (exit 3) when a run stopped early, else None."""
-    sc, traj = result.experiment.scenario, result.trajectory
-    where = f"{saved.out}/" if saved is not None else "memory"
+    traj, src = result.trajectory, result.scenario.source
+    where = f"{result.out}/" if result.out is not None else "memory"
     if traj.partial:
-        return (f"{sc.source}: run stopped early: {traj.message}; the computed part is in "
-                f"{where} (partial)")
-    if saved is not None and saved.interrupted == "figures":
-        return (f"{sc.source}: interrupted while writing figures: the result is complete in "
-                f"{where} with {len(saved.figures)} figure(s)")
-    if saved is not None and saved.interrupted == "writing":
-        return f"{sc.source}: interrupted while writing: the result was completed in {where}"
+        return f"{src}: run stopped early: {traj.message}; the computed part is in {where} " \
+            "(partial)"
+    if result.interrupted == "figures":
+        return (f"{src}: interrupted while writing figures: the result is complete in "
+                f"{where} with {len(result.figures)} figure(s)")
+    if result.interrupted == "writing":
+        return f"{src}: interrupted while writing: the result was completed in {where}"
     return None
 
 
-def write_arrays(out: Path, arrays: dict, summary: dict, figures, irq: Interrupts) -> str | None:
-    """Write a mechanism's or a mission's result folder (:func:`reconfsim.results.write_run`'s
-    protocol) under Ctrl-C as :func:`save` does: the first Ctrl-C while writing lets the write
-    finish; one while the figures are drawn stops them and the result is committed without the
-    rest. A second Ctrl-C while writing abandons it (the previous result stays).
+def overrides_list(overrides: Mapping[str, Any] | Sequence[str] | None,
+                   keys: Mapping[str, Any]) -> list[str]:
+    """``TABLE.KEY=VALUE`` strings (as ``--set``) from a list of them, a mapping
+    ``{"sim.duration": 10}`` and keywords ``sim__duration=10`` (``__`` for the dot)."""
+    out = []
+    if isinstance(overrides, Mapping):
+        keys = {**overrides, **keys}
+    elif overrides:
+        out += [str(item) for item in overrides]
+    for key, value in keys.items():
+        out.append(f"{key.replace('__', '.')}={_toml_value(value)}")
+    return out
+
+
+def _toml_value(value: Any) -> str:
+    """A Python value as a TOML literal (numbers, booleans, strings, lists, tables)."""
+    import json
+
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (int, float, np.integer, np.floating)):
+        return repr(float(value)) if isinstance(value, (float, np.floating)) else str(value)
+    if isinstance(value, str):
+        return json.dumps(value)
+    if isinstance(value, Mapping):
+        return "{" + ", ".join(f"{k} = {_toml_value(v)}" for k, v in value.items()) + "}"
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    raise ReconfsimError.at("run", "overrides", f"cannot write {value!r} as a TOML value; "
+                            "allowed: numbers, booleans, strings, lists and tables of them")
+
+
+def run(scenario, overrides: Mapping[str, Any] | Sequence[str] | None = None, *,
+        out: Path | str | None = None, plots: bool = True, progress=None,
+        html: Path | str | None = None, **keys) -> RunResult:
+    """Load (a name, a path or a loaded scenario), prepare, simulate, diagnose and summarize a
+    run of any kind; with ``out``, write its result folder (and with ``html`` a replay).
 
     Args:
-        figures: None, or ``figures(folder)`` drawing into the staged result's figures folder.
+        scenario: a built-in name, a ``.toml`` path or a loaded scenario.
+        overrides: ``"table.key=value"`` strings as ``--set``, or a mapping of them.
+        out: the result folder to write (checked before anything runs); None writes nothing.
+        plots: draw the figures into ``out``.
+        progress: called with (simulated time [s], state x) about every 0.5 % of the run.
+        html: a standalone HTML replay to write after the run (needs ``out``).
+        **keys: more overrides as keywords, ``__`` for the dot: ``sim__duration=10``.
 
     Returns:
-        The phase a Ctrl-C interrupted (``"writing"`` or ``"figures"``), or None.
+        The :class:`RunResult` (``.summary``, ``.arrays``, ``.partial``, ``.format()``).
+
+    Raises:
+        ReconfsimError: bad input (nothing run, nothing written).
     """
-    from .outpaths import check_out
+    from . import scenarios
+    from .outpaths import check_file, check_out
 
-    staging = Staging(check_out(Path(out), "out")).create()
-    interrupted = None
-    try:
-        irq.hold()
-        checkpoints.enter("writing")
-        staging.write_trajectory(arrays)
-        if irq.pending:
-            interrupted = "writing"
-        elif figures is not None:
-            try:
-                irq.arm()
-                checkpoints.enter("figures")
-                figures(staging.path / FIGURES)
-                irq.hold()
-            except KeyboardInterrupt:
-                interrupted = "figures"
-            irq.hold()
-        folder = staging.path / FIGURES
-        if figures is not None:
-            summary = dict(summary, figures=sorted(f"{FIGURES}/{p.name}" for p in
-                                                   folder.glob("*.png")) if folder.is_dir()
-                           else [])
-        if interrupted:
-            summary = dict(summary, interrupted=interrupted)
-        checkpoints.enter("writing")
-        staging.write_summary(summary)
-        staging.commit()
-    except BaseException:
-        staging.discard()
-        raise
-    if irq.pending and interrupted is None:
-        interrupted = "writing"
-    irq.pending = 0
-    return interrupted
+    items = overrides_list(overrides, keys)
+    sc = scenario if not isinstance(scenario, (str, Path)) else scenarios.load(str(scenario),
+                                                                               items)
+    if items and not isinstance(scenario, (str, Path)):
+        raise ReconfsimError.at(sc.source, "overrides", "apply them when loading: "
+                                "reconfsim.load_scenario(name, overrides)")
+    kind = kind_of(sc)
+    target = check_out(Path(out)) if out is not None else None
+    replay = check_file(Path(html), "--html") if html is not None else None
+    if replay is not None and (target is None or not kind.html_replay):
+        raise ReconfsimError.at(sc.source, "--html", "needs a result folder (out) of an arm's "
+                                "run or mission" if target is None else
+                                "not available for this kind of scenario (the replay shows "
+                                "the arm only)")
+    with Interrupts() as irq:
+        exp = prepare(kind, sc, irq)
+        staging = Staging(target).create() if target is not None else None
+        try:
+            result = execute(kind, exp, progress, irq)
+            if staging is not None:
+                save(result, staging, plots, irq)
+        except BaseException:
+            if staging is not None:
+                staging.discard()
+            raise
+    if replay is not None:
+        from .viz import write_replay_html
 
-
-# what a Ctrl-C interrupted, for the one-line message
-WHILE = {"writing": "writing", "figures": "drawing the figures",
-         "diagnosing": "computing the clearances and the summary"}
-
-
-def stopped_line(source: str, out: Path, partial: bool, message: str,
-                 interrupted: str | None) -> str | None:
-    """The one line a mechanism or mission run prints (exit 3) when it stopped early or a
-    Ctrl-C interrupted its writing (:func:`write_arrays`), else None."""
-    if partial:
-        return f"{source}: run stopped early: {message}; the computed part is in {out}/ (partial)"
-    if interrupted:
-        return (f"{source}: interrupted while {WHILE[interrupted]}: the result is complete in "
-                f"{out}/" + (" without all its figures" if interrupted in ("figures", "diagnosing")
-                             else ""))
-    return None
+        write_replay_html(result.out, replay)
+    return result

@@ -135,7 +135,7 @@ def _one_line(text: str) -> str:
 def run_point(sc) -> dict[str, Any]:
     """Run one point on a worker; never raises (a failure is a result with its message)."""
     single_thread_blas()
-    from .pipeline import run_scenario
+    from .pipeline import run as run_scenario
 
     start = time.perf_counter()
     try:

@@ -17,7 +17,7 @@ PHI_TOL = 1e-10  # Gauss-Newton stops below 1e-12
 
 @pytest.mark.parametrize("name", ["energy", "energy-high"])
 def test_energy_is_conserved_and_constraint_holds(name):
-    r = rs.run_scenario(name)
+    r = rs.run(name)
     s = r.summary
     assert not r.trajectory.partial, s["message"]  # no end stop met: L stays in [0.9, 2.0] m
     assert s["limit_excursions"] == {}
@@ -30,7 +30,7 @@ def test_free_motion_path_does_not_depend_on_its_speed():
     """With tau = 0 and G = 0, q(t) at 100x the energy is q(10 t) (Eq. 9 is invariant under
     t -> c t, q' -> q'/c): energy-high's 1 s retraces energy's 10 s, sample by sample.
     RK4's error at 5 ms (resp. 0.5 ms equivalent) is ~1e-11 here, hence 1e-8."""
-    low, high = rs.run_scenario("energy"), rs.run_scenario("energy-high", ["sim.dt=0.0005"])
+    low, high = rs.run("energy"), rs.run("energy-high", ["sim.dt=0.0005"])
     q_low, q_high = low.trajectory.x[:, :10], high.trajectory.x[:, :10]
     assert len(q_low) == len(q_high) == 2001
     assert np.abs(q_low - q_high).max() <= 1e-8
@@ -44,7 +44,7 @@ def test_every_accepted_direction_set_conserves_energy(directions):
     unlock = '["cyl1", "cyl2"]' if len(directions) >= 4 else '["cyl1"]'
     rate = [] if len(directions) >= 4 else ["free.psi_rate={L1 = 1.0, alpha1 = 0.1}"]
     sets = "[" + ", ".join(f'"{d}"' for d in directions) + "]"
-    r = rs.run_scenario("energy-high", [f"dock.directions={sets}", f"unlock={unlock}",
+    r = rs.run("energy-high", [f"dock.directions={sets}", f"unlock={unlock}",
                                         "sim.duration=0.5", *rate])
     s = r.summary
     assert not r.trajectory.partial, s["message"]
@@ -72,7 +72,7 @@ def test_a_refused_set_would_lose_energy(arm, constraint, q0, monkeypatch):
 
 
 def test_rk4_energy_error_shrinks_16x_when_the_step_halves():
-    errors = [rs.run_scenario("energy-high", [f"sim.dt={dt}"]).summary["max_abs_K_minus_K0_J"]
+    errors = [rs.run("energy-high", [f"sim.dt={dt}"]).summary["max_abs_K_minus_K0_J"]
               for dt in (0.02, 0.01)]
     ratio = errors[0] / errors[1]
     # global error O(h^4): 2^4 = 16 (measured 16.02); the band allows for higher-order terms
@@ -83,7 +83,7 @@ def test_drift_compensation_matters():
     """Without the projection the residual integrates up from RK4's local errors (measured
     1.6e-7 at 2 s, 1.6e-6 at 20 s on the unfold); with it it stays below the Gauss-Newton
     tolerance."""
-    runs = {dc: rs.run_scenario("unfold", ['sim.integrator="rk4"', "sim.duration=20",
+    runs = {dc: rs.run("unfold", ['sim.integrator="rk4"', "sim.duration=20",
                                            f"sim.drift_compensation={dc}"])
             for dc in ("true", "false")}
     with_dc = runs["true"].diagnostics["phi_norm"]
@@ -94,6 +94,6 @@ def test_drift_compensation_matters():
 
 
 def test_adaptive_integrator_conserves_energy_too():
-    s = rs.run_scenario("energy", ["sim.integrator=\"adaptive\""]).summary
+    s = rs.run("energy", ["sim.integrator=\"adaptive\""]).summary
     assert s["std_K_over_K0"] <= 1e-9
     assert s["max_phi"] <= PHI_TOL

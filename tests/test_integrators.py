@@ -92,7 +92,7 @@ def test_radau_at_loose_tolerances_completes(rtol, atol):
 
 
 def test_unbounded_max_step_runs():
-    r = rs.run_scenario("unfold", ["sim.max_step=inf", "sim.duration=1"])
+    r = rs.run("unfold", ["sim.max_step=inf", "sim.duration=1"])
     assert r.experiment.settings.resolved("max_step") == float("inf")
     assert not r.trajectory.partial and r.summary["max_phi"] <= PHI_TOL
 

@@ -158,7 +158,7 @@ def test_a_two_phase_mission_reproduces_the_unfold(tmp_path):
     """unlock + reconfigure from the canonical docked start is today's unfold: the runner
     hands the same x0 and dock pose to the same ClosedLoop and Radau: the samples are identical
     (any change of an input by one ulp moves Radau's step sequence, and the samples by ~1e-7)."""
-    ref = rs.run_scenario("unfold", ["sim.duration=10"])
+    ref = rs.run("unfold", ["sim.duration=10"])
     path = tmp_path / "two.toml"
     path.write_text("""
 [initial]

@@ -117,7 +117,7 @@ def test_plan_refuses_the_canonical_dock_and_its_end_is_where_the_unfold_ends():
     res = planner.plan(sc, search_docks=False)
     given = res.here.tried[0]
     assert given.complete and given.end["satellite"] < -0.3
-    run = rs.run_scenario(sc)
+    run = rs.run(sc)
     theta_sim = run.trajectory.x[-1, run.experiment.arm.active]
     assert np.abs(given.theta_end - theta_sim).max() < 1e-4
 

@@ -27,7 +27,7 @@ def check_converged(result: rs.RunResult, tol_final: float = 1e-3):
 
 @pytest.fixture(scope="module")
 def unfold():
-    return rs.run_scenario("unfold")
+    return rs.run("unfold")
 
 
 def test_unfold_reaches_the_papers_targets(unfold):
@@ -87,7 +87,7 @@ def test_estimator_decay_rate_is_gain_times_lambda_min():
     estimate then obeys e' = -A_psi^T K_omega Phi(theta, psi_hat) ~ -gain A_psi^T A_psi e, whose
     slowest mode decays at gain * lambda_min(A_psi^T A_psi) (7.8 1/s here). Fitted where that
     mode dominates (|e| from 1e-5 to 1e-9; O(|e|) nonlinearity, RK4 error 1e-12): 0.2 %."""
-    r = rs.run_scenario("unfold", ["control.kp=0.0", "control.kd=0.0", "sim.duration=3",
+    r = rs.run("unfold", ["control.kp=0.0", "control.kd=0.0", "sim.duration=3",
                                    'sim.integrator="rk4"', "estimator.initial_error="
                                    "{L1 = 1e-3, alpha1 = 1e-3, L2 = -1e-3, alpha2 = -1e-3}"])
     exp, traj = r.experiment, r.trajectory
@@ -115,7 +115,7 @@ def test_estimator_converges_during_the_unfold(unfold):
 def test_peak_torque_is_not_set_by_the_estimator_offset(unfold):
     """The derivative acts on the measured Q theta', not on psi_hat' (which holds the
     estimator's correction): the 5 cm / 0.1 rad start error no longer kicks th1 (80 N m before)."""
-    exact = rs.run_scenario("unfold", ["estimator.initial_error={}", "sim.duration=40"])
+    exact = rs.run("unfold", ["estimator.initial_error={}", "sim.duration=40"])
     peak, peak_exact = unfold.summary["peak_torque_Nm"], exact.summary["peak_torque_Nm"]
     assert peak <= 2.0 * peak_exact
     # PHYSICS.md section 5: about 15 N m (th1) and 0.5 rad/s without the offset
@@ -130,9 +130,9 @@ def test_saturation_clips_at_the_urdf_effort_and_is_reported():
     """Kp = 20 would ask 56 N m of th1 at t = 0; th1..th3 are limited to 50 N m, th4..th6 to
     20 N m (models/reconf6.urdf.xacro). Clipped for 10 ms, the unfold still converges."""
     gains = ["control.kp=20.0", "control.kd=60.0"]
-    free = rs.run_scenario("unfold", gains + ["control.saturate=false", "sim.duration=1"])
+    free = rs.run("unfold", gains + ["control.saturate=false", "sim.duration=1"])
     assert free.summary["peak_torque_Nm"] > 50.0 and not free.summary["saturation"]["enabled"]
-    r = rs.run_scenario("unfold", gains)
+    r = rs.run("unfold", gains)
     check_converged(r)
     sat = r.summary["saturation"]
     effort = np.array(list(sat["effort_Nm"].values()))
@@ -144,7 +144,7 @@ def test_saturation_clips_at_the_urdf_effort_and_is_reported():
 
 
 def test_a_run_that_has_not_settled_says_so():
-    s = rs.run_scenario("unfold", ["sim.duration=10"]).summary
+    s = rs.run("unfold", ["sim.duration=10"]).summary
     assert s["settling_time_s"] is None
     assert "not settled" in format_summary(s)
 
@@ -152,7 +152,7 @@ def test_a_run_that_has_not_settled_says_so():
 def test_a_length_driven_into_its_stop_stops_the_run():
     """Stiff, underdamped gains overshoot a 2.0 m target: the run stops at the first sample
     past L = 2.0 m, names the joint, value, limit and time, and keeps what it computed."""
-    r = rs.run_scenario("unfold", ["target.psi={L1 = 2.0, alpha1 = 0.0, L2 = 2.0, alpha2 = 0.0}",
+    r = rs.run("unfold", ["target.psi={L1 = 2.0, alpha1 = 0.0, L2 = 2.0, alpha2 = 0.0}",
                                    "control.kp=50", "control.kd=2", "sim.duration=10"])
     traj, s = r.trajectory, r.summary
     assert traj.partial and s["partial"]
@@ -167,7 +167,7 @@ def test_a_length_driven_into_its_stop_stops_the_run():
 
 def test_the_free_run_meets_the_length_stop_too():
     """energy-high run for 10 s instead of 1 s: L2 reaches 2.0 m after about 1.1 s."""
-    r = rs.run_scenario("energy-high", ["sim.duration=10"])
+    r = rs.run("energy-high", ["sim.duration=10"])
     assert r.trajectory.partial and 1.0 < r.trajectory.t[-1] < 1.2
     assert r.summary["end_stop"]["joint"] == "cyl2_length"
 
@@ -192,8 +192,8 @@ def test_printed_sign_diverges_and_corrected_law_converges():
     """With an exact estimate, V' = -psi'^T Kd psi' <= 0 for the corrected law (PHYSICS.md
     section 1); the printed sign is positive feedback."""
     exact = ["estimator.initial_error={}", "sim.duration=5"]
-    printed = rs.run_scenario("unfold", exact + ["control.printed_sign=true"])
-    corrected = rs.run_scenario("unfold", exact)
+    printed = rs.run("unfold", exact + ["control.printed_sign=true"])
+    corrected = rs.run("unfold", exact)
     V_printed, V = lyapunov(printed), lyapunov(corrected)
     # positive feedback: V grows and the run blows up or leaves the reachable set within 1 s
     assert printed.trajectory.partial or V_printed[-1] > 10 * V_printed[0]
@@ -213,14 +213,14 @@ def test_printed_sign_diverges_and_corrected_law_converges():
     ("unfold", ["sim.integrator=\"adaptive\""]),
 ])
 def test_other_reconfigurations_converge(name, overrides):
-    check_converged(rs.run_scenario(name, overrides))
+    check_converged(rs.run(name, overrides))
 
 
 def test_target_is_reached_under_gravity():
     """G = 1 m/s^2 along -z (the arm's weight needs ~14 N m of th2): with the compensation g_theta,
     g_psi of Eq. (12) the steady state is the target; without it the P term alone would hold
     the weight with an offset G_psi / Kp of order 1 m or rad."""
-    r = rs.run_scenario("unfold", ["sim.gravity=[0.0, 0.0, -1.0]"])
+    r = rs.run("unfold", ["sim.gravity=[0.0, 0.0, -1.0]"])
     check_converged(r, tol_final=1e-4)
     assert r.summary["peak_torque_Nm"] > 10.0 and not r.summary["saturation"]["active"]
 

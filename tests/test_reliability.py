@@ -205,9 +205,9 @@ def _bad_trajectory(system, x0, settings, n_good: int, n: int = 30):
 def test_non_finite_diagnostics_truncate_the_run(work, capsys, monkeypatch):
     """A state that is finite but not physical ended in LinAlgError in the diagnostics (exit 1,
     nothing written): now the run keeps the samples before it, partial, exit 3, strict JSON."""
-    from reconfsim import pipeline
+    from reconfsim import arm_run
 
-    monkeypatch.setattr(pipeline, "simulate", lambda system, x0, duration, settings, progress:
+    monkeypatch.setattr(arm_run, "simulate", lambda system, x0, duration, settings, progress:
                         _bad_trajectory(system, x0, settings, 12))
     out = work.parent / "out"
     rc, stdout, err = run_main(["run", "--scenario", "unfold", "--out", str(out)], capsys)
@@ -219,12 +219,12 @@ def test_non_finite_diagnostics_truncate_the_run(work, capsys, monkeypatch):
 
 
 def test_integrator_exceptions_are_a_stopped_run(work, capsys, monkeypatch):
-    from reconfsim import pipeline
+    from reconfsim import arm_run
 
     def fail(*args, **kwargs):
         raise ValueError("array must not contain infs or NaNs")
 
-    monkeypatch.setattr(pipeline, "simulate", fail)
+    monkeypatch.setattr(arm_run, "simulate", fail)
     out = work.parent / "out"
     rc, stdout, err = run_main(["run", "--scenario", "unfold", "--out", str(out),
                                 "--no-plots"], capsys)
@@ -242,12 +242,12 @@ def test_summary_non_finite_figures_are_null_with_a_reason(tmp_path):
 def test_last_resort_handler_names_the_phase(work, capsys, monkeypatch):
     """A bug (here: an injected TypeError in the diagnostics) is one line naming the phase,
     exit 1; --debug adds the traceback."""
-    from reconfsim import pipeline
+    from reconfsim import arm_run
 
     def broken(exp, traj):
         raise TypeError("injected bug")
 
-    monkeypatch.setattr(pipeline, "diagnose", broken)
+    monkeypatch.setattr(arm_run, "diagnose", broken)
     out = work.parent / "out"
     args = ["run", "--scenario", "unfold", "--set", "sim.duration=0.1", "--no-plots",
             "--out", str(out)]
@@ -648,14 +648,20 @@ def test_sigint_in_every_phase_saves_the_computed_samples(tmp_path, point, kept)
 
 
 def test_sigint_inside_a_numba_compile(tmp_path):
-    """Ctrl-C during the first (cold-cache) compile gave a traceback: now one line, exit 3."""
+    """Ctrl-C during the first (cold-cache) compile gave a traceback: now one line, exit 3.
+    The model is being prepared then: the Ctrl-C is held until it is, and the run keeps its
+    initial state, partial (as every kind does)."""
+    out = tmp_path / "out"
     r = _cli("run", "--scenario", "unfold", "--set", "sim.duration=1", "--out",
-             str(tmp_path / "out"), env={"RECONFSIM_SIGNAL_AT": "numba-compile#2:INT",
-                                         "NUMBA_CACHE_DIR": str(tmp_path / "cache")})
+             str(out), env={"RECONFSIM_SIGNAL_AT": "numba-compile#2:INT",
+                            "NUMBA_CACHE_DIR": str(tmp_path / "cache")})
     assert r.returncode == 3, r.stderr
     assert r.stderr.strip().splitlines() == [
-        "error: interrupted while preparing: nothing was written"], r.stderr
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["cache"]
+        f"error: unfold.toml: run stopped early: interrupted while preparing, at t = 0 s; the "
+        f"computed part is in {out}/ (partial)"], r.stderr
+    res = rs.read_result(out)
+    assert res.partial and len(res.arrays["t"]) == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cache", "out"]
 
 
 def test_a_real_ctrl_c_from_outside(tmp_path):
@@ -718,7 +724,7 @@ def test_public_api_has_what_the_notebooks_use():
         used |= {m for c in cells if c["cell_type"] == "code"
                  for m in re.findall(r"\brs\.(\w+)", "".join(c["source"]))}
     assert used and used <= set(rs.__all__), used - set(rs.__all__)
-    for name in ("read_result", "run_scenario", "execute", "write_run", "format_summary",
+    for name in ("read_result", "run", "write_run", "format_summary",
                  "ProximalWeld", "kkt_acceleration"):
         assert name in rs.__all__ and getattr(rs, name)
 

@@ -321,7 +321,13 @@ def test_ctrl_c_in_a_mission_keeps_its_samples(work, capsys, monkeypatch, point,
         assert "phase[3] (reconfigure): interrupted at t = " in err
     else:
         assert n == kept and res.summary["samples"] == n, (point, n)
-    if n < 13580:
+    if point == "diagnosing":  # every sample kept, diagnosed up to the first, as every kind
+        assert res.partial and res.summary["diagnosed_samples"] == 1
+        assert "interrupted while diagnosing" in res.summary["message"]
+        assert np.isfinite(res.arrays["ee_position"][0]).all()
+        assert np.isnan(res.arrays["ee_position"][1:]).all()
+        assert np.isfinite(res.arrays["q"]).all() and "clearance_self" not in res.arrays
+    elif n < 13580:
         assert res.partial and "interrupted" in res.summary["message"], res.summary
         assert np.isfinite(res.arrays["q"]).all()
         if kept == 1801:  # the samples end where phase 3 starts: t = 9 s, after the dock and
@@ -331,14 +337,16 @@ def test_ctrl_c_in_a_mission_keeps_its_samples(work, capsys, monkeypatch, point,
             assert [e["kind"] for e in res.summary["events"]] == ["dock", "unlock"]
     else:  # the run was complete: so is the result, and the summary says what stopped
         assert not res.partial and res.summary["interrupted"] == point, res.summary
-    if point in ("figures", "diagnosing"):
+    if point == "figures":
         assert res.summary["figures"] == []
+    if point == "diagnosing":  # the figures of a partly diagnosed run are drawn
+        assert res.summary["figures"] == ["figures/mission_timeline.png"]
 
 
 # andrews: 0.03 s at dt = 0.1 ms, 301 samples; a progress report after every sample
 # (n // 200 = 1), so progress#50 comes at sample 50, t = 5 ms, and keeps samples 0..50; the
 # diagnostics pass a checkpoint every 256 samples
-MECHANISM_POINTS = [("preparing", 1), ("progress#50", 51), ("diagnose", 256),
+MECHANISM_POINTS = [("preparing", 1), ("progress#50", 51), ("diagnose", 301),
                     ("figures", 301), ("writing", 301)]
 
 
@@ -348,7 +356,13 @@ def test_ctrl_c_in_a_mechanism_run_keeps_its_samples(work, capsys, monkeypatch, 
                             *(() if point == "figures" else ("--no-plots",)))
     n = len(res.arrays["t"])
     assert n == kept == res.summary["samples"], (point, n)
-    if n < 301:
+    if point == "diagnose":  # every sample kept, the diagnostics NaN after the 256 done
+        assert res.partial and res.summary["diagnosed_samples"] == 256
+        qdd = res.arrays["qdd"]
+        assert np.isfinite(qdd[:256]).all() and np.isnan(qdd[256:]).all()
+        assert (res.arrays["rank"][256:] == -1).all()
+        assert res.summary["testset"]["digits"] is None  # t = 0.03 s is sample 300
+    elif n < 301:
         assert res.partial and "interrupted" in res.summary["message"]
         assert res.summary["testset"]["digits"] is None  # t = 0.03 s was not reached
     else:

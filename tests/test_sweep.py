@@ -318,7 +318,7 @@ def test_diagnostics_equal_the_per_sample_evaluation_and_pinocchio_energy():
     from reconfsim import pipeline
     from reconfsim.constraint import singular_values
 
-    run = pipeline.run_scenario("unfold", ["sim.duration=0.5", "sim.dt=0.01"])
+    run = pipeline.run("unfold", ["sim.duration=0.5", "sim.dt=0.01"])
     exp, traj, diag = run.experiment, run.trajectory, run.diagnostics
     system, arm = exp.system, exp.arm
     nq, nv = system.nq, system.nv
