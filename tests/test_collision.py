@@ -16,6 +16,8 @@ import pytest
 import reconfsim as rs
 from reconfsim.collision import Clearance, contact_intervals, reference_q
 
+from coal_reference import CONSTANT_TOL, random_configurations, reference
+
 # coal's GJK/EPA tolerance is 1e-6 (relative to the shapes' sizes of ~1 m): 1e-5 m covers it.
 DIST_TOL = 1e-5
 # EPA's penetration depth between two curved shapes (a tube through a drum) stops on a polytope
@@ -107,6 +109,51 @@ def test_pair_rule_keeps_contacts_a_motion_makes(arm):
     qs = np.clip(lo + (hi - lo) * rng.random((20, arm.model.nq)), -math.pi, math.pi)
     d = np.array([cl.distances(q) for q in qs])
     assert (np.ptp(d, axis=0) > 1e-4).all()
+
+
+# Clearance's coal calls keep coal's default GJK tolerance (1e-6): against the reference's GJK run
+# to 1e-10 they stop up to 4.1e-6 m short (measured over 900 random configurations): 1e-5 m.
+REFERENCE_TOL = 1e-5
+# EPA's depth between two curved shapes stops on a polytope of their Minkowski difference: two
+# calls with different starting guesses gave depths up to 3.5e-4 of the depth apart (3.8e-5 m at
+# 0.109 m, a tube through a drum); penetrations get 1e-3 of their depth on top.
+EPA_REL = 1e-3
+RESAMPLED = 300  # random configurations (the pair rule itself samples 48)
+
+
+def test_every_constant_distance_exclusion_is_constant(arm):
+    """Each pair the rule drops as "constant distance" keeps its distance, to coal's GJK scatter
+    (CONSTANT_TOL, 1e-6 m), over 300 fresh configurations uniform in the full URDF ranges (the
+    rule samples 48 in [-pi, pi]); a real dependence moves a distance by centimetres."""
+    ref = reference(arm.urdf)
+    index = {ref.names(p): p for p in itertools.combinations(range(len(ref.body)), 2)}
+    constant = [label for label, why in Clearance(arm).excluded.items()
+                if why == "constant distance"]
+    assert len(constant) >= 5  # the drums on their mounts and the wrist's drums
+    pairs = [index[frozenset(label.split(" / "))] for label in constant]
+    d = np.array([ref.distances(q, pairs)
+                  for q in random_configurations(ref.model, RESAMPLED, seed=271)])
+    varying = {k: v for k, v in zip(constant, np.ptp(d, axis=0)) if not v < CONSTANT_TOL}
+    assert not varying, varying
+
+
+def test_clearance_minima_equal_an_all_pairs_coal_reference(arm):
+    """Clearance's satellite and self minima at 300 random configurations (full URDF ranges)
+    equal those of every pair kept by the tests' own rule (tests/coal_reference.py: rigid groups
+    from the URDF tree, the joints' design contacts written out, constant pairs found by its own
+    sampling), each distance a fresh coal call. A pair the module drops that the rule keeps
+    shows as a minimum the module misses."""
+    ref = reference(arm.urdf)
+    cl = Clearance(arm)
+    Q = random_configurations(ref.model, RESAMPLED, seed=272)
+    expected = ref.minima_along(Q)
+    got = np.array([cl.minima(q) for q in Q])
+    missing = {ref.names(p) for p in ref.pairs} - {frozenset(p.names) for p in cl.pairs}
+    excess = np.abs(got - expected) - (REFERENCE_TOL + EPA_REL * np.maximum(-expected, 0.0))
+    worst = excess.max(axis=0)  # satellite, self [m] beyond the tolerance
+    assert worst.max() <= 0.0, (worst, missing)
+    # the sample is not vacuous: contacts of both kinds, and clear configurations
+    assert (expected < 0).any(axis=0).all() and (expected > 0).any(axis=0).all()
 
 
 def test_contact_intervals_from_distances():
