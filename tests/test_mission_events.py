@@ -149,7 +149,8 @@ def test_the_capture_impulse_balances_momentum(fast):
     v_minus = v[act]
     v_plus = v_minus - np.linalg.solve(M, A.T @ Lam)
     # round-off: Lambda round-trips through JSON exactly (repr); the code's and these solves
-    # differ by ~cond(M) cond(A) eps ~ 1e-14 relative (measured 6e-15): 1e-10 leaves margin
+    # differ by at most cond(M) cond(A) eps = 1.5e4 * 10 * 2.2e-16 ~ 3e-11 relative (measured
+    # 6e-15): 1e-10
     assert np.abs(A @ v_plus).max() <= 1e-10 * np.abs(A @ v_minus).max()
     assert np.abs(v_plus).max() <= 1e-10 * np.abs(v_minus).max()
     assert np.abs(Lam[:3]).max() > 0.1  # [N s] a real impulse: ~15 kg at 2.4 cm/s

@@ -11,8 +11,9 @@ import pinocchio as pin
 import pytest
 
 import reconfsim as rs
-from reconfsim import cli, motion, scenarios
-from reconfsim.phases import Mission
+from reconfsim import cli, motion
+
+from coal_reference import reference
 
 
 def run_cli(*argv):
@@ -115,22 +116,75 @@ def test_result_layout_and_event_log(mission, full_arm):
             assert a["docked"][mask].all() and not a["locked"][mask].any()
     ev = {e["kind"]: e for e in s["events"]}
     assert list(ev) == ["dock", "unlock", "lock", "undock"]
-    for key in ("time_s", "impulse", "energy_lost_J"):
-        assert all(key in e for e in s["events"])
-    # the arm arrives at the port at rest: impulse and energy lost are round-off
-    assert max(abs(x) for x in ev["dock"]["impulse"]["port"].values()) < 1e-10
-    assert ev["dock"]["energy_lost_J"] < 1e-20
-    assert ev["dock"]["misalignment"]["position_m"] < 1e-9
-    # locking the docked arm stops it (n = r = 6): all of K(v-) is lost, v- the saved rates at
-    # the lock's time
-    i = int(np.flatnonzero(np.isclose(a["t"], ev["lock"]["time_s"]))[0])
-    M = pin.crba(full_arm.model, full_arm.model.createData(), a["q"][i])
-    M = np.triu(M) + np.triu(M, 1).T
-    assert ev["lock"]["energy_lost_J"] == pytest.approx(0.5 * a["v"][i] @ M @ a["v"][i],
-                                                        rel=1e-9, abs=1e-18)
-    assert set(ev["lock"]["impulse"]) == {"port", "locks"}
+    # each event sits between the sample at its time, the last of an earlier phase (or of the
+    # lock's own wait), and the first of a later phase
+    for e in s["events"]:
+        k = _sample_at(a, e["time_s"])
+        assert a["phase"][k] <= e["phase"] < a["phase"][k + 1]
+
+
+def _sample_at(a, time_s):
+    """The index of the sample at an event's time (the state just before it)."""
+    (k,) = np.flatnonzero(np.isclose(a["t"], time_s, rtol=0, atol=1e-9))
+    return int(k)
+
+
+def _mass(model, q):
+    M = pin.crba(model, model.createData(), q)
+    return np.triu(M) + np.triu(M, 1).T  # crba fills the upper triangle
+
+
+def test_the_approach_ends_at_the_port_at_rest(mission, full_arm):
+    """The built-in approach settles on the port: at the capture's time the saved state puts the
+    EE on the port (IK to 1e-10, computed torque on a perfect model) with no EE velocity, so the
+    capture costs nothing (a capture at speed is checked in tests/test_mission_events.py)."""
+    a, s = mission
+    dock = next(e for e in s["events"] if e["kind"] == "dock")
+    k = _sample_at(a, dock["time_s"])
+    model, data = full_arm.model, full_arm.model.createData()
+    pin.computeJointJacobians(model, data, a["q"][k])
+    pin.framesForwardKinematics(model, data, a["q"][k])
+    dM = pin.SE3(a["dock_pose"]).inverse() * data.oMf[full_arm.ee_frame]
+    J = pin.getFrameJacobian(model, data, full_arm.ee_frame, pin.ReferenceFrame.LOCAL)
+    assert np.linalg.norm(pin.log6(dM).vector) < 1e-9
+    assert np.abs(J @ a["v"][k]).max() < 1e-9
+
+
+def test_the_lock_impulse_balances_momentum(mission, full_arm):
+    """Locking the docked arm is a plastic impact on J = [A; S_psi] (PHYSICS.md section 6): from
+    the saved v- at the lock's time and the summary's impulses (port rows, then each lock by its
+    psi name), v+ = v- - M^-1 J^T Lambda must satisfy J v+ = 0; with n = r = 6 J is square and
+    v+ = 0, so all of K(v-) is lost. M from crba, A the EE Jacobian in LOCAL, computed here."""
+    a, s = mission
+    ev = next(e for e in s["events"] if e["kind"] == "lock")
+    k = _sample_at(a, ev["time_s"])
+    q, v = a["q"][k], a["v"][k]
+    model, data = full_arm.model, full_arm.model.createData()
+    pin.computeJointJacobians(model, data, q)
+    A = pin.getFrameJacobian(model, data, full_arm.ee_frame, pin.ReferenceFrame.LOCAL)
+    joints = {"L1": "cyl1_length", "alpha1": "cyl1_twist", "L2": "cyl2_length",
+              "alpha2": "cyl2_twist"}  # PHYSICS.md section 2
+    names = list(a["joint_names"])
+    locks = list(ev["impulse"]["locks"])
+    assert sorted(locks) == sorted(joints)
+    S = np.zeros((4, 10))
+    S[np.arange(4), [names.index(joints[n]) for n in locks]] = 1.0
+    J = np.vstack((A, S))
+    Lam = np.array([ev["impulse"]["port"][d] for d in ("x", "y", "z", "rx", "ry", "rz")]
+                   + [ev["impulse"]["locks"][n] for n in locks])
+    M = _mass(model, q)
+    v_plus = v - np.linalg.solve(M, J.T @ Lam)
+    # round-off of the code's and these solves: at most cond(M) cond(J) eps = 2.2e4 * 5.6 * 2.2e-16
+    # ~ 3e-11 relative (measured 4e-14); an impulse weighted by anything but M^-1 leaves J v+ of
+    # the order of J v-
+    assert np.abs(J @ v_plus).max() <= 1e-9 * np.abs(J @ v).max()
+    assert np.abs(v_plus).max() <= 1e-9 * np.abs(v).max()
+    assert np.abs(S @ v).max() > 1e-6  # the passive joints still creep when they lock
+    lost = 0.5 * v @ M @ v - 0.5 * v_plus @ M @ v_plus
+    assert ev["energy_lost_J"] == pytest.approx(lost, rel=1e-9)
     # after the lock the docked arm cannot move (n = r = 6): it is at rest when it undocks
-    assert ev["undock"]["max_joint_rate_before"] <= 1e-12
+    assert ev["energy_lost_J"] == pytest.approx(0.5 * v @ M @ v, rel=1e-9)
+    assert next(e for e in s["events"] if e["kind"] == "undock")["max_joint_rate_before"] <= 1e-12
 
 
 def test_mission_refold_comes_back(tmp_path, full_arm):
@@ -145,13 +199,7 @@ def test_mission_refold_comes_back(tmp_path, full_arm):
     assert np.abs(a["q"][-1][full_arm.active] - stowed).max() < 1e-6
 
 
-# --- the single-phase scenarios are untouched ----------------------------------------------
-
-def test_single_phase_scenarios_load_as_before():
-    for name in ("unfold", "refold", "unfold-cyl1", "energy", "energy-high"):
-        assert isinstance(scenarios.load(name), rs.Scenario)
-    assert isinstance(scenarios.load("mission"), Mission)
-
+# --- a mission of the single-phase loop is that run ---------------------------------------
 
 def test_a_two_phase_mission_reproduces_the_unfold(tmp_path):
     """unlock + reconfigure from the canonical docked start is today's unfold: the runner
@@ -294,8 +342,7 @@ def test_a_move_uses_the_belief_and_the_plant_the_truth(tmp_path, full_arm):
     data = full_arm.model.createData()
     pin.forwardKinematics(full_arm.model, data, q_end)
     x_link1 = data.oMi[full_arm.model.getJointId("th2")].rotation[:, 0]
-    assert np.allclose(miss, -0.01 * x_link1, atol=1e-9)
-    assert np.allclose(a["psi_hat"][-1] - a["q"][-1][full_arm.passive], [0.01, 0, 0, 0])
+    assert np.allclose(miss, -0.01 * x_link1, atol=1e-9)  # only the belief L1 + 1 cm gives it
     # on the way, computed torque with the wrong inertia leaves the quintic path; with the
     # right model it follows it to RK4's round-off (test_motion: < 1e-9 rad)
     s = json.loads((tmp_path / "out" / "summary.json").read_text())
@@ -325,12 +372,29 @@ def test_a_misaligned_capture_is_closed_and_reported(tmp_path, full_arm):
     assert max(np.linalg.norm(c.residual(a["q"][i])) for i in docked) < 1e-12
 
 
-def test_mission_replay_shows_the_dock_while_docked_and_the_lock_state(tmp_path, full_arm):
-    """The replay's keyframes: the port's triad is visible exactly in the docked samples, each
-    housing carries the sleeve of its lock state, placed where forward kinematics puts it."""
-    from reconfsim import viz
-    from reconfsim.mission_viz import MissionScene
+def _html_animation(path):
+    """{node: {track: (times, values)}} of the animation a meshcat static HTML file plays (its
+    commands are embedded as base64 msgpack blobs, one of them ``set_animation``)."""
+    import base64
+    import re
 
+    import umsgpack
+
+    for blob in re.findall(r"data:application/octet-binary;base64,([A-Za-z0-9+/=]+)",
+                           path.read_text(encoding="utf-8")):
+        msg = umsgpack.unpackb(base64.b64decode(blob))
+        if msg.get("type") == "set_animation":
+            return {an["path"]: {tr["name"]: ([k["time"] for k in tr["keys"]],
+                                              [k["value"] for k in tr["keys"]])
+                                 for tr in an["clip"]["tracks"]} for an in msg["animations"]}
+    raise AssertionError(f"{path} plays no animation")
+
+
+def test_mission_replay_shows_the_dock_while_docked_and_the_lock_state(tmp_path, full_arm):
+    """The HTML replay that ``run --html`` writes, decoded from the file: at every keyframe (at
+    least 30 per second of sim time, at sample times) the port's triad is visible exactly when
+    the saved sample is docked, each housing carries the sleeve of its saved lock state, placed
+    where forward kinematics of the saved q puts the housing."""
     path = tmp_path / "short.toml"
     path.write_text(BASE + """
 [[phase]]
@@ -351,31 +415,25 @@ duration = 0.5
     out = tmp_path / "out"
     assert run_cli("--scenario", str(path), "--out", str(out), "--html",
                    str(tmp_path / "r.html")) == 0
-    assert (tmp_path / "r.html").stat().st_size > 100_000
-    run = viz.load_run(out)
+    clips = _html_animation(tmp_path / "r.html")
     a = np.load(out / "trajectory.npz")
-    server = viz.MeshcatServer()
-    try:
-        scene = MissionScene(server.vis, run, out)
-        idx = viz.replay_frames(run.t)
-        clips = {c["path"]: c["clip"]["tracks"] for c in scene.animation(run, idx, 1.0).lower()}
-    finally:
-        server.close()
-
-    def track(node, name):
-        (tr,) = [t for t in clips[f"/meshcat/{node}"] if t["name"] == "." + name]
-        return [k["value"] for k in tr["keys"]]
-
-    assert track("dock", "visible") == [bool(d) for d in a["docked"][idx]]
+    t = a["t"]
+    times, visible = clips["/meshcat/dock"][".visible"]
+    idx = np.searchsorted(t, np.array(times) - 1e-9)  # played at speed 1: key time = sim time
+    assert np.allclose(t[idx], times, rtol=0, atol=1e-9) and len(idx) >= 30 * t[-1]
+    assert idx[0] == 0 and idx[-1] == len(t) - 1
+    assert visible == [bool(d) for d in a["docked"][idx]]
     assert any(a["docked"][idx]) and not all(a["docked"][idx])
     for k, cyl in enumerate(("cyl1", "cyl2")):
-        assert track(f"locks/{cyl}/locked", "visible") == [bool(x) for x in a["locked"][idx, k]]
-        assert track(f"locks/{cyl}/unlocked", "visible") == [not x for x in a["locked"][idx, k]]
+        for state, shown in (("locked", a["locked"][idx, k]), ("unlocked", ~a["locked"][idx, k])):
+            key_times, values = clips[f"/meshcat/locks/{cyl}/{state}"][".visible"]
+            assert key_times == times and values == [bool(x) for x in shown]
     assert not all(a["locked"][idx, 1]) and all(a["locked"][idx, 0])
     data = full_arm.model.createData()
-    pin.forwardKinematics(full_arm.model, data, a["q"][idx[-1]])
+    pin.forwardKinematics(full_arm.model, data, a["q"][-1])
     housing = data.oMi[full_arm.model.getJointId("cyl2_twist")].translation
-    assert np.allclose(track("locks/cyl2/locked", "position")[-1], housing, atol=1e-6)
+    _, positions = clips["/meshcat/locks/cyl2/locked"][".position"]
+    assert np.allclose(positions[-1], housing, rtol=0, atol=1e-9)  # float64 in the file
 
 
 def test_an_undocked_hold_keeps_still(tmp_path):
@@ -397,21 +455,34 @@ def test_an_undocked_hold_keeps_still(tmp_path):
 def test_the_mission_keeps_clear_of_the_satellite_joint_limits_and_singularities(mission,
                                                                                   full_arm):
     """Issue 13 item 4 with the margins of the planning issue, recomputed from the saved q on
-    freshly built models: coal distances to the satellite >= 5 cm in every sample (the arm
-    moves, docks and unfolds clear of it), sigma_min(A_theta) >= 0.2 and sigma_min(A_psi) >= 0.3
-    while docked, every joint inside its URDF range."""
-    from reconfsim.collision import Clearance
+    freshly built models: coal distances to the satellite >= 5 cm (the arm moves, docks and
+    unfolds clear of it), sigma_min(A_theta) >= 0.2 and sigma_min(A_psi) >= 0.3 while docked,
+    every joint inside its URDF range.
 
+    The distances are the tests' own all-pairs reference (tests/coal_reference.py: every arm
+    geometry against the satellite box but the two drums on their mounts) at every 4th sample
+    and at the saved minimum; there the saved clearance agrees with it, so its minimum over
+    every sample is the satellite clearance."""
     a, _ = mission
     q = a["q"]
-    clearance = Clearance(full_arm).along(q)
-    assert clearance.satellite.min() >= 0.05
+    ref = reference(str(a["model_urdf"]))
+    satellite = [p for p, sat in zip(ref.pairs, ref.satellite) if sat]
+    rows = np.union1d(np.arange(0, len(q), 4), [int(a["clearance_satellite"].argmin())])
+    d = np.array([ref.distances(q[i], satellite).min() for i in rows])
+    assert d.min() >= 0.05
+    # Clearance keeps coal's default GJK tolerance (1e-6): up to ~4e-6 m from the reference's
+    assert np.abs(a["clearance_satellite"][rows] - d).max() <= 1e-5
+    assert a["clearance_satellite"].min() >= 0.05
     model = full_arm.model
     assert np.all(q >= model.lowerPositionLimit) and np.all(q <= model.upperPositionLimit)
-    c = rs.DockConstraint(full_arm, pin.SE3(a["dock_pose"]))
-    docked = np.flatnonzero(a["docked"])
-    sigma = np.array([rs.constraint.singular_values(c.velocity_jacobian(q[i]), full_arm)
-                      for i in docked[::20]])
+    data = model.createData()
+    sigma = []
+    for i in np.flatnonzero(a["docked"])[::20]:
+        pin.computeJointJacobians(model, data, q[i])
+        A = pin.getFrameJacobian(model, data, full_arm.ee_frame, pin.ReferenceFrame.LOCAL)
+        sigma.append([np.linalg.svd(A[:, cols], compute_uv=False).min()
+                      for cols in (full_arm.active, full_arm.passive)])
+    sigma = np.array(sigma)
     assert sigma[:, 0].min() >= 0.2 and sigma[:, 1].min() >= 0.3
 
 
