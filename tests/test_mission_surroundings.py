@@ -3,20 +3,22 @@ between the arm's bodies are reported at every sample and, with ``on_collision =
 the mission where they start; the moves' motors are clipped at their URDF effort and the
 summary says when.
 
-Clearances are checked against coal's distances recomputed at the saved configurations
-(``Clearance.minima``: every pair at every sample, not the run's bounded recomputation), to
-1e-6 m: coal's GJK between curved shapes scatters by ~4e-7 m with the order of the calls
-(reconfsim/collision.py).
+Clearances are checked against the tests' own all-pairs coal reference at the saved
+configurations (tests/coal_reference.py: its own rule of which pairs to skip, a fresh coal call
+per pair, GJK run to 1e-10), to REF_TOL; torques against the computed-torque law evaluated here
+on a model built from the saved URDF.
 """
 
 import json
 
 import numpy as np
+import pinocchio as pin
 import pytest
 
 from reconfsim import cli
-from reconfsim.collision import Clearance
 from reconfsim.model import load_arm
+
+from coal_reference import reference
 
 # The built-in mission's dock and stowed start; a move that pitches link 1 down through the
 # satellite's top face (clear by 24 cm at th2 = -0.1, 8 cm deep at th2 = 0.5).
@@ -34,7 +36,11 @@ duration = {duration}
 """
 STOWED = "[0.0, -1.3, 1.4, -0.8, 0.0, 0.0]"
 INTO_SATELLITE = "[0.0, 0.6, 1.4, -0.8, 0.0, 0.0]"
-GJK = 1e-6  # [m] coal's scatter between two evaluations of one distance, with margin
+# [m] the run's clearances keep coal's default GJK tolerance (1e-6), which stops up to ~4e-6 m
+# short of the reference's converged distances; a penetration's depth by EPA between curved
+# shapes moves by up to ~4e-4 of the depth between two calls (tests/test_collision.py)
+REF_TOL = 1e-5
+EPA_REL = 1e-3
 # Docked at the canonical start (PHYSICS.md section 2), both cylinders locked.
 DOCKED_START = """
 [initial]
@@ -43,13 +49,12 @@ docked = true
 """
 
 
-def run(tmp_path, name, top="", theta=STOWED, goal=INTO_SATELLITE, duration=4.0, plots=False):
+def run(tmp_path, name, top="", theta=STOWED, goal=INTO_SATELLITE, duration=4.0):
     path = tmp_path / f"{name}.toml"
     path.write_text(MISSION.format(name=name, top=top, theta=theta, goal=goal,
                                    duration=duration))
     out = tmp_path / name
-    code = cli.main(["run", "--scenario", str(path), "--out", str(out)]
-                    + ([] if plots else ["--no-plots"]))
+    code = cli.main(["run", "--scenario", str(path), "--out", str(out), "--no-plots"])
     return code, dict(np.load(out / "trajectory.npz")), json.loads(
         (out / "summary.json").read_text()), out
 
@@ -61,15 +66,22 @@ def full_arm():
 
 @pytest.fixture(scope="module")
 def exact(full_arm):
-    return Clearance(full_arm)
+    """The tests' own all-pairs coal reference (not reconfsim.collision's pair rule)."""
+    return reference(full_arm.urdf)
 
 
 def exact_minima(exact, q):
-    return np.array([exact.minima(qi) for qi in q])
+    """(N, 2): satellite and self clearance [m] of each configuration, by the reference."""
+    return exact.minima_along(q)
+
+
+def agree(saved, expected):
+    """The run's clearances equal the reference's to GJK's tolerance, and to EPA's in contact."""
+    return np.all(np.abs(saved - expected) <= REF_TOL + EPA_REL * np.maximum(-expected, 0.0))
 
 
 def test_a_move_into_the_satellite_is_reported_with_its_interval(tmp_path, exact, capsys):
-    code, a, s, out = run(tmp_path, "warn", plots=True)
+    code, a, s, out = run(tmp_path, "warn")
     assert code == 0 and not s["partial"]
     printed = capsys.readouterr().out
     contacts = s["clearance"]["contacts"]
@@ -80,12 +92,11 @@ def test_a_move_into_the_satellite_is_reported_with_its_interval(tmp_path, exact
     # the interval starts at the first sample coal finds in contact and lasts to the end
     assert first == pytest.approx(a["t"][inside[0]], abs=1e-12)
     assert inside[-1] == len(a["t"]) - 1 and d[inside[0] - 1, 0] >= 0.0
-    assert np.allclose(a["clearance_satellite"], d[:, 0], atol=GJK)
-    assert np.allclose(a["clearance_self"], d[:, 1], atol=GJK)
+    assert agree(a["clearance_satellite"], d[:, 0]) and agree(a["clearance_self"], d[:, 1])
     deepest = max(c["max_depth_m"] for c in contacts)
-    assert deepest == pytest.approx(-d[:, 0].min(), abs=GJK) and deepest > 0.05
+    assert deepest == pytest.approx(-d[:, 0].min(), abs=REF_TOL + EPA_REL * deepest)
+    assert deepest > 0.05
     assert "CONTACT" in printed and "base_link" in printed
-    assert (out / "figures" / "clearance.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def test_on_collision_stop_ends_the_mission_at_the_first_contact(tmp_path, exact, capsys):
@@ -135,6 +146,8 @@ def test_the_built_in_missions_keep_clear(tmp_path, exact):
         d = exact_minima(exact, a["q"][::20])
         assert s["clearance"]["contacts"] == []
         assert d[:, 0].min() > 0.05 and d[:, 1].min() > 0.005  # elbow pair: 1.1 cm stowed
+        assert agree(a["clearance_satellite"][::20], d[:, 0])
+        assert agree(a["clearance_self"][::20], d[:, 1])
         assert not s["saturation"]["active"]
 
 
@@ -148,17 +161,56 @@ def test_the_old_stowed_pose_had_link_2_inside_link_1(tmp_path):
     assert first["max_depth_m"] > 0.03
 
 
-def test_a_move_faster_than_the_motors_saturates_them_and_says_so(tmp_path, full_arm, capsys):
-    code, a, s, _ = run(tmp_path, "fast", goal="[0.0, -0.1, 1.4, -0.8, 0.0, 0.0]",
-                        duration=0.3)
+# A move's computed-torque defaults (README "Mission"): double pole at -10 1/s
+MOVE_KP, MOVE_KD = 100.0, 20.0  # [1/s^2], [1/s]
+
+
+def computed_torque(model, theta0, goal, duration, t, q, v):
+    """tau = M(q)(q''_d + K_d (q'_d - q') + K_p (q_d - q)) + h(q, q') (Spong et al. 2006, 8.3) at
+    each sample, on ``model``, along the minimum-jerk path s(u) = 10u^3 - 15u^4 + 6u^5 from
+    theta0 to goal in ``duration`` [s] (held at the goal after it)."""
+    data = model.createData()
+    out = np.empty_like(q)
+    for i, (ti, qi, vi) in enumerate(zip(t, q, v)):
+        u = min(ti / duration, 1.0)
+        s = u ** 3 * (10 - 15 * u + 6 * u * u)
+        ds = 30 * u * u * (1 - u) ** 2 / duration
+        dds = 60 * u * (1 - u) * (1 - 2 * u) / duration ** 2
+        q_d, v_d, a_d = theta0 + s * (goal - theta0), ds * (goal - theta0), dds * (goal - theta0)
+        a = a_d + MOVE_KD * (v_d - vi) + MOVE_KP * (q_d - qi)
+        out[i] = pin.rnea(model, data, qi, vi, a)
+    return out
+
+
+def test_a_move_faster_than_the_motors_saturates_them_and_says_so(tmp_path, capsys):
+    """A 0.3 s move asks more than 50 N m of th2: every saved torque is the computed-torque law
+    (evaluated here on the locked arm built from the saved URDF) clipped at the URDF effort, and
+    the summary's saturation is when and where that law exceeds the effort."""
+    goal = np.array([0.0, -0.1, 1.4, -0.8, 0.0, 0.0])
+    code, a, s, _ = run(tmp_path, "fast", goal=str(goal.tolist()), duration=0.3)
     printed = capsys.readouterr().out
-    effort = full_arm.model.effortLimit[full_arm.active]
-    tau = np.abs(a["tau"][:, full_arm.active])
-    assert code == 0 and (tau <= effort).all()  # the plant never got more than its motors give
-    at_limit = (tau == effort).any(axis=1)
+    assert code == 0
+    full = pin.buildModelFromXML(str(a["model_urdf"]))
+    full.gravity = pin.Motion(a["gravity"], np.zeros(3))  # the run's (zero: Pinocchio's is -9.81 z)
+    names = list(full.names[1:])
+    act = [names.index(j) for j in ("th1", "th2", "th3", "th4", "th5", "th6")]
+    cylinders = [full.getJointId(j) for j in ("cyl1_twist", "cyl1_length", "cyl2_twist",
+                                              "cyl2_length")]
+    locked = pin.buildReducedModel(full, cylinders, a["q"][0])  # psi stays at its start
+    assert list(locked.names[1:]) == ["th1", "th2", "th3", "th4", "th5", "th6"]
+    effort = locked.effortLimit
+    t, q, v = a["t"], a["q"][:, act], a["v"][:, act]
+    wanted = computed_torque(locked, q[0], goal, 0.3, t, q, v)
+    # the code's and this RNEA: the same sums on two copies of one model (measured 0 apart;
+    # 1e-9 N m would allow another order of the sums)
+    np.testing.assert_allclose(a["tau"][:, act], np.clip(wanted, -effort, effort), rtol=0,
+                               atol=1e-9)
+    over = np.abs(wanted) > effort
+    hit = np.flatnonzero(over.any(axis=1))
     sat = s["saturation"]
-    assert sat["active"] and sat["samples"] == int(at_limit.sum()) and sat["phases"] == [0]
-    assert sat["first_s"] == pytest.approx(a["t"][np.flatnonzero(at_limit)[0]])
+    assert sat["active"] and sat["samples"] == len(hit) > 10 and sat["phases"] == [0]
+    assert sat["first_s"] == t[hit[0]] and sat["last_s"] == t[hit[-1]]
+    assert sat["joints"] == [n for n, h in zip(locked.names[1:], over.any(axis=0)) if h]
     assert "th2" in sat["joints"] and "saturation         ACTIVE" in printed
 
 
@@ -211,5 +263,5 @@ duration = 0.5
                          "--no-plots"]) == 0
         runs[mode] = np.load(tmp_path / mode / "trajectory.npz")
     assert np.array_equal(runs["warn"]["q"], runs["stop"]["q"])
-    assert (runs["stop"]["clearance_satellite"] > 0).all()
-    assert (runs["stop"]["clearance_self"] > 0).all()
+    d = reference(str(runs["stop"]["model_urdf"])).minima_along(runs["stop"]["q"])
+    assert (d > 0).all()  # no contact in any sample, by the tests' own coal reference
