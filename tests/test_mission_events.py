@@ -25,7 +25,8 @@ ESTIMATOR_GAIN = 10.0  # [1/s] a reconfigure's default estimator_gain: K_omega =
 # The approach is too fast for the motors (th2 saturates from 0.2 s to 1.06 s), so the arm lags
 # its quintic path and is still closing in on the port when the move ends 0.15 s after it: the
 # EE arrives at 2.4 cm/s, 3-6 mm off, inside the (default) envelope. The controller believes L1
-# 2 mm and alpha1 5 mrad off; the reconfigure holds psi where it is.
+# 2 mm and alpha1 5 mrad off; the reconfigure holds psi where it is while the estimator
+# converges, and the lock waits for |psi_hat - psi_d| and |psi_hat'| <= 2e-4 for 0.2 s.
 FAST_CAPTURE = """
 name = "fast-capture"
 [initial]
@@ -47,7 +48,17 @@ kind = "unlock"
 kind = "reconfigure"
 target = { L1 = 1.0, alpha1 = 0.0, L2 = 1.0, alpha2 = 0.0 }
 duration = 0.2
+[[phase]]
+kind = "lock"
+psi_tolerance = 2e-4
+rate_tolerance = 2e-4
+dwell = 0.2
+timeout = 5.0
+[[phase]]
+kind = "undock"
 """
+PSI_D = np.array([1.0, 0.0, 1.0, 0.0])  # the reconfigure's target, psi order
+SETTLE_TOL, DWELL = 2e-4, 0.2  # the lock's tolerances [m, rad; per s] and dwell [s]
 BELIEF_ERROR = np.array([0.002, -0.005, 0.0, 0.0])  # psi order, as written above
 
 
@@ -248,3 +259,48 @@ duration = 0.1
     # the error decays (gain 10 1/s, at least 5 % over the 0.1 s) and has not vanished
     e = np.abs(a["psi_hat"][:, free] - a["psi"][:, free])
     assert (e[-1] < 0.95 * e[0]).all() and (e[-1] > 0.1 * e[0]).all()
+
+
+def test_the_lock_waits_for_the_dwell_of_its_settle_test(fast):
+    """The lock comes at the first sample that ends DWELL / dt consecutive lock-phase samples
+    with |psi_hat - psi_d| and |psi_hat'| within their tolerances, psi_hat' from Eq. (13) at each
+    saved state (computed here); no sample sits within 1e-9 of a tolerance, so round-off cannot
+    move the decision."""
+    a, s, kin, _ = fast
+    lock = next(e for e in s["events"] if e["kind"] == "lock")
+    rows = np.flatnonzero(a["phase"] == lock["phase"])
+    err = np.abs(a["psi_hat"][rows] - PSI_D).max(axis=1)
+    rate = np.array([np.abs(kin.estimator_rate(a["q"][i], a["v"][i], a["psi_hat"][i],
+                                               np.arange(4))).max() for i in rows])
+    assert np.abs(np.concatenate((err, rate)) - SETTLE_TOL).min() > 1e-9
+    ok = (err <= SETTLE_TOL) & (rate <= SETTLE_TOL)
+    need = round(DWELL / DT)
+    streak = np.convolve(ok, np.ones(need, int), "valid") == need  # True: ok for need samples
+    first = int(np.flatnonzero(streak)[0]) + need - 1
+    assert rows[first] == rows[-1] and a["t"][rows[-1]] == lock["time_s"]
+    assert not ok[0] and first > need  # it did wait: the first samples were not settled
+
+
+def test_the_lock_impulse_balances_momentum_with_both_cylinders_unlocked(fast):
+    """Lock on J = [A; S_psi] (10 x 10) from the saved v- and the summary's impulses by name:
+    v+ = v- - M^-1 J^T Lambda has J v+ = 0 and, J square, v+ = 0; the energy lost is K(v-)."""
+    a, s, kin, _ = fast
+    ev = next(e for e in s["events"] if e["kind"] == "lock")
+    (k,) = np.flatnonzero(np.isclose(a["t"], ev["time_s"], rtol=0, atol=1e-9))
+    q, v = a["q"][k], a["v"][k]
+    J, _ = kin.jacobian(q)
+    column = dict(zip(("L1", "alpha1", "L2", "alpha2"), kin.psi))
+    locks = list(ev["impulse"]["locks"])
+    S = np.zeros((len(locks), 10))
+    S[np.arange(len(locks)), [column[n] for n in locks]] = 1.0
+    J = np.vstack((J, S))
+    Lam = np.array([ev["impulse"]["port"][d] for d in ("x", "y", "z", "rx", "ry", "rz")]
+                   + [ev["impulse"]["locks"][n] for n in locks])
+    M = kin.mass(q)
+    v_plus = v - np.linalg.solve(M, J.T @ Lam)
+    # round-off: <= cond(M) cond(J) eps ~ 3e-11 relative (tests/test_phases.py); 1e-9
+    assert np.abs(J @ v_plus).max() <= 1e-9 * np.abs(J @ v).max()
+    assert np.abs(v_plus).max() <= 1e-9 * np.abs(v).max()
+    assert np.abs(S @ v).max() > 1e-6  # the passive joints still move when they lock
+    assert ev["energy_lost_J"] == pytest.approx(0.5 * v @ M @ v, rel=1e-9)
+    assert sorted(locks) == ["L1", "L2", "alpha1", "alpha2"]
