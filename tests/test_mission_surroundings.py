@@ -81,7 +81,7 @@ def agree(saved, expected):
 
 
 def test_a_move_into_the_satellite_is_reported_with_its_interval(tmp_path, exact, capsys):
-    code, a, s, out = run(tmp_path, "warn")
+    code, a, s, _ = run(tmp_path, "warn")
     assert code == 0 and not s["partial"]
     printed = capsys.readouterr().out
     contacts = s["clearance"]["contacts"]
