@@ -52,7 +52,7 @@ def diagnose(exp: MechanismExperiment, traj: Trajectory) -> dict[str, np.ndarray
     done, stop = 0, None
     try:
         for i, (t, x) in enumerate(zip(traj.t, traj.x)):
-            if i % CHECKPOINT_EVERY == 0 and i:
+            if i % CHECKPOINT_EVERY == 0:  # at samples 0, 256, ...: as every kind
                 checkpoints.reached("diagnose")
             q, v = x[:nv], x[nv:2 * nv]
             qdd, lam, rank, tau = system.evaluate(t, q, v)  # data at (q, v), frames placed

@@ -345,8 +345,8 @@ def test_ctrl_c_in_a_mission_keeps_its_samples(work, capsys, monkeypatch, point,
 
 # andrews: 0.03 s at dt = 0.1 ms, 301 samples; a progress report after every sample
 # (n // 200 = 1), so progress#50 comes at sample 50, t = 5 ms, and keeps samples 0..50; the
-# diagnostics pass a checkpoint every 256 samples
-MECHANISM_POINTS = [("preparing", 1), ("progress#50", 51), ("diagnose", 301),
+# diagnostics pass a checkpoint at samples 0, 256, ...
+MECHANISM_POINTS = [("preparing", 1), ("progress#50", 51), ("diagnose#2", 301),
                     ("figures", 301), ("writing", 301)]
 
 
@@ -356,7 +356,7 @@ def test_ctrl_c_in_a_mechanism_run_keeps_its_samples(work, capsys, monkeypatch, 
                             *(() if point == "figures" else ("--no-plots",)))
     n = len(res.arrays["t"])
     assert n == kept == res.summary["samples"], (point, n)
-    if point == "diagnose":  # every sample kept, the diagnostics NaN after the 256 done
+    if point == "diagnose#2":  # every sample kept, the diagnostics NaN after the 256 done
         assert res.partial and res.summary["diagnosed_samples"] == 256
         qdd = res.arrays["qdd"]
         assert np.isfinite(qdd[:256]).all() and np.isnan(qdd[256:]).all()
