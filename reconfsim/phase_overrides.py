@@ -19,13 +19,18 @@ def apply_override(raw: dict, item: str, src: str) -> None:
     parts, value = parse_override(item, src)
     head, key = parts[0], ".".join(parts)
     phases = raw.get("phase") if isinstance(raw.get("phase"), list) else []
-    indices = f"phase[0] .. phase[{len(phases) - 1}]"
+    indices = (f"phase[0] .. phase[{len(phases) - 1}]" if phases
+               else "none (the file has no [[phase]] tables)")
     if head.startswith("phase"):
         index = head[len("phase"):]
-        if not (index.startswith("[") and index.endswith("]") and index[1:-1].isdigit()):
-            raise ReconfsimError.at("--set", key, f"name a phase by its index: phase[N].KEY "
-                                    f"with {indices}, e.g. phase[0].duration=8")
-        n = int(index[1:-1])
+        digits = index[1:-1]
+        # ASCII digits only: str.isdigit also accepts "²" (which int() refuses) and "٣" (which
+        # int() reads as 3)
+        if not (index.startswith("[") and index.endswith("]") and digits.isascii()
+                and digits.isdigit()):
+            raise ReconfsimError.at("--set", key, "name a phase by its index in ASCII digits, "
+                                    f"phase[N].KEY, e.g. phase[0].duration=8; allowed: {indices}")
+        n = int(digits)
         if n >= len(phases) or not isinstance(phases[n], dict):
             raise ReconfsimError.at("--set", head, f"no such phase in {src}; allowed: {indices}")
         kind = phases[n].get("kind")

@@ -127,7 +127,7 @@ def check_keys(table: dict, schema: dict, src: str, prefix: str) -> None:
     for key, value in table.items():
         where = f"{prefix}{key}"
         if key not in schema:
-            raise ReconfsimError.at(src, where, "unknown key; allowed: " + ", ".join(schema))
+            raise ReconfsimError.at(src, where, "unknown key; allowed: " + one_of(schema))
         kind = schema[key]
         if isinstance(kind, dict):
             if not isinstance(value, dict):
@@ -178,12 +178,22 @@ def number(src: str, key: str, value: Any, bounds: tuple[float, float] | None = 
 
 def text(src: str, key: str, value: str, longest: int) -> None:
     """Names and descriptions are printed, and a name names a folder: printable text (a
-    description may hold tabs and newlines) of a sane length."""
-    printable = value.isprintable() if key == "name" else \
+    description may hold tabs and newlines) of a sane length. A key whose last part is
+    ``name`` (``name``, ``closure[0].name``, ``phase[2] (unlock).name``) is a name: one line,
+    not blank."""
+    is_name = key.rsplit(".", 1)[-1] == "name"
+    printable = value.isprintable() if is_name else \
         value.replace("\n", " ").replace("\t", " ").isprintable()
     if not printable:
         raise ReconfsimError.at(src, key, "must be printable text (no NUL or control "
                                 "characters)")
-    if len(value) > longest or (key == "name" and not value.strip()):
+    if len(value) > longest or (is_name and not value.strip()):
         raise ReconfsimError.at(src, key, f"must hold 1 to {longest} characters, got "
                                 f"{len(value)}")
+
+
+def one_of(names, none: str = "none") -> str:
+    """``names`` joined for an "allowed: ..." message; ``none`` says why there are none, so
+    that a refusal never ends in an empty list."""
+    names = [str(n) for n in names]
+    return ", ".join(names) if names else none
