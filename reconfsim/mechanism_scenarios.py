@@ -19,7 +19,8 @@ Schema (every key optional unless noted; unknown keys are errors; SI units, radi
                  testset_q = [...] in the [testset] coordinates (then q is not allowed)
     [testset]    a published reference in its own coordinates: names, joints (one per name),
                  offsets [rad or m]: joint coordinate = reference coordinate + offset;
-                 t [s] and q at t (required together), qdd0 and lambda0 (at t = 0),
+                 t [s] and q at t (required together), qdd0 and lambda0 (at t = 0;
+                 lambda0 one per closure row; neither all zero: errors are relative),
                  lambda_sign: lambda_reference = lambda_sign * lambda (default 1), source
     [sim]        as the arm's: duration, integrator (default "radau"), dt, rtol, atol,
                  max_step, gravity, drift_compensation
@@ -41,10 +42,10 @@ from .closures import POINT_DIRECTIONS, WELD_DIRECTIONS, Closure
 from .errors import ReconfsimError
 from .forces import JointTorque, Spring
 from .mechanisms import Mechanism, MechanismSystem, initial_state
-from .model import check_urdf, expand_urdf
+from .model import check_urdf, expand_urdf, xacro_defaults
 from .simulate import IntegratorSettings
 from .validation import (NUMBER, NUMBER_TABLE, NUMBERS, SIM_SCHEMA, STRING, STRINGS, TABLES,
-                         check_keys, number, show, text)
+                         check_keys, number, one_of, show, text)
 
 if TYPE_CHECKING:  # annotations only: scenarios.load imports this module
     from . import scenarios
@@ -171,6 +172,13 @@ def _model_urdf(src: str, folder: Path, table: dict) -> tuple[str, str]:
                                 "reconfsim/models nor next to the scenario)")
     args = table.get("args", {})
     if path.name.endswith(".xacro"):
+        declared = xacro_defaults(path)
+        for k, v in args.items():  # named here, by the scenario's key, not by the xacro file
+            if k not in declared:
+                raise ReconfsimError.at(src, f"model.args.{k}", "unknown xacro argument; "
+                                        "allowed: " + one_of(sorted(declared), f"none ({name} "
+                                                             "declares no <xacro:arg>)"))
+            number(src, f"model.args.{k}", v)
         return expand_urdf(args, path), name
     if args:
         raise ReconfsimError.at(src, "model.args", "only a .xacro model takes arguments")
@@ -178,8 +186,30 @@ def _model_urdf(src: str, folder: Path, table: dict) -> tuple[str, str]:
         urdf = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
         raise ReconfsimError.at(src, "model.file", f"cannot read: {exc}") from None
-    check_urdf(urdf, src)
+    check_urdf(urdf, src, "model.file")
     return urdf, name
+
+
+def _build_model(src: str, urdf: str) -> pin.Model:
+    """Pinocchio's model of a checked URDF, with a mass matrix that is positive definite at
+    q = 0 (a joint that moves no mass or inertia leaves q'' undetermined)."""
+    try:
+        model = pin.buildModelFromXML(urdf)
+    except (ValueError, RuntimeError) as exc:
+        raise ReconfsimError.at(src, "model.file", f"Pinocchio cannot build a model from it "
+                                f"({exc}); allowed: a URDF of fixed, revolute and prismatic "
+                                "joints") from None
+    if model.nv:
+        M = pin.crba(model, model.createData(), pin.neutral(model))
+        M = np.triu(M) + np.triu(M, 1).T
+        if not np.all(np.isfinite(M)) or np.linalg.eigvalsh(M).min() <= 1e-12 * max(
+                1.0, float(np.abs(M).max())):
+            joint = list(model.names)[1 + int(np.argmin(np.abs(np.diag(M))))]
+            raise ReconfsimError.at(src, "model.file", f"the mass matrix at q = 0 is singular "
+                                    f"(joint {joint!r} moves too little mass or inertia); "
+                                    "allowed: links with mass > 0 and inertia beyond every "
+                                    "joint")
+    return model
 
 
 def _testset(src: str, table: dict) -> TestSet | None:
@@ -190,19 +220,40 @@ def _testset(src: str, table: dict) -> TestSet | None:
             raise ReconfsimError.at(src, f"testset.{key}", "required with [testset]")
     names = table["names"]
     n = len(names)
+    if not n:
+        raise ReconfsimError.at(src, "testset.names", "must name at least one reference "
+                                "coordinate")
     joints = table["joints"]
     if not all(isinstance(x, str) for x in names + joints) or len(joints) != n:
         raise ReconfsimError.at(src, "testset.joints", f"must name one joint per reference "
                                 f"coordinate ({n})")
+    for key, items in (("names", names), ("joints", joints)):
+        for i, x in enumerate(items):
+            text(src, f"testset.{key}[{i}]", x, MAX_NAME)
+            if x in items[:i]:  # two coordinates compared with the same one: meaningless
+                raise ReconfsimError.at(src, f"testset.{key}[{i}]", f"{x!r} is also "
+                                        f"testset.{key}[{items.index(x)}]; allowed: distinct "
+                                        f"{key}")
     offsets = _numbers(src, "testset.offsets", table["offsets"], n)
     if ("t" in table) != ("q" in table):
         raise ReconfsimError.at(src, "testset.t", "testset.t and testset.q go together")
     t = _finite(src, "testset.t", table["t"]) if "t" in table else None
-    vectors = {k: _numbers(src, f"testset.{k}", table[k], n if k != "lambda0" else None)
-               if k in table else None for k in ("q", "qdd0", "lambda0")}
+    vectors = {k: _numbers(src, f"testset.{k}", table[k], n) if k in table else None
+               for k in ("q", "qdd0")}
+    # its length is the closures' row count, checked by prepare once they are built
+    vectors["lambda0"] = (_numbers(src, "testset.lambda0", table["lambda0"])
+                          if "lambda0" in table else None)
+    for k in ("qdd0", "lambda0"):  # reported relative to the reference's largest entry
+        if vectors[k] is not None and max(map(abs, vectors[k]), default=0.0) < 1e-12:
+            raise ReconfsimError.at(src, f"testset.{k}", ("is empty" if not vectors[k] else
+                                                          "is zero") + ": its error is reported "
+                                    "relative to the reference's largest entry; allowed: a "
+                                    "reference with an entry of magnitude >= 1e-12, or no "
+                                    f"testset.{k}")
     sign = _finite(src, "testset.lambda_sign", table.get("lambda_sign", 1.0))
     if sign not in (1.0, -1.0):
         raise ReconfsimError.at(src, "testset.lambda_sign", f"must be 1 or -1, got {sign:g}")
+    text(src, "testset.source", str(table.get("source", "")), 2000)
     return TestSet(tuple(names), tuple(joints), offsets, t, vectors["q"], vectors["qdd0"],
                    vectors["lambda0"], sign, str(table.get("source", "")))
 
@@ -213,17 +264,29 @@ def from_dict(raw: dict, src: str, folder: Path, default_name: str,
     :func:`reconfsim.scenarios.load` checked against :data:`SCHEMA` and whose ``[sim]`` it
     validated into ``settings``."""
     check_keys(raw, SCHEMA, src, "")
+    if raw.get("mode") != "mechanism":  # a --set mode=... after the kind was chosen
+        raise ReconfsimError.at(src, "mode", f"must be \"mechanism\" in a mechanism scenario, "
+                                f"got {show(raw.get('mode'))}; allowed: \"mechanism\" (an arm "
+                                "scenario is another file)")
     name = raw.get("name", default_name)
     text(src, "name", name, MAX_NAME)
     text(src, "description", raw.get("description", ""), 2000)
     urdf, model_file = _model_urdf(src, folder, raw.get("model", {}))
-    model = pin.buildModelFromXML(urdf)
+    model = _build_model(src, urdf)
     joint_names = list(model.names)[1:]
+    joints_allowed = one_of(joint_names, "none (the model has no joints)")
 
     closures = []
     for i, c in enumerate(_table_list(raw, "closure", CLOSURE_KEYS, src)):
         if "frame" not in c:
             raise ReconfsimError.at(src, f"closure[{i}].frame", "required")
+        for key in ("name", "frame", "to"):
+            if key in c:
+                text(src, f"closure[{i}].{key}", c[key], MAX_NAME)
+        named, label = [x["name"] for x in closures], c.get("name", f"closure{i}")
+        if label in named:  # rows and results are labelled by name
+            raise ReconfsimError.at(src, f"closure[{i}].name", f"{label!r} is also "
+                                    f"closure[{named.index(label)}]'s; allowed: distinct names")
         kind = c.get("kind", "point")
         spec = {"name": c.get("name", f"closure{i}"), "frame": c["frame"], "to": c.get("to"),
                 "kind": kind, "directions": tuple(c.get("directions", WELD_DIRECTIONS if kind
@@ -237,6 +300,7 @@ def from_dict(raw: dict, src: str, folder: Path, default_name: str,
         for key in ("a", "b"):
             if key not in s:
                 raise ReconfsimError.at(src, f"spring[{i}].{key}", "required: a frame name")
+            text(src, f"spring[{i}].{key}", s[key], MAX_NAME)
         values = {k: _finite(src, f"spring[{i}].{k}", s.get(k, 0.0))
                   for k in ("stiffness", "rest_length", "damping")}
         for k, x in values.items():
@@ -247,7 +311,7 @@ def from_dict(raw: dict, src: str, folder: Path, default_name: str,
     for i, tq in enumerate(_table_list(raw, "torque", TORQUE_KEYS, src)):
         if tq.get("joint") not in joint_names:
             raise ReconfsimError.at(src, f"torque[{i}].joint", "required, one of "
-                                    + ", ".join(joint_names))
+                                    + joints_allowed)
         values = {k: _finite(src, f"torque[{i}].{k}", tq.get(k, 0.0))
                   for k in ("value", "amplitude", "frequency", "phase")}
         torques.append(JointTorque(tq["joint"], **values))
@@ -257,14 +321,14 @@ def from_dict(raw: dict, src: str, folder: Path, default_name: str,
         for i, j in enumerate(testset.joints):
             if j not in joint_names:
                 raise ReconfsimError.at(src, f"testset.joints[{i}]", f"no joint {j!r}; "
-                                        "allowed: " + ", ".join(joint_names))
+                                        "allowed: " + joints_allowed)
     initial = raw.get("initial", {})
     q0, v0 = {}, {}
     for key, out in (("q", q0), ("v", v0)):
         for j, x in initial.get(key, {}).items():
             if j not in joint_names:
                 raise ReconfsimError.at(src, f"initial.{key}.{j}", "unknown joint; allowed: "
-                                        + ", ".join(joint_names))
+                                        + joints_allowed)
             out[j] = _finite(src, f"initial.{key}.{j}", x)
     testset_q0 = None
     if "testset_q" in initial:
@@ -336,6 +400,11 @@ def prepare(sc: MechanismScenario) -> MechanismExperiment:
         closures.append(Closure(c["frame"], c["to"], c["kind"], c["directions"],
                                 pin.SE3(placement), c["name"]))
     system = MechanismSystem(Mechanism(model, tuple(closures), sc.springs, sc.torques, src))
+    ts = sc.testset
+    if ts is not None and ts.lambda0 is not None and len(ts.lambda0) != system.m:
+        # compared with the multipliers, one per closure row; another length compares nothing
+        raise ReconfsimError.at(src, "testset.lambda0", f"must hold one multiplier per closure "
+                                f"row ({system.m}), got {len(ts.lambda0)}")
     x0 = initial_state(system, q0, v0, src)
     s = sc.sim
     settings = IntegratorSettings(method=s.integrator, dt=s.dt, rtol=s.rtol, atol=s.atol,

@@ -22,6 +22,7 @@ import pinocchio as pin
 
 from .cache import cache_dir  # expanded URDFs go to cache_dir() / "urdf"
 from .errors import ReconfsimError
+from .validation import one_of
 
 ACTIVE_JOINTS = ("th1", "th2", "th3", "th4", "th5", "th6")
 # cylinder -> ((psi name, joint name) for its length, then its twist): the paper's psi order
@@ -108,7 +109,8 @@ def expand_urdf(overrides: Mapping[str, float] | None = None, path: Path | None 
     for key in overrides:
         if key not in defaults:
             raise ReconfsimError.at(str(path), key, "unknown model argument; allowed: "
-                                    + ", ".join(sorted(defaults)))
+                                    + one_of(sorted(defaults), f"none ({path.name} declares "
+                                              "no <xacro:arg>)"))
     args = {k: _number(path, k, v) for k, v in {**defaults, **overrides}.items()}
     check_model_args(path, args)
     mappings = {k: repr(v) for k, v in sorted(args.items())}
@@ -167,13 +169,120 @@ def _write_cached(key: str, urdf: str) -> None:
         tmp.unlink(missing_ok=True)
 
 
-def check_urdf(urdf: str, source: str) -> None:
-    """Parse and validate a URDF string with yourdfpy; raise a one-line error if it is malformed."""
+URDF_ALLOWED = ("a URDF: <robot name=\"...\"> holding a tree of uniquely named <link> and <joint> "
+                "elements (one root link; each joint's parent and child a link)")
+
+
+def check_urdf(urdf: str, source: str, key: str = "model") -> None:
+    """Check a URDF string before Pinocchio builds it; raise a one-line error if it is not one.
+
+    In order: well-formed XML whose root is ``<robot name="...">``; a tree of uniquely named links
+    and joints (one root link, every joint's parent and child a declared link, each link the
+    child of at most one joint); physical inertias (finite, mass >= 0 [kg], a positive
+    semi-definite inertia matrix [kg m^2]); then yourdfpy's validation (joint types and limits).
+
+    Args:
+        urdf: the URDF text.
+        source: the file named in the message (the scenario, or the xacro file).
+        key: the key named in the message, e.g. ``"model.file"``.
+
+    Raises:
+        ReconfsimError: ``source: key: what is wrong; allowed: ...``.
+    """
+    import xml.etree.ElementTree as ET
+
+    def refuse(problem: str) -> ReconfsimError:
+        kind = "" if problem.startswith("invalid URDF") else "malformed URDF: "
+        return ReconfsimError.at(source, key, f"{kind}{problem}; allowed: {URDF_ALLOWED}")
+
+    try:
+        root = ET.fromstring(urdf)
+    except ET.ParseError as exc:  # the parser's own words (line and column), not a library's
+        raise refuse(f"not well-formed XML ({exc})") from None
+    if root.tag != "robot" or not root.get("name"):
+        raise refuse(f"the root element is <{root.tag}>" if root.tag != "robot"
+                     else "<robot> has no name")
+    links = [el.get("name") for el in root.findall("link")]
+    if not links:
+        raise refuse("<robot> has no <link>")
+    _check_tree(links, root.findall("joint"), refuse)
+    for link in root.findall("link"):
+        _check_inertial(link, refuse)
+    _check_with_yourdfpy(urdf, refuse)
+
+
+def _check_tree(links: list, joints: list, refuse) -> None:
+    """Links and joints form one tree: unique names, parent and child declared, one root."""
+    for kind, names in (("link", links), ("joint", [j.get("name") for j in joints])):
+        if any(not n for n in names):
+            raise refuse(f"a <{kind}> has no name")
+        dup = next((n for n in names if names.count(n) > 1), None)
+        if dup is not None:
+            raise refuse(f"two <{kind}> elements are named {dup!r}")
+    parent_of: dict[str, str] = {}
+    for j in joints:
+        ends = {}
+        for end in ("parent", "child"):
+            el = j.find(end)
+            ends[end] = el.get("link") if el is not None else None
+            if ends[end] not in links:
+                raise refuse(f"joint {j.get('name')!r}: its {end} "
+                             + (f"link {ends[end]!r} is not declared" if ends[end]
+                                else "is missing"))
+        if ends["child"] in parent_of:
+            raise refuse(f"link {ends['child']!r} is the child of two joints")
+        parent_of[ends["child"]] = ends["parent"]
+    roots = [n for n in links if n not in parent_of]
+    if len(roots) != 1:
+        raise refuse("no root link (the joints form a loop; close loops with [[closure]])"
+                     if not roots else f"{len(roots)} root links ({', '.join(roots[:4])}): "
+                     "the links are not one tree")
+    for n in links:  # every link reaches the root (no loop among the others)
+        seen = {n}
+        while n in parent_of:
+            n = parent_of[n]
+            if n in seen:
+                raise refuse(f"the joints form a loop through link {n!r} (close loops with "
+                             "[[closure]])")
+            seen.add(n)
+
+
+def _check_inertial(link, refuse) -> None:
+    """A link's mass and inertia: finite, mass >= 0 [kg], inertia matrix PSD [kg m^2]."""
+    inertial = link.find("inertial")
+    if inertial is None:
+        return
+    where = f"link {link.get('name')!r}"
+    mass = inertial.find("mass")
+    values = {"mass": mass.get("value") if mass is not None else "0"}
+    inertia = inertial.find("inertia")
+    for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz"):
+        values[k] = inertia.get(k, "0") if inertia is not None else "0"
+    numbers = {}
+    for k, v in values.items():
+        try:
+            numbers[k] = float(v)
+        except (TypeError, ValueError):
+            raise refuse(f"{where}: {k} = {v!r} is not a number") from None
+        if not math.isfinite(numbers[k]):
+            raise refuse(f"{where}: {k} = {v!r} is not finite")
+    if numbers["mass"] < 0:
+        raise refuse(f"{where}: mass = {numbers['mass']:g} kg is negative")
+    n = numbers
+    matrix = np.array([[n["ixx"], n["ixy"], n["ixz"]], [n["ixy"], n["iyy"], n["iyz"]],
+                       [n["ixz"], n["iyz"], n["izz"]]])
+    scale = max(1.0, float(np.abs(matrix).max()))
+    if np.linalg.eigvalsh(matrix).min() < -1e-12 * scale:
+        raise refuse(f"{where}: the inertia matrix is not positive semi-definite")
+
+
+def _check_with_yourdfpy(urdf: str, refuse) -> None:
+    """yourdfpy's validation (joint types, limits); it logs its problems instead of raising, and
+    keeps them in ``_errors``: both go into the message."""
     import logging
 
     import yourdfpy
 
-    # yourdfpy logs validation problems instead of raising; collect them for the message.
     problems: list[str] = []
 
     class _Collect(logging.Handler):
@@ -183,16 +292,18 @@ def check_urdf(urdf: str, source: str) -> None:
     log = logging.getLogger("yourdfpy.urdf")
     handler = _Collect(level=logging.WARNING)
     log.addHandler(handler)
-    try:
-        robot = yourdfpy.URDF.load(io.StringIO(urdf), build_scene_graph=False,
+    try:  # bytes: lxml reports a parse error of a text stream as "must return bytes"
+        robot = yourdfpy.URDF.load(io.BytesIO(urdf.encode("utf-8")), build_scene_graph=False,
                                    load_meshes=False, build_collision_scene_graph=False)
         ok = robot.validate()
-    except Exception as exc:
-        raise ReconfsimError.at(source, "model", f"malformed URDF: {exc}") from None
+    except Exception as exc:  # yourdfpy raises KeyError, ValueError, lxml errors, ...
+        raise refuse(f"{type(exc).__name__}: {exc}") from None
     finally:
         log.removeHandler(handler)
     if not ok:
-        raise ReconfsimError.at(source, "model", "invalid URDF: " + "; ".join(problems))
+        problems += [str(e) for e in getattr(robot, "_errors", [])]
+        raise refuse("invalid URDF: " + ("; ".join(dict.fromkeys(problems)) or
+                                         "yourdfpy's validation failed without a reason"))
 
 
 @dataclass(frozen=True)
