@@ -29,18 +29,20 @@ import copy
 import itertools
 import json
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from .errors import ReconfsimError
+from .validation import Kind, number, one_of, parse_toml, show, text
 
 SPEC_KEYS = ("name", "description", "scenario", "set", "grid", "random", "mark")
 RANDOM_KEYS = ("low", "high", "scale")
 SCALES = ("linear", "log")
 # A bound that keeps a study's table in memory (a row is ~1 kB) and its resolution quick.
 MAX_POINTS = 1_000_000
+MAX_NAME = 100          # characters of a study's name (it names the default result folder)
+MAX_FILE_BYTES = 2**20  # a spec is a few hundred bytes; refuse what cannot be one
 
 
 @dataclass(frozen=True)
@@ -100,10 +102,12 @@ def _schema_kind(src: str, where: str, key: str) -> Any:
     from .scenarios import PSI_NAMES, SCHEMA
 
     parts = key.split(".")
-    if parts[0] == "model" and len(parts) == 2:
+    if parts[0] == "model" and len(parts) >= 2:
         allowed = xacro_defaults(default_model_path())
-        if parts[1] not in allowed:
-            raise ReconfsimError.at(src, where, "unknown model argument; allowed: model."
+        if parts[1] not in allowed or len(parts) > 2:  # an argument is a number, no table
+            what = "unknown model argument" if parts[1] not in allowed else \
+                "a model argument is a number, not a table"
+            raise ReconfsimError.at(src, where, f"{what}; allowed: model."
                                     + ", model.".join(sorted(allowed)))
         return float
     kind: Any = SCHEMA
@@ -124,6 +128,9 @@ def _schema_kind(src: str, where: str, key: str) -> Any:
     if isinstance(kind, dict):
         raise ReconfsimError.at(src, where, f"is a table; name one of its keys, e.g. "
                                 f"{key}.{next(iter(kind))}")
+    if isinstance(kind, Kind):  # the one kind with no plain type: an array of tables
+        raise ReconfsimError.at(src, where, f"{key} is an array of tables ([[{key}]]): its "
+                                "entries cannot be varied; allowed: the scenario's other keys")
     return kind
 
 
@@ -149,13 +156,21 @@ def _check_value(src: str, where: str, kind: Any, value: Any) -> None:
     """Raise unless ``value`` is of the schema's ``kind`` (numbers finite, booleans not numbers)."""
     kinds = kind if isinstance(kind, tuple) else (kind,)
     if float in kinds and _is_number(value):
-        if not math.isfinite(value):
-            raise ReconfsimError.at(src, where, f"must be finite, got {value!r}")
+        number(src, where, value)  # finite and in the float range (a 400-digit integer is not)
         return
     if any(k is not float and isinstance(value, k) for k in kinds):
         return
     names = " or ".join(_KIND_NAMES[k] for k in kinds)
-    raise ReconfsimError.at(src, where, f"must be a {names}, got {value!r}")
+    article = "an" if names[0] in "aeiou" else "a"
+    raise ReconfsimError.at(src, where, f"must be {article} {names}, got {show(value)}")
+
+
+def _table(raw: dict, src: str, key: str, what: str) -> dict:
+    """The spec's table ``key`` (empty if absent), checked to be a table before it is read."""
+    value = raw.get(key, {})
+    if not isinstance(value, dict):
+        raise ReconfsimError.at(src, key, f"must be a table of {what}, got {show(value)}")
+    return dict(value)
 
 
 def load(name_or_path: str) -> Study:
@@ -163,12 +178,14 @@ def load(name_or_path: str) -> Study:
     path = resolve(name_or_path)
     src = path.name
     try:
-        raw = tomllib.loads(path.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise ReconfsimError.at(src, "toml", f"malformed TOML: {exc}") from None
+        if path.stat().st_size > MAX_FILE_BYTES:
+            raise ReconfsimError.at(src, "file", f"larger than {MAX_FILE_BYTES} bytes: not a "
+                                    "sweep spec")
+        content = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
         raise ReconfsimError.at(src, "file", f"cannot read: {exc}") from None
-    return from_dict(raw, src, default_name=path.stem)
+    # malformed, nested too deeply or a 5000-digit integer: the one-line error
+    return from_dict(parse_toml(content, src, "toml"), src, default_name=path.stem)
 
 
 def from_dict(raw: dict, src: str, default_name: str = "study") -> Study:
@@ -180,13 +197,16 @@ def from_dict(raw: dict, src: str, default_name: str = "study") -> Study:
             raise ReconfsimError.at(src, key, "unknown key; allowed: " + ", ".join(SPEC_KEYS))
     for key in ("name", "description", "scenario"):
         if key in raw and not isinstance(raw[key], str):
-            raise ReconfsimError.at(src, key, f"must be a string, got {raw[key]!r}")
+            raise ReconfsimError.at(src, key, f"must be a string, got {show(raw[key])}")
+    text(src, "name", raw.get("name", default_name), MAX_NAME)
+    text(src, "description", raw.get("description", ""), 2000)
     if "scenario" not in raw:
         raise ReconfsimError.at(src, "scenario", "required: a built-in scenario name or a path")
     scenario = raw["scenario"]
     if scenario not in scenarios.builtin_names() and not Path(scenario).is_file():
         raise ReconfsimError.at(src, "scenario", f"{scenario!r}: no such file or built-in "
                                 "scenario; built-ins: " + ", ".join(scenarios.builtin_names()))
+    _check_arm(src, scenario)
     fixed = raw.get("set", [])
     if not isinstance(fixed, list) or not all(isinstance(s, str) for s in fixed):
         raise ReconfsimError.at(src, "set", "must be an array of \"TABLE.KEY=VALUE\" strings")
@@ -201,22 +221,19 @@ def from_dict(raw: dict, src: str, default_name: str = "study") -> Study:
         raise ReconfsimError.at(src, "scenario", f"the base scenario with set does not load: "
                                 f"{exc}") from None
 
-    grid = raw.get("grid", {})
-    if not isinstance(grid, dict):
-        raise ReconfsimError.at(src, "grid", "must be a table of key = [values]")
+    grid = _table(raw, src, "grid", "key = [values]")
     for key, values in grid.items():
         where = f"grid.{key}"
         kind = _schema_kind(src, where, key)
         if not isinstance(values, list):
-            raise ReconfsimError.at(src, where, f"must be an array of values, got {values!r}")
+            raise ReconfsimError.at(src, where, f"must be an array of values, got "
+                                    f"{show(values)}")
         if not values:
             raise ReconfsimError.at(src, where, "is empty; give at least one value")
         for i, value in enumerate(values):
             _check_value(src, f"{where}[{i}]", kind, value)
 
-    rnd = dict(raw.get("random", {}))
-    if not isinstance(raw.get("random", {}), dict):
-        raise ReconfsimError.at(src, "random", "must be a table")
+    rnd = _table(raw, src, "random", "count, seed and key = { low, high, scale }")
     count, seed = rnd.pop("count", None), rnd.pop("seed", 0)
     ranges = {}
     for key, table in rnd.items():
@@ -248,14 +265,18 @@ def from_dict(raw: dict, src: str, default_name: str = "study") -> Study:
         if key in grid:
             raise ReconfsimError.at(src, where, "is also in [grid]; vary a key in one only")
         ranges[key] = (lo, hi, scale)
+    if ranges and count is None:
+        raise ReconfsimError.at(src, "random.count", "required with random keys: the number "
+                                "of draws, an integer >= 1")
     if ranges or count is not None:
         if not (isinstance(count, int) and not isinstance(count, bool) and count >= 1):
             raise ReconfsimError.at(src, "random.count", f"must be an integer >= 1, got "
-                                    f"{count!r}")
+                                    f"{show(count)}")
         if not ranges:
             raise ReconfsimError.at(src, "random", "count given but no key to draw")
     if not (isinstance(seed, int) and not isinstance(seed, bool) and seed >= 0):
-        raise ReconfsimError.at(src, "random.seed", f"must be an integer >= 0, got {seed!r}")
+        raise ReconfsimError.at(src, "random.seed", f"must be an integer >= 0, got "
+                                f"{show(seed)}")
     if not grid and not ranges:
         raise ReconfsimError.at(src, "grid", "nothing to sweep: give [grid] values or "
                                 "[random] ranges")
@@ -265,21 +286,65 @@ def from_dict(raw: dict, src: str, default_name: str = "study") -> Study:
             raise ReconfsimError.at(src, key, "is both fixed (set) and varied")
     n = math.prod(len(v) for v in grid.values()) * (count or 1)
     if n > MAX_POINTS:
-        raise ReconfsimError.at(src, "grid", f"gives {n} points; allowed: at most {MAX_POINTS}")
+        raise ReconfsimError.at(src, "grid", f"gives {show(n)} points; allowed: at most "
+                                f"{MAX_POINTS}")
 
-    mark = dict(raw.get("mark", {}))
+    mark = _table(raw, src, "mark", "varied key = value and a label")
     label = mark.pop("label", "")
     if not isinstance(label, str):
-        raise ReconfsimError.at(src, "mark.label", f"must be a string, got {label!r}")
+        raise ReconfsimError.at(src, "mark.label", f"must be a string, got {show(label)}")
+    text(src, "mark.label", label, MAX_NAME)
     for key, value in mark.items():
         if key not in grid and key not in ranges:
             raise ReconfsimError.at(src, f"mark.{key}", "not a varied key; allowed: "
                                     + ", ".join(list(grid) + list(ranges)))
         _check_value(src, f"mark.{key}", _schema_kind(src, f"mark.{key}", key), value)
+        _check_marked(src, key, value, grid, ranges)
     return Study(name=raw.get("name", default_name), source=src,
                  description=raw.get("description", ""), scenario=scenario,
                  fixed=tuple(fixed), grid=grid, random=ranges, count=count or 0, seed=seed,
                  mark=mark, mark_label=label, raw=copy.deepcopy(raw))
+
+
+def _check_arm(src: str, scenario: str) -> None:
+    """A sweep's points are arm scenarios (:func:`reconfsim.sweep.resolve_points` loads them as
+    ones, and the worker runs them with the arm's pipeline): refuse a mission or a mechanism
+    in one line, before any point is built."""
+    from . import scenarios
+
+    try:
+        base = scenarios.load(scenario)
+    except ReconfsimError:
+        return  # reported by the caller, with the fixed overrides applied
+    if base.mode in scenarios.MODES:
+        return
+    kinds = {"mission": "a mission (a [[phase]] list)",
+             "mechanism": "a mechanism scenario (mode = \"mechanism\")"}
+    arms = [n for n in scenarios.builtin_names() if _is_arm(n)]
+    raise ReconfsimError.at(src, "scenario", f"{scenario!r} is {kinds.get(base.mode, base.mode)}; "
+                            "a sweep varies an arm scenario (mode = \"reconfigure\" or "
+                            "\"free\"); allowed: a path to one, or one of " + ", ".join(arms))
+
+
+def _is_arm(name: str) -> bool:
+    from . import scenarios
+
+    try:
+        return scenarios.load(name).mode in scenarios.MODES
+    except ReconfsimError:
+        return False
+
+
+def _check_marked(src: str, key: str, value: Any, grid: dict, ranges: dict) -> None:
+    """A marked value is one of the grid's values or within the random range: the figures box
+    a grid cell and draw a line within the drawn range, and would silently show nothing."""
+    if key in grid and value not in grid[key]:
+        raise ReconfsimError.at(src, f"mark.{key}", f"{show(value)} is not one of the grid's "
+                                f"values; allowed: {one_of(show(v) for v in grid[key])}")
+    if key in ranges and not ranges[key][0] <= value <= ranges[key][1]:
+        lo, hi, _ = ranges[key]
+        raise ReconfsimError.at(src, f"mark.{key}", f"{show(value)} is outside the drawn range; "
+                                f"allowed: [{lo:g}, {hi:g}]")
 
 
 def points(study: Study) -> list[dict[str, Any]]:
