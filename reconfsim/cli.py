@@ -140,6 +140,11 @@ def main(argv: list[str] | None = None) -> int:
                 return EXIT_PARTIAL
             print(sweep.format_summary(summary))
             print(f"results: {summary['out']}/")
+            if summary["points"] and summary["error"] == summary["points"]:
+                # not a silent table of failures: the first says why (its row has them all)
+                print(f"error: {summary['spec_source']}: every point failed; the first: "
+                      f"{_one_line(summary['first_error'])}", file=sys.stderr)
+                return EXIT_PARTIAL
             return 0
         return _run(args)
     except BrokenPipeError:

@@ -103,3 +103,20 @@ def check_file(path: Path, flag: str) -> Path:
     if resolved.is_dir():
         raise ReconfsimError.at(_shown(path), flag, "is a folder; name a file")
     return resolved
+
+
+def check_folder(path: Path, flag: str) -> Path:
+    """A folder to write into later and keep (a sweep's ``--out``: its points, tables and
+    figures beside whatever else it holds): creatable, of sane length, a folder if it exists,
+    and writable.
+
+    Raises:
+        ReconfsimError: naming the problem, e.g. ``"FILE is a file, not a folder"``.
+    """
+    resolved = _check_path(path, flag)
+    if os.path.lexists(resolved):
+        if not resolved.is_dir():
+            raise ReconfsimError.at(_shown(path), flag, "exists and is not a folder")
+        if not os.access(resolved, os.W_OK | os.X_OK):
+            raise ReconfsimError.at(_shown(path), flag, "no permission to write in it")
+    return resolved

@@ -23,8 +23,10 @@ from __future__ import annotations
 import copy
 import dataclasses
 import hashlib
+import ipaddress
 import json
 import os
+import re
 import sys
 import time
 import tomllib
@@ -33,6 +35,7 @@ from typing import Any
 
 from . import study as studies
 from .errors import ReconfsimError
+from .validation import show
 
 # Metrics that measure the machine, not the physics: kept in the table, never compared.
 TIMING_METRICS = ("wall_s", "realtime_factor")
@@ -41,6 +44,13 @@ NOT_METRICS = ("versions", "scenario", "description", "mode", "source", "integra
                "unlocked", "constrained_directions", "partial", "message", "targets")
 CONNECT_TIMEOUT_S = 5.0
 _THREADS_PINNED = False
+# What a warm worker process holds (Python, numpy, Pinocchio, numba's kernels, a point's
+# arrays): 470 MB measured; a LocalCluster starts no more workers than the memory holds.
+WORKER_MEMORY = 512 * 2**20  # [bytes]
+# A scheduler's address: SCHEME://HOST:PORT, the schemes a dask client reaches over a network
+SCHEMES = ("tcp", "tls", "ws", "wss")
+_HOSTNAME = re.compile(r"^(?=.{1,253}$)[A-Za-z0-9]([A-Za-z0-9-]*[A-Za-z0-9])?"
+                       r"(\.[A-Za-z0-9]([A-Za-z0-9-]*[A-Za-z0-9])?)*$")
 
 
 def single_thread_blas() -> None:
@@ -182,19 +192,75 @@ def store_point(out: Path, point: Point, result: dict) -> None:
 
 
 # --- the cluster --------------------------------------------------------------------------------
+def scheduler_address(text: str, src: str) -> str:
+    """``--scheduler`` as ``SCHEME://HOST:PORT`` (``tcp://`` when no scheme is given), checked
+    before anything starts: Dask's own parser lets ``tcp://h:99999`` and ``tcp://a b:1`` through
+    and fails on others with errors of its own."""
+    scheme, sep, rest = text.partition("://")
+    if not sep:
+        scheme, rest = "tcp", text
+    host, colon, port = rest.rpartition(":")
+    ok = scheme in SCHEMES and bool(colon) and port.isascii() and port.isdigit() \
+        and 1 <= int(port) <= 65535
+    if ok and host.startswith("[") and host.endswith("]"):  # IPv6, in brackets
+        try:
+            ok = ipaddress.ip_address(host[1:-1]).version == 6
+        except ValueError:
+            ok = False
+    elif ok:
+        ok = bool(_HOSTNAME.match(host))
+    if not ok:
+        raise ReconfsimError.at(src, "--scheduler", f"{show(text)} is not a scheduler address; "
+                                f"allowed: [{'|'.join(SCHEMES)}://]HOST:PORT with PORT 1-65535 "
+                                "and an IPv6 HOST in brackets, e.g. tcp://127.0.0.1:8786")
+    return f"{scheme}://{host}:{int(port)}"
+
+
+def max_workers() -> tuple[int, str]:
+    """The most LocalCluster workers this machine holds: one per core this process may use,
+    and no more than the available memory holds at :data:`WORKER_MEMORY` each; and why."""
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    cores = cores or 1
+    try:
+        import psutil
+
+        available = psutil.virtual_memory().available
+    except (ImportError, OSError):  # psutil comes with distributed; without it, cores only
+        return cores, f"{cores} cores"
+    by_memory = max(1, available // WORKER_MEMORY)
+    return min(cores, by_memory), (f"{cores} cores; {available / 2**30:.1f} GB available at "
+                                   f"~{WORKER_MEMORY / 2**30:.1f} GB per worker")
+
+
+def check_workers(workers: int | None, scheduler: str | None, src: str) -> int | None:
+    """``--workers``: a LocalCluster's size, from 1 to :func:`max_workers`; refused with
+    ``--scheduler`` (that cluster's workers are its own)."""
+    if workers is None:
+        return None
+    if scheduler is not None:
+        raise ReconfsimError.at(src, "--workers", "sets the size of the LocalCluster; with "
+                                "--scheduler the workers are the scheduler's (start them with "
+                                "`dask worker ADDRESS`); allowed: one of the two")
+    most, why = max_workers()
+    if not 1 <= workers <= most:
+        raise ReconfsimError.at(src, "--workers", f"must be in [1, {most}] ({why}), got "
+                                f"{workers}; for more, start workers on other machines and "
+                                "use --scheduler")
+    return workers
+
+
 def connect(scheduler: str | None, workers: int | None, src: str):
     """(client, cluster or None, worker count): an existing scheduler, or a LocalCluster with
-    ``workers`` single-threaded processes (default: one per core)."""
+    ``workers`` single-threaded processes (default: one per core, as memory allows)."""
     import logging
 
     from distributed import Client, LocalCluster
 
     if scheduler is not None:
-        if "://" not in scheduler:
-            scheduler = f"tcp://{scheduler}"
+        scheduler = scheduler_address(scheduler, src)
         try:
             client = Client(scheduler, timeout=f"{CONNECT_TIMEOUT_S}s")
-        except (OSError, TimeoutError) as exc:
+        except (OSError, TimeoutError, ValueError, TypeError) as exc:  # e.g. tls:// w/o keys
             raise ReconfsimError.at(src, "--scheduler", f"cannot reach {scheduler} within "
                                     f"{CONNECT_TIMEOUT_S:g} s ({_one_line(exc)[:120]}); start "
                                     "one with `dask scheduler` and `dask worker`") from None
@@ -205,8 +271,7 @@ def connect(scheduler: str | None, workers: int | None, src: str):
             raise ReconfsimError.at(src, "--scheduler", f"{scheduler} has no worker after 60 s; "
                                     "start one with `dask worker ADDRESS`") from None
         return client, None, len(client.scheduler_info()["workers"])
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    n = workers or cores or 1
+    n = workers or max_workers()[0]
     # the workers are fresh processes: BLAS and OpenMP read these before numpy loads
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
                 "NUMBA_NUM_THREADS"):
@@ -335,16 +400,23 @@ def sweep(spec: str, out: Path | None = None, scheduler: str | None = None,
     Raises:
         ReconfsimError: a bad spec, an unusable OUT, an unreachable scheduler; nothing written.
     """
+    from .outpaths import check_folder, folder_name
+
     start = time.perf_counter()
     study = studies.load(spec)
-    points = resolve_points(study)
-    out = Path(out) if out is not None else Path("runs") / f"sweep-{study.name}"
-    if out.exists() and not out.is_dir():
-        raise ReconfsimError.at(str(out), "--out", "exists and is not a folder")
+    # every option is checked before a point is built, a cluster started or a file written
+    if scheduler is not None:
+        scheduler_address(scheduler, study.source)
+    check_workers(workers, scheduler, study.source)
+    out = Path(out) if out is not None else Path("runs") / f"sweep-{folder_name(study.name)}"
+    check_folder(out, "--out")
     if resume and not (out / "points").is_dir():
         raise ReconfsimError.at(str(out), "--resume", "no stored points to resume here")
-    if workers is not None and workers < 1:
-        raise ReconfsimError.at(study.source, "--workers", f"must be >= 1, got {workers}")
+    points = resolve_points(study)
+    if points and all(p.scenario is None for p in points):  # an all-error table, refused
+        raise ReconfsimError.at(study.source, "grid" if study.grid else "random",
+                                f"no point loads (all {len(points)} are refused); the first: "
+                                f"{_one_line(points[0].error)}")
 
     results: dict[str, dict] = {}
     for p in points:
@@ -405,6 +477,9 @@ def summarize(study, points, results, out, **kw) -> dict:
         "spec": study.raw, "out": str(out), "points": len(points),
         "ok": statuses.count("ok"), "partial": statuses.count("partial"),
         "error": statuses.count("error"),
+        # the first failed row's message, in the spec's order (None: no point failed)
+        "first_error": next((results[p.key]["message"] for p in points
+                             if results[p.key]["status"] == "error"), None),
         "computed": kw["computed"], "reused": kw["reused"], "workers": kw["workers"],
         "scheduler": kw["scheduler"] or "LocalCluster", "startup_s": kw["startup_s"],
         "compute_wall_s": kw["compute_s"], "wall_s": kw["wall_s"],
