@@ -277,8 +277,9 @@ def _heatmap(study, cols: dict, metric: str, path: Path) -> Path:
     fig.subplots_adjust(left=0.12, right=0.97, bottom=0.11, top=0.92)
     image = ax.imshow(grid, origin="lower", aspect="auto", cmap="viridis")
     fig.colorbar(image, ax=ax, label=metric)
-    ax.set_xticks(range(len(xs)), [f"{x:g}" for x in xs])
-    ax.set_yticks(range(len(ys)), [f"{y:g}" for y in ys])
+    # a grid may vary a string (sim.integrator = ["rk4", "radau"]): ":g" is for numbers only
+    ax.set_xticks(range(len(xs)), [f"{x:g}" if isinstance(x, (int, float)) else str(x) for x in xs])
+    ax.set_yticks(range(len(ys)), [f"{y:g}" if isinstance(y, (int, float)) else str(y) for y in ys])
     ax.set_xlabel(kx)
     ax.set_ylabel(ky)
     ax.set_facecolor("0.85")  # failed or not settled cells
