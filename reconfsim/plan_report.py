@@ -99,19 +99,26 @@ def parse_margins(items: list[str]) -> Margins:
 
 # The box the dock search may look in: the stowed arm reaches about 2.25 m from its shoulder.
 REGION_LIMIT = 5.0  # [m] per coordinate of B
+MAX_DOCKS = 2000    # dock positions a search may try (each costs an IK and a clearance check)
 
 
 def parse_region(text: str | None, step: str | None) -> Region:
     """``"x=1.2:1.8,y=0.2:0.2,z=0.4:1.2"`` (any subset) and a step [m] -> Region."""
     region = Region()
-    if text:
+    if text is not None:
+        seen = set()
         for part in text.split(","):
             axis, sep, rng = part.partition("=")
             axis = axis.strip()
             lo_s, colon, hi_s = rng.partition(":")
             if axis not in ("x", "y", "z") or not sep or not colon:
-                raise ReconfsimError.at("--dock-region", part, "expected AXIS=LO:HI with AXIS "
-                                        "x, y or z [m], e.g. z=0.4:1.2")
+                raise ReconfsimError.at("--dock-region", part.strip() or repr(part),
+                                        "expected AXIS=LO:HI[,AXIS=LO:HI ...] with AXIS x, y "
+                                        "or z [m], e.g. z=0.4:1.2")
+            if axis in seen:
+                raise ReconfsimError.at("--dock-region", axis, "given twice; allowed: each of "
+                                        "x, y, z at most once")
+            seen.add(axis)
             try:
                 lo, hi = float(lo_s), float(hi_s)
             except ValueError:
@@ -131,9 +138,13 @@ def parse_region(text: str | None, step: str | None) -> Region:
         if not (math.isfinite(value) and 0.01 <= value <= 2.0):
             raise ReconfsimError.at("--dock-step", "step", f"must be in [0.01, 2] m, got {step}")
         region = replace(region, step=value)
-    if len(region.points()) > 2000:
-        raise ReconfsimError.at("--dock-region", "step", f"{len(region.points())} dock "
-                                "positions; allowed: at most 2000 (a coarser --dock-step)")
+    # counted before the grid is built (Region.points' np.arange per axis): a 1 cm step over
+    # the whole box would be 1e9 points
+    count = math.prod(math.ceil((hi + 1e-9 - lo) / region.step) if hi > lo else 1
+                      for lo, hi in (region.x, region.y, region.z))
+    if count > MAX_DOCKS:
+        raise ReconfsimError.at("--dock-region", "step", f"{count} dock positions; allowed: "
+                                f"at most {MAX_DOCKS} (a coarser --dock-step)")
     return region
 
 
@@ -147,13 +158,20 @@ def plan_command(scenario: str, overrides: list[str], margin_items: list[str],
     from . import scenarios
 
     start = time.perf_counter()
+    from .outpaths import check_file
+
     margins = parse_margins(margin_items)
     region = parse_region(region_text, step_text)
-    if write is not None and write.suffix != ".toml":
-        raise ReconfsimError.at(str(write), "--write", "must name a .toml file")
+    if write is not None:  # checked before planning: a path that cannot be written is refused
+        if write.suffix != ".toml":
+            raise ReconfsimError.at(str(write), "--write", "must name a .toml file")
+        check_file(write, "--write")
     sc = scenarios.load(scenario, overrides)
     if sc.mode != "reconfigure":
-        raise ReconfsimError.at(sc.source, "mode", "plan needs a reconfiguration scenario")
+        kind = {"free": "a free-motion scenario (mode = \"free\")", "mission": "a mission (a "
+                "[[phase]] list)", "mechanism": "a mechanism scenario"}.get(sc.mode, sc.mode)
+        raise ReconfsimError.at(sc.source, "mode", f"plan needs a reconfiguration scenario, "
+                                f"got {kind}; allowed: mode = \"reconfigure\" (e.g. unfold)")
     if sc.closures and search_docks:  # they are held where the arm starts, at this dock
         raise ReconfsimError.at(sc.source, "closure", "the dock search moves the arm's start, "
                                 "and the [[closure]] tables hold their frames where it starts: "
@@ -193,8 +211,12 @@ def plan_command(scenario: str, overrides: list[str], margin_items: list[str],
         from .results import write_bytes_atomic
 
         text = planned_scenario_toml(sc, chosen, names)
-        write.parent.mkdir(parents=True, exist_ok=True)
-        write_bytes_atomic(write, lambda fh: fh.write(text.encode()))
+        try:
+            write.parent.mkdir(parents=True, exist_ok=True)
+            write_bytes_atomic(write, lambda fh: fh.write(text.encode()))
+        except OSError as exc:  # the path changed while planning (checked before it)
+            raise ReconfsimError.at(str(write), "--write", f"cannot write: "
+                                    f"{exc.strerror or exc}") from None
         print(f"  wrote {write}: python -m reconfsim run --scenario {write}")
     print(f"  planned in {time.perf_counter() - start:.1f} s")
     return 0 if chosen is not None else 1
