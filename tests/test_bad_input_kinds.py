@@ -24,7 +24,7 @@ from pathlib import Path
 
 import pytest
 
-from reconfsim import mechanism_run, mission, mission_results, plan_report, plots, sweep
+from reconfsim import pipeline, plan_report, plots, sweep
 from reconfsim import study as studies
 from test_reliability import check_contract, listing, run_main, toml, work  # noqa: F401
 from test_reliability_kinds import builtin, mutate
@@ -41,18 +41,14 @@ class Accepted(BaseException):
 
 @pytest.fixture
 def stubbed(monkeypatch):
-    """Every kind's work replaced by :class:`Accepted`, after its input checks."""
-    def run_mission(m, interrupts=None, on_start=None):
-        mission.Runner(m, warm_up=False)  # the checks made before the first phase runs
-        raise Accepted("mission")
-
+    """Every kind's work replaced by :class:`Accepted`, after its input checks (those of its
+    preparation included: a mission's runner checks its phases' targets there)."""
     def work_after(label):
         def stub(*args, **kwargs):
             raise Accepted(label)
         return stub
 
-    monkeypatch.setattr(mission_results, "run_mission", run_mission)
-    monkeypatch.setattr(mechanism_run, "_interruptible", work_after("mechanism"))
+    monkeypatch.setattr(pipeline, "execute", work_after("run"))
     monkeypatch.setattr(sweep, "connect", work_after("cluster"))
     monkeypatch.setattr(plan_report, "plan", work_after("plan"))
 
