@@ -7,14 +7,15 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Mapping, Sequence
 
 import numpy as np
 
 from .errors import ReconfsimError
 from .planner import (DOCK_CANDIDATES, QUANTITIES, SETTLE_S, SPEED_LIMIT, DockPlan, Margins,
-                      PathReport, Region, plan)
+                      PathReport, PlanResult, Region, plan)
 from .scenarios import Scenario
 
 
@@ -148,25 +149,68 @@ def parse_region(text: str | None, step: str | None) -> Region:
     return region
 
 
-def plan_command(scenario: str, overrides: list[str], margin_items: list[str],
-                 region_text: str | None, step_text: str | None, write: Path | None,
-                 search_docks: bool = True) -> int:
-    """Print the plan; write the chosen scenario to ``write``. Returns 0 when a path keeps the
-    margins (from this dock or a proposed one), 1 when none does."""
+@dataclass
+class Planned:
+    """What ``plan`` found for a scenario.
+
+    Attributes:
+        scenario: the scenario planned; margins, region: what it planned for.
+        result: the planner's :class:`reconfsim.planner.PlanResult` (the commanded path, the
+            best from this dock, the docks searched).
+        chosen: the dock and path that keep the margins (this dock's, else the best searched),
+            or None; written: the scenario file written for it, or None.
+        wall_s: the planning's wall time [s].
+    """
+
+    scenario: Scenario
+    margins: Margins
+    region: Region
+    result: PlanResult
+    chosen: DockPlan | None
+    written: Path | None
+    wall_s: float
+
+    @property
+    def feasible(self) -> bool:
+        return self.chosen is not None
+
+
+def plan_scenario(scenario, overrides: Sequence[str] = (), margins=None,
+                  dock_region: str | None = None, dock_step: str | float | None = None,
+                  search_docks: bool = True, write: Path | str | None = None) -> Planned:
+    """Margins along a scenario's reconfiguration path, a path or a dock that keeps them, and,
+    with ``write``, a runnable scenario for it (the library's ``reconfsim.plan``).
+
+    Args:
+        scenario: a built-in name or a ``.toml`` path; overrides: ``"table.key=value"``.
+        margins: a :class:`reconfsim.planner.Margins`, a mapping ``{"satellite": 0.05, ...}``
+            or ``NAME=VALUE`` strings (as ``--margin``); default the planner's.
+        dock_region, dock_step: the dock search's box ``"x=LO:HI,..."`` [m] and grid step [m].
+        search_docks: search docks when none from this one keeps the margins.
+        write: a ``.toml`` file to write the chosen scenario to (checked before planning).
+
+    Raises:
+        ReconfsimError: bad input, checked before any planning.
+    """
     import time
 
     from . import scenarios
-
-    start = time.perf_counter()
     from .outpaths import check_file
 
-    margins = parse_margins(margin_items)
-    region = parse_region(region_text, step_text)
+    start = time.perf_counter()
+    if isinstance(margins, Margins):
+        chosen_margins = margins
+    else:
+        items = ([f"{k}={v}" for k, v in margins.items()] if isinstance(margins, Mapping)
+                 else list(margins or []))
+        chosen_margins = parse_margins(items)
+    region = parse_region(dock_region, None if dock_step is None else str(dock_step))
+    write = Path(write) if write is not None else None
     if write is not None:  # checked before planning: a path that cannot be written is refused
         if write.suffix != ".toml":
             raise ReconfsimError.at(str(write), "--write", "must name a .toml file")
         check_file(write, "--write")
-    sc = scenarios.load(scenario, overrides)
+    sc = scenarios.load(str(scenario), list(overrides))
     if sc.mode != "reconfigure":
         kind = {"free": "a free-motion scenario (mode = \"free\")", "mission": "a mission (a "
                 "[[phase]] list)", "mechanism": "a mechanism scenario"}.get(sc.mode, sc.mode)
@@ -176,47 +220,72 @@ def plan_command(scenario: str, overrides: list[str], margin_items: list[str],
         raise ReconfsimError.at(sc.source, "closure", "the dock search moves the arm's start, "
                                 "and the [[closure]] tables hold their frames where it starts: "
                                 "plan this dock alone with --no-dock-search")
-    res = plan(sc, margins, region, search_docks)
-    names = tuple(n for n in sc.unlocked_names)
-    print(f"reconfsim plan: {sc.name} ({sc.source}); margins: satellite >= {margins.satellite:g} "
-          f"m, self >= {margins.self:g} m, sigma(A_theta) >= {margins.sigma_theta:g}, "
-          f"sigma(A_psi) >= {margins.sigma_psi:g}, joints >= {margins.joint:g} rad from limits")
-    given = res.here.tried[0]
-    print(f"  commanded path {_path_text(given, names)}: "
-          + ("keeps the margins" if given.complete and given.slack(margins) >= 0 else
-             f"breaks them ({given.stopped or 'at the target'})"))
-    print(f"    minima: {format_report(given, margins)}; assembly at the end: "
-          f"{given.assembly or 'not reached'}")
+    res = plan(sc, chosen_margins, region, search_docks)
     chosen = None
     if res.feasible_here:
         chosen = res.here
-        print(f"  path from this dock: {_path_text(res.here.best, names)}")
-        print(f"    minima: {format_report(res.here.best, margins)}")
-    else:
-        print(f"  no path from this dock: {res.reason}")
-        if search_docks:
-            good = [(dp, s) for dp, s in res.docks if s >= 0]
-            print(f"  dock search: {len(region.points())} EE positions in x {region.x}, "
-                  f"y {region.y}, z {region.z} m; {res.reachable} reached by the stowed arm "
-                  f"clear of the satellite and itself; {len(good)} with a path keeping the "
-                  f"margins")
-            for dp, s in (good or res.docks)[:DOCK_CANDIDATES]:
-                p = dp.dock.translation
-                print(f"    dock EE at ({p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f}) m: path "
-                      f"{_path_text(dp.best, names)}; slack {s:+.2f}")
-                print(f"      minima: {format_report(dp.best, margins)}")
-            if good:
-                chosen = good[0][0]
+    elif search_docks:
+        good = [dp for dp, s in res.docks if s >= 0]
+        chosen = good[0] if good else None
+    written = None
     if chosen is not None and write is not None:
         from .results import write_bytes_atomic
 
-        text = planned_scenario_toml(sc, chosen, names)
+        text = planned_scenario_toml(sc, chosen, tuple(sc.unlocked_names))
         try:
             write.parent.mkdir(parents=True, exist_ok=True)
             write_bytes_atomic(write, lambda fh: fh.write(text.encode()))
         except OSError as exc:  # the path changed while planning (checked before it)
             raise ReconfsimError.at(str(write), "--write", f"cannot write: "
                                     f"{exc.strerror or exc}") from None
-        print(f"  wrote {write}: python -m reconfsim run --scenario {write}")
-    print(f"  planned in {time.perf_counter() - start:.1f} s")
-    return 0 if chosen is not None else 1
+        written = write
+    return Planned(sc, chosen_margins, region, res, chosen, written,
+                   time.perf_counter() - start)
+
+
+def format_plan(planned: Planned) -> str:
+    """The report ``python -m reconfsim plan`` prints."""
+    sc, margins, region, res = planned.scenario, planned.margins, planned.region, planned.result
+    names = tuple(n for n in sc.unlocked_names)
+    lines = [f"reconfsim plan: {sc.name} ({sc.source}); margins: satellite >= "
+             f"{margins.satellite:g} m, self >= {margins.self:g} m, sigma(A_theta) >= "
+             f"{margins.sigma_theta:g}, sigma(A_psi) >= {margins.sigma_psi:g}, joints >= "
+             f"{margins.joint:g} rad from limits"]
+    given = res.here.tried[0]
+    lines.append(f"  commanded path {_path_text(given, names)}: "
+                 + ("keeps the margins" if given.complete and given.slack(margins) >= 0 else
+                    f"breaks them ({given.stopped or 'at the target'})"))
+    lines.append(f"    minima: {format_report(given, margins)}; assembly at the end: "
+                 f"{given.assembly or 'not reached'}")
+    if res.feasible_here:
+        lines.append(f"  path from this dock: {_path_text(res.here.best, names)}")
+        lines.append(f"    minima: {format_report(res.here.best, margins)}")
+    else:
+        lines.append(f"  no path from this dock: {res.reason}")
+        if res.docks or res.reachable:
+            good = [(dp, s) for dp, s in res.docks if s >= 0]
+            lines.append(f"  dock search: {len(region.points())} EE positions in x "
+                         f"{region.x}, y {region.y}, z {region.z} m; {res.reachable} reached "
+                         f"by the stowed arm clear of the satellite and itself; {len(good)} "
+                         f"with a path keeping the margins")
+            for dp, s in (good or res.docks)[:DOCK_CANDIDATES]:
+                p = dp.dock.translation
+                lines.append(f"    dock EE at ({p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f}) m: path "
+                             f"{_path_text(dp.best, names)}; slack {s:+.2f}")
+                lines.append(f"      minima: {format_report(dp.best, margins)}")
+    if planned.written is not None:
+        lines.append(f"  wrote {planned.written}: python -m reconfsim run --scenario "
+                     f"{planned.written}")
+    lines.append(f"  planned in {planned.wall_s:.1f} s")
+    return "\n".join(lines)
+
+
+def plan_command(scenario: str, overrides: list[str], margin_items: list[str],
+                 region_text: str | None, step_text: str | None, write: Path | None,
+                 search_docks: bool = True) -> int:
+    """Print the plan; write the chosen scenario to ``write``. Returns 0 when a path keeps the
+    margins (from this dock or a proposed one), 1 when none does."""
+    planned = plan_scenario(scenario, overrides, margin_items, region_text, step_text,
+                            search_docks, write)
+    print(format_plan(planned))
+    return 0 if planned.feasible else 1
