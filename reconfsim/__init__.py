@@ -23,14 +23,16 @@ _EXPORTS = {
     "model": ("ACTIVE_JOINTS", "CYLINDERS", "Arm", "canonical_theta0", "expand_urdf",
               "load_arm"),
     "oracles": ("ProximalWeld", "kkt_acceleration"),
+    "plan_report": ("plan",),
     "pipeline": ("RunResult", "format_summary", "run"),
     "results": ("summarize", "trajectory_arrays", "write_run"),
     "scenarios": ("Scenario", "builtin_names", "load_scenario"),
     "simulate": ("ClosedLoop", "ControlLaw", "IntegratorSettings", "Trajectory", "simulate"),
     "store": ("Result", "read_result"),
+    "viz": ("write_replay_html",),
 }
 _MODULE_OF = {name: module for module, names in _EXPORTS.items() for name in names}
-_ALIASES = {"load_scenario": "load"}
+_ALIASES = {"load_scenario": "load", "plan": "plan_scenario"}
 
 
 def __getattr__(name: str):
@@ -62,6 +64,6 @@ __all__ = [
     "ReconfsimError", "Result", "RunResult", "Scenario", "SingularConfigurationError",
     "Trajectory", "builtin_names", "canonical_theta0", "diagnose", "expand_urdf",
     "format_summary", "kkt_acceleration", "load_arm", "load_scenario", "prepare",
-    "projected_acceleration", "projector", "read_result", "run", "simulate",
-    "summarize", "trajectory_arrays", "write_run", "__version__",
+    "plan", "projected_acceleration", "projector", "read_result", "run", "simulate",
+    "summarize", "trajectory_arrays", "write_replay_html", "write_run", "__version__",
 ]

@@ -721,8 +721,10 @@ def test_public_api_has_what_the_notebooks_use():
     used = set()
     for nb in (Path(rs.__file__).parents[1] / "notebooks").glob("*.ipynb"):
         cells = json.loads(nb.read_text(encoding="utf-8"))["cells"]
-        used |= {m for c in cells if c["cell_type"] == "code"
-                 for m in re.findall(r"\brs\.(\w+)", "".join(c["source"]))}
+        code = "\n".join("".join(c["source"]) for c in cells if c["cell_type"] == "code")
+        used |= set(re.findall(r"\brs\.(\w+)", code))
+        # the public API only: no module of the package imported by name
+        assert not re.findall(r"(from|import) reconfsim\.|from reconfsim import", code), nb
     assert used and used <= set(rs.__all__), used - set(rs.__all__)
     for name in ("read_result", "run", "write_run", "format_summary",
                  "ProximalWeld", "kkt_acceleration"):
