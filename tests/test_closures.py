@@ -114,8 +114,10 @@ def test_jacobians_and_bias_against_finite_differences(talos):
 def test_partial_closures_kinematics_and_kkt(talos):
     """Closures Pinocchio's RigidConstraintModel cannot express: an orientation-only weld
     (rx ry rz) between the left hand and the torso and a 2-D point (x, z) of the right hand to the
-    world. g, dg/dq and A' q' against finite differences (FD truncation O(h^2), h = 1e-6), and
-    q'' against pin.forwardDynamics' KKT solve with the same A and A' q' (two exact solvers)."""
+    world. g off the manifold against log3 of the relative rotation and the hand's displacement
+    (written out here), dg/dq and A' q' against finite differences (FD truncation O(h^2),
+    h = 1e-6), and q'' against pin.forwardDynamics' KKT solve with the same A and A' q' (two
+    exact solvers)."""
     system0, q0 = talos
     model = system0.mechanism.model
     data = model.createData()
@@ -126,12 +128,25 @@ def test_partial_closures_kinematics_and_kkt(talos):
                 Closure("arm_right_7_link", None, "point", ("x", "z"),
                         pin.SE3(pose["arm_right_7_link"]), "hand"))
     system = MechanismSystem(Mechanism(model, closures))
-    assert system.m == 5 and np.abs(system.residual(q0)).max() < 1e-15
+    assert system.m == 5
     rng = np.random.default_rng(9)
     h = 1e-6
     kkt_data = system.model.createData()
+    hand, wrist, torso = (model.getFrameId(n) for n in ("arm_right_7_link", "arm_left_7_link",
+                                                         "torso_2_link"))
+    off = model.createData()  # pose holds views into data: poses at q0 stay there
     for _ in range(3):
-        q = system.project_qv(q0 + 0.05 * rng.normal(size=system.nv), np.zeros(system.nv))[0]
+        q_off = q0 + 0.05 * rng.normal(size=system.nv)
+        # g off the manifold, written out: the rotation part of log6 is log3 of the relative
+        # rotation; the point rows are the hand's displacement along world x and z (round-off)
+        pin.framesForwardKinematics(model, off, q_off)
+        g_ref = np.concatenate((
+            pin.log3(pose["arm_left_7_link"].rotation.T @ pose["torso_2_link"].rotation
+                     @ off.oMf[torso].rotation.T @ off.oMf[wrist].rotation),
+            (off.oMf[hand].translation - pose["arm_right_7_link"].translation)[[0, 2]]))
+        assert np.abs(g_ref).max() > 1e-3  # well off the manifold
+        assert np.abs(system.residual(q_off) - g_ref).max() < 1e-14
+        q = system.project_qv(q_off, np.zeros(system.nv))[0]
         v, tau = rng.normal(size=system.nv), rng.normal(size=system.nv)
         G_fd = np.array([(system.residual(q + h * dq) - system.residual(q - h * dq)) / (2 * h)
                          for dq in np.eye(system.nv)]).T
@@ -205,8 +220,8 @@ def test_arm_with_two_closures_conserves_energy_and_closes(arm, q0):
     """A free run (tau = 0) of the arm docked by x y z (a spherical dock) with the elbow held
     on a vertical line (a point closure in x, y to the world): 5 rows, 5 DOF. Dormand-Prince at
     rtol 1e-9: K stays within 1e-7 of K0 over 3 s (about rtol per step over ~180 steps; measured
-    5e-9), every row of both closures within 1e-10,
-    and the trajectory arrays carry the second closure's residual and wrench."""
+    5e-9), every row of both closures within 1e-10, and the diagnosed dock force and elbow
+    force equal pin.forwardDynamics' KKT multipliers for constraints written in the test."""
     data = arm.model.createData()
     pin.framesForwardKinematics(arm.model, data, q0)
     elbow = Closure("link2", None, "point", ("x", "y"),
@@ -227,9 +242,29 @@ def test_arm_with_two_closures_conserves_energy_and_closes(arm, q0):
     diag = rs.diagnose(exp, traj)
     assert diag["closure_residual"].shape == (301, 5)
     assert np.abs(diag["closure_residual"]).max() < 1e-10
-    assert diag["closure_wrench"].shape == (301, 2) and np.isfinite(diag["closure_wrench"]).all()
-    assert np.abs(diag["wrench"][:, 3:]).max() == 0.0  # the spherical dock holds no moment
     assert np.abs(diag["kinetic_energy"] - 1.0).max() < 1e-7
+    # the dock's force and the elbow's against pin.forwardDynamics' KKT multipliers, with the
+    # constraints written here: the EE origin fixed (3 rows in the EE frame: a spherical dock
+    # holds no moment), the elbow fixed along world x, y; gamma = their classical accelerations
+    # at q'' = 0. Two exact solvers on states within 1e-10 of the manifold (measured 3e-15).
+    model, kkt = arm.model, arm.model.createData()
+    elbow_id = model.getFrameId("link2")
+    for i in (0, 75, 150, 225, 300):
+        q, v = traj.x[i, :nq], traj.x[i, nq:]
+        pin.computeAllTerms(model, kkt, q, v)
+        pin.updateFramePlacements(model, kkt)
+        A = np.vstack((pin.getFrameJacobian(model, kkt, arm.ee_frame, pin.LOCAL)[:3],
+                       pin.getFrameJacobian(model, kkt, elbow_id, pin.LOCAL_WORLD_ALIGNED)[:2]))
+        gamma = np.concatenate((
+            pin.getFrameClassicalAcceleration(model, kkt, arm.ee_frame, pin.LOCAL).linear,
+            pin.getFrameClassicalAcceleration(model, kkt, elbow_id,
+                                              pin.LOCAL_WORLD_ALIGNED).linear[:2]))
+        pin.forwardDynamics(model, kkt, diag["tau"][i], A, gamma, 0.0)
+        lam = kkt.lambda_c.copy()
+        scale = np.abs(lam).max()
+        assert scale > 1e-3  # the loops carry forces: K0 = 1 J of motion
+        assert np.abs(diag["wrench"][i, :3] - lam[:3]).max() < 1e-9 * scale
+        assert np.abs(diag["closure_wrench"][i] - lam[3:]).max() < 1e-9 * scale
 
 
 FREE_TWO_CLOSURES = """
