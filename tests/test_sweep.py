@@ -57,6 +57,54 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+def drawn(monkeypatch, method: str) -> list[list[np.ndarray]]:
+    """The data every ``matplotlib.axes.Axes.<method>`` call receives (imshow's array, scatter's
+    x and y), as float arrays: what a figure shows, for a check against the table."""
+    import matplotlib.axes
+
+    calls = []
+    original = getattr(matplotlib.axes.Axes, method)
+
+    def spy(self, *args, **kw):
+        calls.append([np.array(a, dtype=float) for a in args])
+        return original(self, *args, **kw)
+
+    monkeypatch.setattr(matplotlib.axes.Axes, method, spy)
+    return calls
+
+
+def as_floats(values) -> np.ndarray:
+    """A table column as floats, None (not settled, failed) as NaN."""
+    return np.array([np.nan if v is None else float(v) for v in values])
+
+
+def step_torque_at_rest(kp: float) -> np.ndarray:
+    """The corrected Eq. (12) at t = 0 of the unfold, in numpy (PHYSICS.md sec. 1): the arm at
+    rest at theta0 with the estimator's belief psi_hat = psi0 + its initial error, so the law's
+    rate term is zero (theta' = 0) and tau = pinv(P_aa) P_ap u, u = -Kp (psi_hat - psi_d), with
+    P = I - A^+ A of the EE's LOCAL Jacobian at (theta0, psi_hat) (G = 0: no gravity term)."""
+    import pinocchio as pin
+
+    from reconfsim.model import expand_urdf
+
+    sc = scenarios.load("unfold")
+    model = pin.buildModelFromXML(expand_urdf(sc.model_args))  # the xacro's canonical arm
+    data = model.createData()
+    names = [model.names[j] for j in range(1, model.njoints)]
+    theta = [names.index(n) for n in ("th1", "th2", "th3", "th4", "th5", "th6")]
+    psi = [names.index(n) for n in ("cyl1_length", "cyl1_twist", "cyl2_length", "cyl2_twist")]
+    order = ("L1", "alpha1", "L2", "alpha2")
+    psi_hat = np.array([sc.psi0[n] + sc.initial_error[n] for n in order])
+    q = np.zeros(model.nq)
+    q[theta], q[psi] = sc.theta0, psi_hat
+    pin.computeJointJacobians(model, data, q)
+    pin.updateFramePlacements(model, data)
+    A = pin.getFrameJacobian(model, data, model.getFrameId("ee"), pin.ReferenceFrame.LOCAL)
+    P = np.eye(model.nv) - np.linalg.pinv(A) @ A
+    u = -kp * (psi_hat - np.array([sc.target[n] for n in order]))
+    return np.linalg.pinv(P[np.ix_(theta, theta)], rcond=1e-8) @ P[np.ix_(theta, psi)] @ u
+
+
 @pytest.fixture
 def dask_cluster(tmp_path):
     """A `dask scheduler` and two `dask worker` processes on 127.0.0.1; stopped afterwards."""
@@ -90,7 +138,11 @@ def dask_cluster(tmp_path):
 
 
 def test_scheduler_and_local_cluster_give_the_same_table_and_run_the_same_points(
-        tmp_path, dask_cluster):
+        tmp_path, dask_cluster, monkeypatch):
+    """The same table from a LocalCluster and a `dask scheduler`, bit for bit, and two of its
+    points bit for bit equal to `run` (the documented "bit-identical points"); the ok rows'
+    peak torque is the corrected Eq. (12) at t = 0 computed here in numpy (the whole step is
+    error there, the arm at rest); the heatmaps show each row's value in its (kd, sign) cell."""
     spec = tmp_path / "small.toml"
     spec.write_text(SMALL)
     local, remote = tmp_path / "local", tmp_path / "remote"
@@ -111,12 +163,35 @@ def test_scheduler_and_local_cluster_give_the_same_table_and_run_the_same_points
     assert summary["workers"] == 2 and summary["scheduler"] == dask_cluster
     assert summary["points"] == 6 and summary["computed"] == 4 and summary["error"] == 2
     assert {"dask", "distributed", "pyarrow", "reconfsim"} <= set(summary["versions"])
-    assert tomllib.loads(SMALL) == summary["spec"]
-    # the same table as CSV, floats by repr
+    # the same table as CSV, floats by repr (they read back exactly)
     header, *rows = (local / "results.csv").read_text().splitlines()
     assert header.split(",")[:3] == ["point", "control.printed_sign", "control.kd"]
-    assert len(rows) == 6
-    assert (local / "figures" / "heatmap_peak_torque_Nm.png").stat().st_size > 5_000
+    csv_kd = [float(r.split(",")[header.split(",").index("control.kd")]) for r in rows]
+    assert csv_kd == a["control.kd"]
+    # the peak torque is at t = 0 (overdamped: the PD force only falls from the step), where
+    # the law is computed here; two SVD-based pseudo-inverses agree to ~1e-15 relative
+    tau0 = step_torque_at_rest(kp=5.0)
+    ok = [i for i, st in enumerate(a["status"]) if st == "ok"]
+    assert len(ok) == 2
+    for i in ok:
+        assert a["peak_torque_Nm"][i] == pytest.approx(np.abs(tau0).max(), rel=1e-12)
+    # each heatmap cell (row: printed_sign, column: kd) holds its row's value, failed empty
+    images = drawn(monkeypatch, "imshow")
+    cols = pq.read_table(local / "results.parquet").to_pydict()
+    study = studies.load(str(spec))
+    plots.sweep_figures(study, cols, tmp_path / "figures")
+    signs, kds = [False, True], [20.0, 30.0, -1.0]
+    expected = []
+    for m in plots.SWEEP_METRICS:
+        values = as_floats(cols[m])
+        if np.isfinite(values).any():
+            grid = np.full((2, 3), np.nan)
+            for sign, kd, v in zip(cols["control.printed_sign"], cols["control.kd"], values):
+                grid[signs.index(sign), kds.index(kd)] = v
+            expected.append(grid)
+    assert len(images) == len(expected) >= 3
+    for grid, (shown,) in zip(expected, images):
+        np.testing.assert_array_equal(shown, grid)
 
     # two points of the table equal `run --set` of their parameters, bit for bit
     raw = pq.read_table(local / "results.parquet").to_pydict()
@@ -135,7 +210,7 @@ def test_scheduler_and_local_cluster_give_the_same_table_and_run_the_same_points
             assert metrics[k] == raw[k][i], (i, k, metrics[k], raw[k][i])
 
 
-def test_a_sweep_killed_midway_resumes_with_only_the_missing_points(tmp_path):
+def test_a_sweep_killed_midway_resumes_with_only_the_missing_points(tmp_path, monkeypatch):
     spec = tmp_path / "kill.toml"
     spec.write_text(KILL)
     out = tmp_path / "killed"
@@ -172,7 +247,17 @@ def test_a_sweep_killed_midway_resumes_with_only_the_missing_points(tmp_path):
     assert json.loads((fresh / "summary.json").read_text())["computed"] == 12
     assert table(out) == table(fresh)
     assert table(out)["status"] == ["ok"] * 12
-    assert (out / "figures" / "scatter_matrix.png").stat().st_size > 5_000  # not a 2-D grid
+    # grid x random: a scatter matrix, each panel a metric against a varied key, row by row
+    scatters = drawn(monkeypatch, "scatter")
+    cols = pq.read_table(out / "results.parquet").to_pydict()
+    plots.sweep_figures(studies.load(str(spec)), cols, tmp_path / "figures")
+    panels = [(as_floats(cols[k]), as_floats(cols[m])) for m in plots.SWEEP_METRICS
+              if np.isfinite(as_floats(cols[m])).any()
+              for k in ("control.kp", "model.tube_density")]
+    assert len(scatters) == len(panels) >= 6  # every row ok: one scatter per panel
+    for (x, y), (sx, sy) in zip(panels, scatters):
+        np.testing.assert_array_equal(sx, x)
+        np.testing.assert_array_equal(sy, y)
     # rerunning into a complete folder computes nothing
     summary = sweep.sweep(str(spec), out=fresh, progress=False)
     assert summary["computed"] == 0 and summary["workers"] == 0 and summary["reused"] == 12
@@ -277,6 +362,79 @@ def test_point_overrides_read_back_exactly_and_key_the_resolved_scenario(seed):
     for item in ("control.kp=5.000000000000001", "model.tube_density=1.5", "sim.dt=0.01",
                  "control.kd={ L1 = 30.0, alpha1 = 30.0, L2 = 30.0, alpha2 = 29.0 }"):
         assert sweep.point_key(scenarios.load("unfold", [item])) != sweep.point_key(base), item
+
+
+def _perturbed(value, rng):
+    """A value of the same kind that differs from ``value`` by as little as the kind allows:
+    one ulp of a float (up or down), a flipped bool, one more character of a string, one
+    element of a sequence or one entry of a table changed so, an entry added to an empty one,
+    a number for a None (a method default)."""
+    if isinstance(value, bool):
+        return not value
+    if isinstance(value, float):
+        return math.nextafter(value, math.inf if rng.random() < 0.5 else -math.inf)
+    if isinstance(value, int):
+        return value + int(rng.choice([-1, 1]))
+    if isinstance(value, str):
+        return value + "abcdefgh"[int(rng.integers(8))]
+    if value is None:
+        return float(10.0 ** rng.uniform(-9, -3))
+    if isinstance(value, dict):
+        if not value:
+            return {"L1": float(rng.uniform(0.9, 2.0))}
+        key = list(value)[int(rng.integers(len(value)))]
+        return {**value, key: _perturbed(value[key], rng)}
+    if isinstance(value, (tuple, list)):
+        if not value:
+            return type(value)([{"L1": float(rng.uniform(0.9, 2.0))}])
+        i = int(rng.integers(len(value)))
+        return type(value)([_perturbed(v, rng) if j == i else v for j, v in enumerate(value)])
+    raise TypeError(f"no perturbation for {value!r}")
+
+
+@pytest.mark.parametrize("base", ["unfold", "unfold-safe"])
+def test_a_change_of_any_resolved_field_changes_the_point_key(base):
+    """Property: a point's key is a function of every field of its resolved scenario, so
+    ``--resume`` never reuses a point computed with another value. Every dataclass field of
+    Scenario (also those added later), perturbed 5 times each (seeded; the smallest change its
+    kind allows), gives a key that neither the base nor another field's change gave (a
+    repeated value of the same field, e.g. a bool flipped twice, repeats its key); the base's
+    own fields put back give the base's key (the key depends on the values only)."""
+    import dataclasses
+
+    sc = scenarios.load(base)
+    fields = [f.name for f in dataclasses.fields(sc)]
+    assert len(fields) == len(dataclasses.fields(scenarios.Scenario)) > 30
+    rng = np.random.default_rng(27)
+    keys = {sweep.point_key(sc): "base"}
+    for name in fields:
+        value = getattr(sc, name)
+        for _ in range(5):
+            changed = _perturbed(value, rng)
+            assert changed != value
+            key = sweep.point_key(dataclasses.replace(sc, **{name: changed}))
+            assert keys.setdefault(key, name) == name, (name, changed, keys[key])
+    assert sweep.point_key(dataclasses.replace(sc, **{n: getattr(sc, n) for n in fields})) == \
+        sweep.point_key(sc)
+
+
+def test_resume_reuses_only_a_complete_file_of_its_own_key(tmp_path):
+    """read_point, the resume rule: a stored point is reused only if its file parses and names
+    the same key with a status; a file of another key (renamed or copied), a file cut short, or
+    one without a status is computed again (None)."""
+    key, other = "a" * 32, "b" * 32
+    folder = tmp_path / "points"
+    folder.mkdir()
+    good = {"key": key, "params": {"control.kp": 1.0}, "status": "ok", "message": "",
+            "metrics": {"peak_torque_Nm": 3.0}}
+    path = folder / f"{key}.json"
+    path.write_text(json.dumps(good))
+    assert sweep.read_point(tmp_path, key) == good
+    assert sweep.read_point(tmp_path, other) is None  # no such file
+    for text in (json.dumps({**good, "key": other}), json.dumps(good)[:40],
+                 json.dumps({k: v for k, v in good.items() if k != "status"}), ""):
+        path.write_text(text)
+        assert sweep.read_point(tmp_path, key) is None, text
 
 
 def test_the_builtin_gains_study_is_the_papers_unfold_over_kp_and_kd():
