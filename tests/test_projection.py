@@ -309,7 +309,7 @@ def test_talos_projection_against_pinocchios_constraint_jacobian(iterates):
 
 def test_arm_closure_set_projection_against_pinocchios_constraint_jacobian(arm, q0):
     """The arm's stacked closures (ClosureSet.project_on): the dock (6-D weld of ee) and the
-    elbow (3-D point of link2) held where they are at q0, 9 rows on 10 joints. From 12 states
+    elbow (3-D point of link2) held where they are at q0, 9 rows on 10 joints. From 24 states
     0.1 rad off the manifold (>= 2 Gauss-Newton steps, counted by project_on), q closes the
     dock (pin.log6 here) and the elbow, and v is the orthogonal projection onto the null space
     of Pinocchio's constraint Jacobian at the returned q."""
@@ -324,7 +324,7 @@ def test_arm_closure_set_projection_against_pinocchios_constraint_jacobian(arm, 
     ref = PinocchioClosures(model, [(C6, ee, None, oM_dock), (C3, elbow, None, oM_elbow)])
     rng = np.random.default_rng(14)
     done = 0
-    while done < 12:
+    for _ in range(24):  # bounded: a broken Gauss-Newton fails here instead of looping
         q = pin.integrate(model, q0, 0.1 * rng.normal(size=model.nv))
         v = rng.normal(size=model.nv)
         try:
@@ -338,6 +338,7 @@ def test_arm_closure_set_projection_against_pinocchios_constraint_jacobian(arm, 
         assert np.linalg.norm(data.oMf[model.getFrameId(elbow)].translation
                               - oM_elbow.translation) < 1e-12
         check_tangent(ref.jacobian(q_out), v, v_out)
+    assert done >= 20  # measured: all 24 starts close
 
 
 def test_a_closure_near_its_singular_position_keeps_its_rank():
