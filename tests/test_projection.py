@@ -28,7 +28,7 @@ import scipy.linalg
 
 import reconfsim as rs
 from reconfsim import mechanisms
-from reconfsim.closures import Closure
+from reconfsim.closures import Closure, ClosureSet
 from reconfsim.mechanism_scenarios import prepare
 from reconfsim.mechanisms import Mechanism, MechanismSystem
 from reconfsim.scenarios import load
@@ -55,16 +55,17 @@ def check_tangent(A: np.ndarray, v_in: np.ndarray, v_out: np.ndarray,
 
 @pytest.fixture
 def iterates(monkeypatch):
-    """Counts MechanismSystem.project_qv's Gauss-Newton iterates (one SVD each): the states
-    below must take several, or a stale projector could not differ from the final one."""
+    """Counts the Gauss-Newton iterates of MechanismSystem.project_qv (one residual and
+    Jacobian each, the closure set's one solve): the states below must take several, or a stale
+    projector could not differ from the final one."""
     count = [0]
-    svd = mechanisms.rank_revealing
+    terms = ClosureSet.residual_terms
 
-    def counted(A, rtol):
+    def counted(self, q):
         count[0] += 1
-        return svd(A, rtol)
+        return terms(self, q)
 
-    monkeypatch.setattr(mechanisms, "rank_revealing", counted)
+    monkeypatch.setattr(ClosureSet, "residual_terms", counted)
     return count
 
 
@@ -308,9 +309,9 @@ def test_talos_projection_against_pinocchios_constraint_jacobian(iterates):
 
 
 def test_arm_closure_set_projection_against_pinocchios_constraint_jacobian(arm, q0):
-    """The arm's stacked closures (ClosureSet.project_on): the dock (6-D weld of ee) and the
+    """The arm's stacked closures (ClosureSet.project): the dock (6-D weld of ee) and the
     elbow (3-D point of link2) held where they are at q0, 9 rows on 10 joints. From 24 states
-    0.1 rad off the manifold (>= 2 Gauss-Newton steps, counted by project_on), q closes the
+    0.1 rad off the manifold (>= 2 Gauss-Newton steps, counted by project), q closes the
     dock (pin.log6 here) and the elbow, and v is the orthogonal projection onto the null space
     of Pinocchio's constraint Jacobian at the returned q."""
     model = arm.model
