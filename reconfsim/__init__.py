@@ -2,46 +2,55 @@
 
 Paper: Merat, Aghili, Su, "Modeling, Control and Simulation of a 6-DOF Reconfigurable Space
 Manipulator with Lockable Cylindrical Joints". Corrections: docs/PHYSICS.md.
+
+The library's entry points, one per command: :func:`run` (a scenario of any kind: a single run
+of the docked arm, a mission, a mechanism), :func:`plan`, :func:`sweep`,
+:func:`write_replay_html`, :func:`read_result` and :func:`load_scenario`. Importing the package
+defines these names only: each is imported on first use (PEP 562), so ``python -m reconfsim``
+has its Ctrl-C handlers in place before numpy, Pinocchio and numba load.
+
+Layers, each importing only from those before it (tests/test_layout.py checks the rule):
+``core`` (errors, TOML validation, caches, checkpoints, small dense algebra, integrators),
+``chain`` (closures, the projection method, the stepping loop, any mechanism), ``arm`` (the
+reconfigurable arm: model, dock, controller, estimator, closed loop, clearance, motions),
+``output`` (result folders, figures, replay), ``scenarios`` (the files of every kind), ``runs``
+(the one pipeline), the kinds of run ``docked``, ``mission`` and ``mechanism``, :mod:`.api`
+(``run`` for any kind), ``planning`` and ``studies``; then the command line.
 """
 
-import sys as _sys
-
-from .cache import use_kernel_cache as _use_kernel_cache
-
-_use_kernel_cache()  # before any module compiles a kernel (reconfsim.cache: why)
-
-# Under ``python -m reconfsim`` the names are imported on first use (PEP 562), so the CLI's own
-# handlers are in place before numpy, Pinocchio and numba load: a Ctrl-C during those imports
-# is one line ("interrupted while starting"), not a traceback. (runpy imports the package while
-# argv[0] is still "-m".) Everywhere else they are imported here, as usual: ``simulate`` is
-# both a submodule and a function, and only an import here keeps the name the function.
+# name -> the module that defines it (and, after a colon, its name there)
 _EXPORTS = {
-    "constraint": ("DIRECTIONS", "DockConstraint", "projector"),
-    "dynamics": ("ClosedChainDynamics", "projected_acceleration"),
-    "errors": ("ReconfsimError", "SingularConfigurationError"),
-    "experiment": ("Experiment", "diagnose", "prepare"),
-    "model": ("ACTIVE_JOINTS", "CYLINDERS", "Arm", "canonical_theta0", "expand_urdf",
-              "load_arm"),
-    "oracles": ("ProximalWeld", "kkt_acceleration"),
-    "plan_report": ("plan",),
-    "pipeline": ("RunResult", "format_summary", "run"),
-    "results": ("summarize", "trajectory_arrays", "write_run"),
-    "scenarios": ("Scenario", "builtin_names", "load_scenario"),
-    "simulate": ("ClosedLoop", "ControlLaw", "IntegratorSettings", "Trajectory", "simulate"),
-    "store": ("Result", "read_result"),
-    "viz": ("write_replay_html",),
+    "ACTIVE_JOINTS": "arm.model", "CYLINDERS": "arm.model", "Arm": "arm.model",
+    "canonical_theta0": "arm.model", "expand_urdf": "arm.model", "load_arm": "arm.model",
+    "DIRECTIONS": "arm.dock", "DockConstraint": "arm.dock",
+    "ClosedLoop": "arm.closed_loop", "ControlLaw": "arm.closed_loop",
+    "Closure": "chain.closures", "ClosureSet": "chain.closures",
+    "ClosedChainDynamics": "chain.dynamics", "projected_acceleration": "chain.dynamics",
+    "projector": "chain.projection",
+    "IntegratorSettings": "chain.stepping", "Trajectory": "chain.stepping",
+    "simulate": "chain.stepping",
+    "ProximalWeld": "chain.oracles", "kkt_acceleration": "chain.oracles",
+    "ReconfsimError": "core.errors", "SingularConfigurationError": "core.errors",
+    "Experiment": "docked.experiment", "prepare": "docked.experiment",
+    "diagnose": "docked.experiment",
+    "Scenario": "scenarios.arm", "builtin_names": "scenarios.load",
+    "load_scenario": "scenarios.load:load",
+    "RunResult": "runs.pipeline", "run": "api", "format_summary": "api",
+    "plan": "planning.report:plan_scenario",
+    "sweep": "studies.sweep",
+    "Result": "output.store", "read_result": "output.store",
+    "write_replay_html": "output.replay.viewer",
 }
-_MODULE_OF = {name: module for module, names in _EXPORTS.items() for name in names}
-_ALIASES = {"load_scenario": "load", "plan": "plan_scenario"}
 
 
 def __getattr__(name: str):
-    module = _MODULE_OF.get(name)
-    if module is None:
+    where = _EXPORTS.get(name)
+    if where is None:
         raise AttributeError(f"module 'reconfsim' has no attribute {name!r}")
     from importlib import import_module
 
-    value = getattr(import_module(f".{module}", __name__), _ALIASES.get(name, name))
+    module, _, attr = where.partition(":")
+    value = getattr(import_module(f".{module}", __name__), attr or name)
     globals()[name] = value  # later look-ups skip this function
     return value
 
@@ -50,20 +59,6 @@ def __dir__() -> list[str]:
     return sorted(__all__)
 
 
-if _sys.argv[:1] != ["-m"]:
-    for _name in _MODULE_OF:
-        __getattr__(_name)
-    del _name
-
-
 __version__ = "0.1.0"
 
-__all__ = [
-    "ACTIVE_JOINTS", "CYLINDERS", "DIRECTIONS", "Arm", "ClosedChainDynamics", "ClosedLoop",
-    "ControlLaw", "DockConstraint", "Experiment", "IntegratorSettings", "ProximalWeld",
-    "ReconfsimError", "Result", "RunResult", "Scenario", "SingularConfigurationError",
-    "Trajectory", "builtin_names", "canonical_theta0", "diagnose", "expand_urdf",
-    "format_summary", "kkt_acceleration", "load_arm", "load_scenario", "prepare",
-    "plan", "projected_acceleration", "projector", "read_result", "run", "simulate",
-    "summarize", "trajectory_arrays", "write_replay_html", "write_run", "__version__",
-]
+__all__ = sorted(_EXPORTS) + ["__version__"]

@@ -14,26 +14,26 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from .constraint import DockConstraint
-from .dynamics import ClosedChainDynamics
-from .experiment import diagnose, prepare
-from .model import EE_FRAME, Arm, expand_urdf
-from .oracles import ProximalWeld, kkt_acceleration
-from .results import summarize
-from .scenarios import load
-from .simulate import INTEGRATORS, IntegratorSettings, simulate
+from .arm.dock import DockConstraint
+from .arm.model import EE_FRAME, Arm, expand_urdf
+from .chain.dynamics import ClosedChainDynamics
+from .chain.oracles import ProximalWeld, kkt_acceleration
+from .chain.stepping import INTEGRATORS, IntegratorSettings, simulate
+from .docked.experiment import diagnose, prepare
+from .docked.summary import summarize
+from .scenarios.load import load
 
 N_STATES = 50
 REPEATS = 40
 SCALING_MODULES = (0, 1, 2, 4, 8)
 UNFOLD_S = 80.0
 UNFOLD_REPEATS = 3
-# The issue's targets (Speed): ratios to (c) and the unfold's wall time and accuracy.
+# The speed targets: ratios to (c) and the unfold's wall time and accuracy.
 TARGETS = {"a/c": 2.0, "b/c": 3.0, "unfold_wall_s": 1.0, "max_phi": 1e-10,
            "final_state_diff": 1e-6, "mission_wall_s": 5.0, "clearance_us": 50.0,
            "clearance_run_fraction": 0.3}
 MISSION_REPEATS = 3
-# Sweeps (issue 14): the unfold over a 4 x 4 grid of gains on a 2-worker LocalCluster against
+# Sweeps: the unfold over a 4 x 4 grid of gains on a 2-worker LocalCluster against
 # the same points one after another here; `run --scenario unfold` end to end, figures included.
 SWEEP_GRID = {"control.kp": [2.0, 5.0, 10.0, 20.0], "control.kd": [20.0, 30.0, 50.0, 80.0]}
 SWEEP_SET: list[str] = []  # the built-in unfold as it is: 80 s, samples every 5 ms
@@ -142,10 +142,10 @@ def unfold_runs() -> dict[str, dict[str, float]]:
 
 
 def clearance_cost(seed: int = 2) -> dict[str, float]:
-    """Clearance (reconfsim.collision) per sample on the canonical pair set [us, median over
+    """Clearance (reconfsim.arm.collision) per sample on the canonical pair set [us, median over
     consistent states], and what it adds to the unfold run (Radau, 16 001 samples): its time over
     the run's own (integration plus diagnostics without clearance)."""
-    from .experiment import diagnose
+    from .docked.experiment import diagnose
 
     exp = prepare(load("unfold"))
     clearance, exp.clearance = exp.clearance, None
@@ -171,7 +171,7 @@ def sweep_speed() -> dict[str, float]:
     import sys
     import tempfile
 
-    from . import study, sweep
+    from .studies import study, sweep
 
     with tempfile.TemporaryDirectory() as tmp:
         spec = Path(tmp) / "bench-gains.toml"
@@ -263,7 +263,7 @@ def bench_command(json_path: Path | None = None, check: bool = False) -> int:
     Returns:
         0, or 1 when ``check`` is set and a target is missed.
     """
-    from .results import write_json
+    from .output.store import write_json
 
     start = time.perf_counter()
     calls = per_call()
@@ -275,7 +275,7 @@ def bench_command(json_path: Path | None = None, check: bool = False) -> int:
     clear = clearance_cost()
     studies = sweep_speed()
     targets = _targets(calls, ratios, runs, clear)
-    from .mission_run import bench_mission  # the whole cycle of Fig. 1 (issue 13)
+    from .mission.run import bench_mission  # the whole cycle of Fig. 1
 
     mission = bench_mission(repeats=MISSION_REPEATS)
     targets["mission_wall_s"] = {"value": mission["wall_s"], "limit": TARGETS["mission_wall_s"]}

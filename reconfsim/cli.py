@@ -35,8 +35,8 @@ import sys
 import traceback
 from pathlib import Path
 
-from . import checkpoints
-from .errors import ReconfsimError
+from .core import checkpoints
+from .core.errors import ReconfsimError
 
 EXIT_INTERNAL = 1
 EXIT_BAD_INPUT = 2
@@ -90,7 +90,7 @@ def _parser() -> argparse.ArgumentParser:
     bench = sub.add_parser("bench", help="time the dynamics and the unfold", parents=[common])
     bench.add_argument("--json", type=Path, metavar="FILE", help="also write the numbers as JSON")
     bench.add_argument("--check", action="store_true",
-                       help="exit with code 1 if a target of the Speed issue is missed")
+                       help="exit with code 1 if a speed target is missed (bench.TARGETS)")
     plan = sub.add_parser("plan", help="check and plan a reconfiguration's path and dock",
                           parents=[common])
     plan.add_argument("--scenario", required=True, help="built-in name or path to a .toml file")
@@ -116,7 +116,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "scenarios":
             return _scenarios()
         if args.command == "replay":
-            from . import viz
+            from .output.replay import viewer as viz
 
             return viz.replay_command(args.run_dir, speed=args.speed, html=args.html)
         if args.command == "bench":
@@ -124,12 +124,12 @@ def main(argv: list[str] | None = None) -> int:
 
             return bench.bench_command(json_path=args.json, check=args.check)
         if args.command == "plan":
-            from . import plan_report
+            from .planning import report as plan_report
 
             return plan_report.plan_command(args.scenario, args.set, args.margin, args.dock_region,
                                         args.dock_step, args.write, not args.no_dock_search)
         if args.command == "sweep":
-            from . import sweep
+            from .studies import sweep
 
             try:
                 summary = sweep.sweep(args.spec, out=args.out, scheduler=args.scheduler,
@@ -207,13 +207,17 @@ def _scenarios() -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from . import outpaths, pipeline, scenarios, store
-    from .sweep import single_thread_blas
+    from . import api as kinds
+    from . import scenarios
+    from .output import paths as outpaths
+    from .output import store
+    from .runs import pipeline
+    from .studies.sweep import single_thread_blas
 
     single_thread_blas()  # a run's numbers must not depend on the core count (sweep.py)
     checkpoints.enter("loading")
     sc = scenarios.load(args.scenario, args.set)
-    kind = pipeline.kind_of(sc)
+    kind = kinds.kind_of(sc)
     # every input check, the output paths included, happens before anything is simulated
     if args.viz and not kind.live_view:
         raise ReconfsimError.at(sc.source, "--viz", "no live view of this kind of scenario; "
@@ -239,7 +243,7 @@ def _run(args: argparse.Namespace) -> int:
         try:
             live = None
             if args.viz:
-                from . import viz
+                from .output.replay import viewer as viz
 
                 live = viz.LiveView(exp.arm, exp.constraint.oM_dock)  # prints its URL
             with _progress(getattr(sc, "duration", None), live) as progress:
@@ -250,7 +254,7 @@ def _run(args: argparse.Namespace) -> int:
             raise
         stopped = pipeline.stopped_message(result)
         if html is not None:
-            from . import viz
+            from .output.replay import viewer as viz
 
             try:
                 irq.arm()

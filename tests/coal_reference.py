@@ -1,6 +1,6 @@
 """An all-pairs clearance reference for the tests, built with Pinocchio and coal directly from a
 URDF string, with the tests' own rule of which pairs to skip (not
-:func:`reconfsim.collision.pair_rule`).
+:func:`reconfsim.arm.collision.pair_rule`).
 
 The tests' rule, from the construction (PHYSICS.md sections 2 and 7, the xacro model):
 

@@ -23,11 +23,14 @@ from importlib import resources
 from pathlib import Path
 
 import pytest
-
-from reconfsim import pipeline, plan_report, plots, sweep
-from reconfsim import study as studies
 from test_reliability import check_contract, listing, run_main, toml, work  # noqa: F401
 from test_reliability_kinds import builtin, mutate
+
+from reconfsim.planning import report as plan_report
+from reconfsim.runs import pipeline
+from reconfsim.studies import figures as sweep_figures
+from reconfsim.studies import study as studies
+from reconfsim.studies import sweep
 
 FUZZ_CASES = int(os.environ.get("RECONFSIM_KINDS_FUZZ_CASES", "90"))
 FUZZ_SEED = int(os.environ.get("RECONFSIM_FUZZ_SEED", "11"))
@@ -391,7 +394,7 @@ def test_spec_inputs_the_attack_found(work, capsys, stubbed, monkeypatch, label,
     spec = write(work, "spec.toml", text)
     argv = ["sweep", str(spec)] + (["--out", str(work / "out")] if key else [])
     if key is None:  # the default folder is the name made safe, inside runs/
-        from reconfsim import outpaths
+        from reconfsim.output import paths as outpaths
 
         checked = []
         monkeypatch.setattr(outpaths, "check_folder", lambda path, flag: checked.append(path))
@@ -427,7 +430,7 @@ def test_a_heatmap_over_a_string_key_is_drawn(tmp_path):
     cols = {"point": [0, 1, 2, 3], "sim.integrator": ["rk4", "rk4", "radau", "radau"],
             "control.kp": [1.0, 2.0, 1.0, 2.0], "peak_torque_Nm": [1.0, 2.0, 3.0, 4.0],
             "status": ["ok"] * 4}
-    paths = plots.sweep_figures(study, cols, tmp_path / "figures")
+    paths = sweep_figures.sweep_figures(study, cols, tmp_path / "figures")
     assert [p.name for p in paths] == ["heatmap_peak_torque_Nm.png"] and paths[0].stat().st_size
 
 

@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from reconfsim.simulate import INTEGRATORS
+from reconfsim.chain.stepping import INTEGRATORS
 
 bench = importlib.import_module("reconfsim.bench")
 

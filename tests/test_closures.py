@@ -9,15 +9,15 @@ from importlib.metadata import distribution
 import numpy as np
 import pinocchio as pin
 import pytest
+from conftest import consistent_states
 
 import reconfsim as rs
 from reconfsim import cli
-from reconfsim.closures import Closure
-from reconfsim.forces import JointTorque
-from reconfsim.mechanisms import Mechanism, MechanismSystem, initial_state
-from reconfsim.oracles import ProximalClosures, ProximalWeld, kkt_with
-from reconfsim.simulate import IntegratorSettings, simulate
-from conftest import consistent_states
+from reconfsim.chain.closures import Closure
+from reconfsim.chain.forces import JointTorque
+from reconfsim.chain.mechanism import Mechanism, MechanismSystem, initial_state
+from reconfsim.chain.oracles import ProximalClosures, ProximalWeld, kkt_with
+from reconfsim.chain.stepping import IntegratorSettings, simulate
 
 SIX = ("x", "y", "z", "rx", "ry", "rz")
 

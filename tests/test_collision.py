@@ -1,4 +1,4 @@
-"""Clearance (reconfsim.collision): coal's signed distances against analytic ones, the pair rule,
+"""Clearance (reconfsim.arm.collision): coal's signed distances against analytic ones, the pair rule,
 and the unfold's contacts in a run's summary."""
 
 from __future__ import annotations
@@ -12,11 +12,10 @@ import sys
 import numpy as np
 import pinocchio as pin
 import pytest
+from coal_reference import CONSTANT_TOL, random_configurations, reference
 
 import reconfsim as rs
-from reconfsim.collision import Clearance, contact_intervals, reference_q
-
-from coal_reference import CONSTANT_TOL, random_configurations, reference
+from reconfsim.arm.collision import Clearance, contact_intervals, reference_q
 
 # coal's GJK/EPA tolerance is 1e-6 (relative to the shapes' sizes of ~1 m): 1e-5 m covers it.
 DIST_TOL = 1e-5
@@ -158,7 +157,7 @@ def test_clearance_minima_equal_an_all_pairs_coal_reference(arm):
 
 def test_contact_intervals_from_distances():
     """Runs of d < 0 become intervals with their deepest point."""
-    from reconfsim.collision import ClearanceSamples, Pair
+    from reconfsim.arm.collision import ClearanceSamples, Pair
 
     t = np.arange(8) * 0.5
     d = np.array([[0.1, 1], [-0.1, 1], [-0.3, 1], [0.2, 1], [0.1, -0.2], [-0.05, -0.1],
@@ -248,7 +247,7 @@ def test_lever_bound_holds_and_is_tight(arm):
     """|d_k(q + dq) - d_k(q)| <= levers[k] . |dq| (what along() relies on) at random q and
     steps; the largest ratio is near 1, so the bound is not vacuous. GJK's 1e-6 m scatter over
     steps of ~1e-2 m allows ratios up to 1 + 1e-3."""
-    from reconfsim.collision import _sample_configurations
+    from reconfsim.arm.collision import _sample_configurations
 
     cl = Clearance(arm)
     W = cl._levers()
@@ -264,14 +263,14 @@ def test_lever_bound_holds_and_is_tight(arm):
 
 def test_replay_draws_bodies_in_contact_red(tmp_path):
     """The replay's keyframes swap a part for its red copy exactly while it is in contact."""
-    from reconfsim import viz
+    from reconfsim.output.replay import viewer as viz
 
     r, out = _run(tmp_path, "--set", "sim.duration=7")
     assert r.returncode == 0, r.stderr
     run = viz.load_run(out)
     server = viz.MeshcatServer()
     try:
-        scene = viz._Scene(server.vis, run.arm, run.dock, run.q_hat is not None)
+        scene = viz.Scene(server.vis, run.arm, run.dock, run.q_hat is not None)
         idx = viz.replay_frames(run.t)
         anim = scene.animation(run, idx, 1.0)
     finally:

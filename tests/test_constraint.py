@@ -5,10 +5,10 @@ import itertools
 import numpy as np
 import pinocchio as pin
 import pytest
+from conftest import LOWER_PAIRS, consistent_states
 
 import reconfsim as rs
-from reconfsim.constraint import check_counts, direction_rows
-from conftest import LOWER_PAIRS, consistent_states
+from reconfsim.arm.dock import check_counts, direction_rows
 
 
 def test_phi_vanishes_at_docking(constraint, q0):

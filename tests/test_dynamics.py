@@ -6,10 +6,10 @@ from importlib.metadata import distribution
 import numpy as np
 import pinocchio as pin
 import pytest
+from conftest import consistent_states
 
 import reconfsim as rs
-from reconfsim.oracles import ProximalWeld, kkt_acceleration
-from conftest import consistent_states
+from reconfsim.chain.oracles import ProximalWeld, kkt_acceleration
 
 # Agreement of two exact solvers in double precision: cond(KKT) ~1e3 times eps, on |q''| ~ 10.
 TOL = 1e-9

@@ -4,10 +4,10 @@ shrinks at fourth order; the free motion's path does not depend on its speed."""
 
 import numpy as np
 import pytest
+from conftest import LOWER_PAIRS, consistent_states
 
 import reconfsim as rs
-from reconfsim.simulate import ClosedLoop
-from conftest import LOWER_PAIRS, consistent_states
+from reconfsim.arm.closed_loop import ClosedLoop
 
 # RK4 at 5 ms on this loop: round-off plus O(h^4), measured 1e-15 (K0 = 3.2e-2 J) to 4e-11
 # (K0 = 3.2 J) relative; the issue's acceptance bound is 1e-10.
@@ -56,7 +56,8 @@ def test_every_accepted_direction_set_conserves_energy(directions):
 def test_a_refused_set_would_lose_energy(arm, constraint, q0, monkeypatch):
     """Why x y z rx is refused: forced past the check, A = S J_local is not the tangent of
     S log6 = 0, and the projection after each step removes energy (7.7 % in 10 s)."""
-    from reconfsim import closures, constraint as dock
+    from reconfsim.arm import dock
+    from reconfsim.chain import closures
 
     with pytest.raises(rs.ReconfsimError, match="not a lower pair"):
         rs.load_scenario("energy-high", ['dock.directions=["x", "y", "z", "rx"]'])

@@ -6,7 +6,7 @@ import pinocchio as pin
 import pytest
 
 import reconfsim as rs
-from reconfsim import events, motion
+from reconfsim.arm import events, motion
 
 
 def docked(urdf, unlocked, directions, theta=None):

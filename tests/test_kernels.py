@@ -6,13 +6,13 @@ import numpy as np
 import pinocchio as pin
 import pytest
 import scipy.linalg
+from conftest import consistent_states
 
 import reconfsim as rs
-from reconfsim.control import PINV_RCOND, reconfiguration_torque
-from reconfsim import dense
-from reconfsim.dense import spd_solve_vector
-from reconfsim.oracles import kkt_acceleration
-from conftest import consistent_states
+from reconfsim.arm.control import PINV_RCOND, reconfiguration_torque
+from reconfsim.chain.oracles import kkt_acceleration
+from reconfsim.core import dense
+from reconfsim.core.dense import spd_solve_vector
 
 # Both sides are exact formulas in double precision on matrices with cond ~1e2: 1e-10 relative.
 REL = 1e-10
@@ -131,7 +131,7 @@ def test_rhs_matches_an_independent_numpy_and_kkt_computation():
 
 
 def test_dense_kernels_match_scipy_and_numpy():
-    """The hot path's hand-written algebra (reconfsim.dense) against LAPACK through scipy and
+    """The hot path's hand-written algebra (reconfsim.core.dense) against LAPACK through scipy and
     numpy: Cholesky and its solves, Gaussian elimination with pivoting (also for a matrix whose
     first pivot is 0), the products. Exact formulas on cond ~1e2: 1e-10 relative."""
     rng = np.random.default_rng(7)

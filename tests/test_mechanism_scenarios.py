@@ -11,9 +11,9 @@ import pinocchio as pin
 import pytest
 
 from reconfsim import cli
-from reconfsim.forces import ForceSet, Spring
-from reconfsim.mechanism_scenarios import prepare
-from reconfsim.scenarios import load
+from reconfsim.chain.forces import ForceSet, Spring
+from reconfsim.scenarios.load import load
+from reconfsim.scenarios.mechanism import prepare
 
 sys.path.insert(0, str(Path(__file__).parent))
 from test_closures import parallelogram_urdf  # noqa: E402

@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 from reconfsim import cli
-from reconfsim.mechanism_run import diagnose, summarize
-from reconfsim.mechanism_scenarios import prepare
-from reconfsim.scenarios import load
-from reconfsim.simulate import simulate
+from reconfsim.chain.stepping import simulate
+from reconfsim.mechanism.run import diagnose, summarize
+from reconfsim.scenarios.load import load
+from reconfsim.scenarios.mechanism import prepare
 
 m1, m2, m3, m4, m5, m6, m7 = .04325, .00365, .02373, .00706, .07050, .00706, .05498
 xa, ya, xb, yb, xc, yc, c0 = -.06934, -.00227, -.03635, .03273, .014, .072, 4530.0

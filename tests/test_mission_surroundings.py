@@ -14,11 +14,10 @@ import json
 import numpy as np
 import pinocchio as pin
 import pytest
+from coal_reference import reference
 
 from reconfsim import cli
-from reconfsim.model import load_arm
-
-from coal_reference import reference
+from reconfsim.arm.model import load_arm
 
 # The built-in mission's dock and stowed start; a move that pitches link 1 down through the
 # satellite's top face (clear by 24 cm at th2 = -0.1, 8 cm deep at th2 = 0.5).
@@ -66,7 +65,7 @@ def full_arm():
 
 @pytest.fixture(scope="module")
 def exact(full_arm):
-    """The tests' own all-pairs coal reference (not reconfsim.collision's pair rule)."""
+    """The tests' own all-pairs coal reference (not reconfsim.arm.collision's pair rule)."""
     return reference(full_arm.urdf)
 
 

@@ -5,7 +5,7 @@ import pinocchio as pin
 import pytest
 
 import reconfsim as rs
-from reconfsim.model import check_urdf
+from reconfsim.arm.model import check_urdf
 
 JOINT_ORDER = ("th1", "th2", "cyl1_twist", "cyl1_length", "th3", "cyl2_twist", "cyl2_length",
                "th4", "th5", "th6")

@@ -5,8 +5,8 @@ import pinocchio as pin
 import pytest
 
 import reconfsim as rs
-from reconfsim.setpoint import QuinticPath
-from reconfsim import motion
+from reconfsim.arm import motion
+from reconfsim.arm.setpoint import QuinticPath
 
 STOWED = motion.psi_dict([1.0, 0.0, 1.0, 0.0])
 UNFOLDED = motion.psi_dict([1.9, 0.0, 1.9, 0.0])

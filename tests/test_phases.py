@@ -9,12 +9,12 @@ import json
 import numpy as np
 import pinocchio as pin
 import pytest
+from coal_reference import reference
 
 import reconfsim as rs
-from reconfsim.setpoint import QuinticPath
-from reconfsim import cli, motion
-
-from coal_reference import reference
+from reconfsim import cli
+from reconfsim.arm import motion
+from reconfsim.arm.setpoint import QuinticPath
 
 
 def run_cli(*argv):

@@ -1,19 +1,21 @@
-"""The one run pipeline (reconfsim/pipeline.py), the same for every kind of run: a single
+"""The one run pipeline (reconfsim/runs/pipeline.py), the same for every kind of run: a single
 reconfiguration, the energy test, a mission and a mechanism. A Ctrl-C in each phase, a numeric
 failure while compiling or integrating, non-physical diagnostics: each kind ends the same way
 (exit 3, one line, the result folder whole with its manifest, what was computed kept and marked
-partial). Interrupts come from the checkpoint hook (reconfsim.checkpoints): no test waits.
+partial). Interrupts come from the checkpoint hook (reconfsim.core.checkpoints): no test waits.
 """
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from test_reliability import check_contract, run_main, work  # noqa: F401
 
 import reconfsim as rs
-from reconfsim import arm_run, mechanism_run, mission_run
-from reconfsim.errors import SingularConfigurationError
-from test_reliability import check_contract, run_main, work  # noqa: F401
+from reconfsim.core.errors import SingularConfigurationError
+from reconfsim.docked import run as arm_run
+from reconfsim.mechanism import run as mechanism_run
+from reconfsim.mission import run as mission_run
 
 # A short docked mission: unlock, then 2 s of the unfold (401 samples at 5 ms).
 MISSION = """

@@ -1,5 +1,5 @@
-"""Setpoint paths and their tracking (reconfsim.setpoint, the tracking law), and the planner
-(reconfsim.planner): a refused plan, a found plan simulated within its margins."""
+"""Setpoint paths and their tracking (reconfsim.arm.setpoint, the tracking law), and the planner
+(reconfsim.planning.planner): a refused plan, a found plan simulated within its margins."""
 
 from __future__ import annotations
 
@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 
 import reconfsim as rs
-from reconfsim.experiment import prepare
-from reconfsim.scenarios import from_dict
-from reconfsim.setpoint import QuinticPath
-from reconfsim.simulate import IntegratorSettings, simulate
+from reconfsim.arm.setpoint import QuinticPath
+from reconfsim.chain.stepping import IntegratorSettings, simulate
+from reconfsim.docked.experiment import prepare
+from reconfsim.scenarios.arm import from_dict
 
 
 def test_quintic_path_passes_its_waypoints_at_the_speed_limit():
@@ -107,7 +107,7 @@ def test_plan_refuses_the_canonical_dock_and_its_end_is_where_the_unfold_ends():
     the plan says so in one line and exits 1; the continuation's theta at the target equals the
     final state of the simulated unfold (an independent solver: the closed-loop dynamics,
     settled to ~1e-6), so the refusal is about the configuration the arm really reaches."""
-    from reconfsim import planner
+    from reconfsim.planning import planner
 
     r = _cli("plan", "--scenario", "unfold", "--no-dock-search")
     assert r.returncode == 1, r.stderr
@@ -310,7 +310,7 @@ def _run_keeps_margins(scenario: str, res) -> None:
 
 # --- the planner's rules at their boundaries, against references written here ---------------
 def _report(minima, self_floor=math.inf):
-    from reconfsim import planner
+    from reconfsim.planning import planner
 
     return planner.PathReport(np.zeros((1, 4)), minima=dict(minima), complete=True,
                               self_floor=self_floor)
@@ -321,7 +321,7 @@ def test_a_minimum_equal_to_its_margin_keeps_it_and_one_ulp_below_breaks_it():
     all"): minima exactly at every margin break none, slack 0; one ulp below any one margin
     breaks that one alone, slack < 0. The lowered self margin (the start's own clearance, when
     below 5 cm) has the same boundary."""
-    from reconfsim import planner
+    from reconfsim.planning import planner
 
     margins = planner.Margins(satellite=0.07, self=0.04, sigma_theta=0.25, sigma_psi=0.35,
                               joint=0.5)
@@ -341,7 +341,7 @@ def test_a_minimum_equal_to_its_margin_keeps_it_and_one_ulp_below_breaks_it():
 
 @pytest.fixture(scope="module")
 def canonical_continuation():
-    from reconfsim import planner
+    from reconfsim.planning import planner
 
     exp = prepare(rs.load_scenario("unfold"))
     return planner.Continuation(exp.arm, exp.constraint, exp.clearance), exp
@@ -351,7 +351,7 @@ def test_a_traced_path_whose_minima_equal_the_margins_keeps_them(canonical_conti
     """The same boundary inside ``trace``: margins set to a short path's own minima (theta0's
     dock, 3 continuation steps) keep it complete, unstopped, slack 0; a margin one ulp above its
     minimum stops it there, naming that quantity."""
-    from reconfsim import planner
+    from reconfsim.planning import planner
 
     cont, exp = canonical_continuation
     theta0, psi0 = np.array(exp.scenario.theta0), np.array([1.0, 0.0, 1.0, 0.0])
@@ -376,7 +376,7 @@ def test_the_assembly_mode_is_the_sign_of_th3(canonical_continuation):
     th2..th4 negated: the same EE pose), each end closed on the dock (pin.log6 here)."""
     import pinocchio as pin
 
-    from reconfsim import planner
+    from reconfsim.planning import planner
 
     rng = np.random.default_rng(21)
     for th3 in np.concatenate((rng.uniform(-2 * math.pi, 2 * math.pi, 200), [1.0, -1.0, 4.0,
@@ -410,7 +410,7 @@ def test_continuation_steps_are_the_documented_straight_line_steps(canonical_con
     the dock (pin.log6 here, to Gauss-Newton's 1e-10)."""
     import pinocchio as pin
 
-    from reconfsim import planner
+    from reconfsim.planning import planner
 
     cont, exp = canonical_continuation
     arm, c = exp.arm, exp.constraint
@@ -447,7 +447,7 @@ def test_dock_search_region_is_the_inclusive_grid():
     """Region.points: every step from each lower bound up to and including the upper bound (a
     bound that is not a grid point is not added), a single value for a one-point axis; x
     slowest, z fastest. The reference is counted out here."""
-    from reconfsim.planner import Region
+    from reconfsim.planning.planner import Region
 
     def axis(lo, hi, step):
         out, k = [], 0

@@ -2,7 +2,7 @@
 
 After Gauss-Newton from states off the manifold, the returned v must be the orthogonal projection
 of the given v onto null(A(q)) at the *returned* q. A(q) is written out here, not taken from
-:mod:`reconfsim.closures`: analytic planar kinematics (a four-bar, the double parallelogram),
+:mod:`reconfsim.chain.closures`: analytic planar kinematics (a four-bar, the double parallelogram),
 the Test Set's Jacobian of Andrews' mechanism, or Pinocchio's own constraint Jacobian
 (``pin.getConstraintsJacobian`` of ``RigidConstraintModel``s built from frame names) for Talos and
 the arm; its null space comes from ``scipy.linalg.null_space`` (an SVD nobody here wrote).
@@ -27,16 +27,16 @@ import pytest
 import scipy.linalg
 
 import reconfsim as rs
-from reconfsim import mechanisms
-from reconfsim.closures import Closure, ClosureSet
-from reconfsim.mechanism_scenarios import prepare
-from reconfsim.mechanisms import Mechanism, MechanismSystem
-from reconfsim.scenarios import load
-from reconfsim.simulate import IntegratorSettings, simulate
+from reconfsim.chain import mechanism as mechanisms
+from reconfsim.chain.closures import Closure, ClosureSet
+from reconfsim.chain.mechanism import Mechanism, MechanismSystem
+from reconfsim.chain.stepping import IntegratorSettings, simulate
+from reconfsim.scenarios.load import load
+from reconfsim.scenarios.mechanism import prepare
 
 sys.path.insert(0, str(Path(__file__).parent))
 from test_closures import parallelogram_closures, parallelogram_q, parallelogram_urdf  # noqa: E402
-from test_mechanisms import ref_g, ref_G  # noqa: E402
+from test_mechanisms import ref_G, ref_g  # noqa: E402
 
 # |A v| / (|A|_2 |v|) and |v - N N^T v_in| / |v_in| after a projection (see the docstring)
 TANGENT_TOL = 1e-12

@@ -8,7 +8,7 @@ import pytest
 import scipy.linalg
 
 import reconfsim as rs
-from reconfsim.results import format_summary
+from reconfsim.docked.summary import format_summary
 
 
 def check_converged(result: rs.RunResult, tol_final: float = 1e-3):

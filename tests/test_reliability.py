@@ -4,7 +4,8 @@ folder ever half old and half new, and every damaged one refused by the one read
 The contract (README.md, "Commands"): exit 2 with one line naming file, key and what is allowed,
 before anything is simulated and with nothing written; exit 3 with the computed part saved when a
 run stops early; exit 1 only for a bug (never found here); no traceback without ``--debug``.
-Interruptions and kills are placed with the test hook of :mod:`reconfsim.checkpoints` (the process
+Interruptions and kills are placed with the test hook of :mod:`reconfsim.core.checkpoints`
+(the process
 signals itself at a named point), so no test waits a fixed time.
 
 ``RECONFSIM_FUZZ_CASES`` (default 40) and ``RECONFSIM_FUZZ_SEED`` (11) set the fuzz; the acceptance
@@ -29,7 +30,9 @@ import numpy as np
 import pytest
 
 import reconfsim as rs
-from reconfsim import cli, outpaths, store
+from reconfsim import cli
+from reconfsim.output import paths as outpaths
+from reconfsim.output import store
 
 FUZZ_CASES = int(os.environ.get("RECONFSIM_FUZZ_CASES", "40"))
 FUZZ_SEED = int(os.environ.get("RECONFSIM_FUZZ_SEED", "11"))
@@ -205,7 +208,7 @@ def _bad_trajectory(system, x0, settings, n_good: int, n: int = 30):
 def test_non_finite_diagnostics_truncate_the_run(work, capsys, monkeypatch):
     """A state that is finite but not physical ended in LinAlgError in the diagnostics (exit 1,
     nothing written): now the run keeps the samples before it, partial, exit 3, strict JSON."""
-    from reconfsim import arm_run
+    from reconfsim.docked import run as arm_run
 
     monkeypatch.setattr(arm_run, "simulate", lambda system, x0, duration, settings, progress:
                         _bad_trajectory(system, x0, settings, 12))
@@ -219,7 +222,7 @@ def test_non_finite_diagnostics_truncate_the_run(work, capsys, monkeypatch):
 
 
 def test_integrator_exceptions_are_a_stopped_run(work, capsys, monkeypatch):
-    from reconfsim import arm_run
+    from reconfsim.docked import run as arm_run
 
     def fail(*args, **kwargs):
         raise ValueError("array must not contain infs or NaNs")
@@ -242,7 +245,7 @@ def test_summary_non_finite_figures_are_null_with_a_reason(tmp_path):
 def test_last_resort_handler_names_the_phase(work, capsys, monkeypatch):
     """A bug (here: an injected TypeError in the diagnostics) is one line naming the phase,
     exit 1; --debug adds the traceback."""
-    from reconfsim import arm_run
+    from reconfsim.docked import run as arm_run
 
     def broken(exp, traj):
         raise TypeError("injected bug")
@@ -263,12 +266,12 @@ def test_last_resort_handler_names_the_phase(work, capsys, monkeypatch):
 def test_a_plotting_bug_does_not_lose_the_result(work, capsys, monkeypatch):
     """A figure that raises is an internal error (exit 1, naming the phase), but the result is
     committed first, its summary saying which figure code failed."""
-    from reconfsim import plots
+    from reconfsim.docked import figures as arm_figures
 
     def broken(run, folder):
         raise RuntimeError("injected plotting bug")
 
-    monkeypatch.setattr(plots, "reconfiguration_figures", broken)
+    monkeypatch.setattr(arm_figures, "reconfiguration_figures", broken)
     out = work.parent / "out"
     rc, stdout, err = run_main(["run", "--scenario", "unfold", "--set", "sim.duration=0.1",
                                 "--out", str(out)], capsys)
@@ -380,8 +383,11 @@ def test_the_two_rename_fallback_replaces_whole_too(work, monkeypatch):
               "joint_names": np.array(["j"]), "passive_names": np.array([]),
               "psi": np.zeros((1, 0)), "dock_pose": np.eye(4), "model_urdf": np.array(""),
               "locked_joints": np.array([]), "locked_values": np.array([])}
-    rs.write_run(out, arrays, {"partial": False, "samples": 1, "run": 1})
-    rs.write_run(out, arrays, {"partial": False, "samples": 1, "run": 2})
+    for run in (1, 2):
+        staging = store.Staging(out).create()
+        staging.write_trajectory(arrays)
+        staging.write_summary({"partial": False, "samples": 1, "run": run})
+        staging.commit()
     assert rs.read_result(out).summary["run"] == 2
     assert sorted(p.name for p in out.parent.iterdir()) == ["out", "work"]
 
@@ -683,38 +689,6 @@ def test_a_real_ctrl_c_from_outside(tmp_path):
 
 
 # --- structure --------------------------------------------------------------------------------
-def _imports(path: Path) -> set[str]:
-    """The reconfsim modules a module imports, lazily inside functions too (a cycle through a
-    function-level import is still a cycle), but not under ``if TYPE_CHECKING:``."""
-    import ast
-
-    tree = ast.parse(path.read_text(encoding="utf-8"))
-    typing_only = {id(sub) for node in ast.walk(tree) if isinstance(node, ast.If)
-                   and "TYPE_CHECKING" in ast.unparse(node.test) for sub in ast.walk(node)}
-    out = set()
-    for node in ast.walk(tree):
-        if isinstance(node, ast.ImportFrom) and node.level == 1 and id(node) not in typing_only:
-            out.update([node.module.split(".")[0]] if node.module else
-                       [a.name for a in node.names])
-    return out
-
-
-def test_no_import_cycles():
-    """experiment.run_scenario imported results, which imported experiment: one orchestration
-    (pipeline.py) now sits above both, and no module reaches itself through its imports."""
-    package = Path(rs.__file__).parent
-    graph = {p.stem: _imports(p) for p in package.glob("*.py")}
-    for start in graph:
-        seen, stack = set(), [start]
-        while stack:
-            for nxt in graph.get(stack.pop(), ()):
-                assert nxt != start, f"import cycle through {start}"
-                if nxt not in seen:
-                    seen.add(nxt)
-                    stack.append(nxt)
-    assert "results" not in graph["experiment"] and "experiment" not in graph["results"]
-
-
 def test_public_api_has_what_the_notebooks_use():
     import re
 
@@ -726,7 +700,7 @@ def test_public_api_has_what_the_notebooks_use():
         # the public API only: no module of the package imported by name
         assert not re.findall(r"(from|import) reconfsim\.|from reconfsim import", code), nb
     assert used and used <= set(rs.__all__), used - set(rs.__all__)
-    for name in ("read_result", "run", "write_run", "format_summary",
+    for name in ("read_result", "run", "plan", "write_replay_html", "format_summary",
                  "ProximalWeld", "kkt_acceleration"):
         assert name in rs.__all__ and getattr(rs, name)
 
@@ -777,7 +751,7 @@ def test_compiled_kernels_are_cached_by_the_package_sources(tmp_path):
     control.py would load the old law. The cache folder is named by a hash of the modules that
     compile kernels, so an edit of one is a new folder (an edit elsewhere is not; sweep keys
     hash every module); NUMBA_CACHE_DIR, when set, is kept."""
-    from reconfsim import cache
+    from reconfsim.core import cache
 
     copy = tmp_path / "pkg"
     shutil.copytree(cache.PACKAGE, copy, ignore=shutil.ignore_patterns("__pycache__"))
@@ -787,13 +761,14 @@ def test_compiled_kernels_are_cached_by_the_package_sources(tmp_path):
     cli_py.write_text(cli_py.read_text() + "\n# an edit\n")
     assert cache.source_key(copy, kernels_only=True) == key != whole
     assert cache.source_key(copy) != whole
-    control = copy / "control.py"
+    control = copy / "arm" / "control.py"  # its kernel is called by arm/rates.py's
     control.write_text(control.read_text().replace("SELF_MOTION_DAMPING = 3.0",
                                                    "SELF_MOTION_DAMPING = 3.5"))
     assert cache.source_key(copy, kernels_only=True) != key
     env = {k: v for k, v in os.environ.items()
            if k not in ("NUMBA_CACHE_DIR", cache.KEY_VARIABLE, "RECONFSIM_CACHE")}
-    probe = [sys.executable, "-c", "import os, reconfsim, numba; "
+    # the folder is chosen when reconfsim.core loads: before any module with kernels
+    probe = [sys.executable, "-c", "import os, reconfsim.core, numba; "
              "print(os.environ['NUMBA_CACHE_DIR'], numba.config.CACHE_DIR)"]
 
     def folder(**extra):

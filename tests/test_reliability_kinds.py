@@ -5,7 +5,7 @@ Malformed files and ``--set`` overrides are refused in one line naming file, key
 allowed (exit 2, nothing written, no traceback); a Ctrl-C anywhere in a run ends it with exit 3
 and the samples computed so far written (partial, marked in summary.json); ``replay`` refuses a
 mechanism's result in one line. Interrupts are placed with the checkpoint hook of
-:mod:`reconfsim.checkpoints` (the process signals itself at a named point; the pipeline's
+:mod:`reconfsim.core.checkpoints` (the process signals itself at a named point; the pipeline's
 handler turns it into KeyboardInterrupt where the run can keep its samples), so no test waits.
 
 ``RECONFSIM_FUZZ_CASES`` (default 40) and ``RECONFSIM_FUZZ_SEED`` (11) set the fuzz.
@@ -25,9 +25,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from test_reliability import check_contract, listing, run_main, toml, work  # noqa: F401
 
 import reconfsim as rs
-from test_reliability import check_contract, listing, run_main, toml, work  # noqa: F401
 
 FUZZ_CASES = int(os.environ.get("RECONFSIM_FUZZ_CASES", "40"))
 FUZZ_SEED = int(os.environ.get("RECONFSIM_FUZZ_SEED", "11"))

@@ -1,5 +1,5 @@
 """The reconfiguration law when the dock and closures leave the arm a self-motion (r < n): Eq. (12)
-drives psi only, so the law adds the joint damping -d N_theta theta' (reconfsim.control).
+drives psi only, so the law adds the joint damping -d N_theta theta' (reconfsim.arm.control).
 
 Checked against what the code does not compute itself: the null space of A_theta by SVD
 (scipy.linalg.null_space), the power balance dK/dt = tau . q' with K from Pinocchio's crba, and
@@ -14,10 +14,10 @@ import pytest
 from scipy.linalg import null_space
 
 from reconfsim import cli
-from reconfsim.control import PINV_RCOND, reconfiguration_torque
-from reconfsim.experiment import prepare
-from reconfsim.scenarios import load
-from reconfsim.simulate import IntegratorSettings, simulate
+from reconfsim.arm.control import PINV_RCOND, reconfiguration_torque
+from reconfsim.chain.stepping import IntegratorSettings, simulate
+from reconfsim.docked.experiment import prepare
+from reconfsim.scenarios.load import load
 
 REVOLUTE_DOCK = 'dock.directions=["x", "y", "z", "rx", "ry"]'  # free about the port's z: r = 5
 ACTIVE = np.array([0, 1, 4, 7, 8, 9])

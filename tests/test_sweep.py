@@ -15,9 +15,11 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from reconfsim import ReconfsimError, cli, plots, scenarios
-from reconfsim import study as studies
-from reconfsim import sweep
+from reconfsim import ReconfsimError, cli, scenarios
+from reconfsim.output import figures as plots
+from reconfsim.studies import figures as sweep_figures
+from reconfsim.studies import study as studies
+from reconfsim.studies import sweep
 
 # ok points, two that diverge (Eq. (12) as printed: partial) and two that do not load (kd < 0)
 SMALL = """
@@ -85,7 +87,7 @@ def step_torque_at_rest(kp: float) -> np.ndarray:
     P = I - A^+ A of the EE's LOCAL Jacobian at (theta0, psi_hat) (G = 0: no gravity term)."""
     import pinocchio as pin
 
-    from reconfsim.model import expand_urdf
+    from reconfsim.arm.model import expand_urdf
 
     sc = scenarios.load("unfold")
     model = pin.buildModelFromXML(expand_urdf(sc.model_args))  # the xacro's canonical arm
@@ -179,10 +181,10 @@ def test_scheduler_and_local_cluster_give_the_same_table_and_run_the_same_points
     images = drawn(monkeypatch, "imshow")
     cols = pq.read_table(local / "results.parquet").to_pydict()
     study = studies.load(str(spec))
-    plots.sweep_figures(study, cols, tmp_path / "figures")
+    sweep_figures.sweep_figures(study, cols, tmp_path / "figures")
     signs, kds = [False, True], [20.0, 30.0, -1.0]
     expected = []
-    for m in plots.SWEEP_METRICS:
+    for m in sweep_figures.SWEEP_METRICS:
         values = as_floats(cols[m])
         if np.isfinite(values).any():
             grid = np.full((2, 3), np.nan)
@@ -250,8 +252,8 @@ def test_a_sweep_killed_midway_resumes_with_only_the_missing_points(tmp_path, mo
     # grid x random: a scatter matrix, each panel a metric against a varied key, row by row
     scatters = drawn(monkeypatch, "scatter")
     cols = pq.read_table(out / "results.parquet").to_pydict()
-    plots.sweep_figures(studies.load(str(spec)), cols, tmp_path / "figures")
-    panels = [(as_floats(cols[k]), as_floats(cols[m])) for m in plots.SWEEP_METRICS
+    sweep_figures.sweep_figures(studies.load(str(spec)), cols, tmp_path / "figures")
+    panels = [(as_floats(cols[k]), as_floats(cols[m])) for m in sweep_figures.SWEEP_METRICS
               if np.isfinite(as_floats(cols[m])).any()
               for k in ("control.kp", "model.tube_density")]
     assert len(scatters) == len(panels) >= 6  # every row ok: one scatter per panel
@@ -473,10 +475,10 @@ def test_diagnostics_equal_the_per_sample_evaluation_and_pinocchio_energy():
     and Pinocchio's own kinetic energy (20), on a short unfold with the estimator off."""
     import pinocchio as pin
 
-    from reconfsim import pipeline
-    from reconfsim.constraint import singular_values
+    import reconfsim as rs
+    from reconfsim.arm.dock import singular_values
 
-    run = pipeline.run("unfold", ["sim.duration=0.5", "sim.dt=0.01"])
+    run = rs.run("unfold", ["sim.duration=0.5", "sim.dt=0.01"])
     exp, traj, diag = run.experiment, run.trajectory, run.diagnostics
     system, arm = exp.system, exp.arm
     nq, nv = system.nq, system.nv
@@ -498,7 +500,7 @@ def test_diagnostics_equal_the_per_sample_evaluation_and_pinocchio_energy():
 def test_expanded_models_are_cached_by_arguments_and_file(tmp_path, monkeypatch):
     import xacro
 
-    from reconfsim import model
+    from reconfsim.arm import model
 
     monkeypatch.setenv("RECONFSIM_CACHE", str(tmp_path / "cache"))
     monkeypatch.setattr(model, "_EXPANDED", {})

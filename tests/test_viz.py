@@ -99,7 +99,7 @@ def test_html_renders_arm_in_webgl(page, run_dir):
 def test_html_animation_frames(page, run_dir):
     """One keyframe per 1/30 s of sim time plus the last sample, on every track."""
     d = _npz(run_dir)
-    from reconfsim import viz
+    from reconfsim.output.replay import viewer as viz
 
     assert len(viz.replay_frames(d["t"])) == FRAMES
     info = page.evaluate("""() => viewer.animator.actions.map(a => ({
@@ -193,7 +193,7 @@ def _listening(pid: int) -> list[tuple[str, int]]:
 
 
 def test_live_view_listens_on_localhost_only(capsys, monkeypatch):
-    from reconfsim import viz
+    from reconfsim.output.replay import viewer as viz
 
     arm = rs.load_arm()
     live = viz.LiveView(arm, pin.SE3.Identity())

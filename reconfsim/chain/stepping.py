@@ -1,0 +1,363 @@
+"""The simulation loop of any closed-chain system: step -> drift correction -> record.
+
+A system (the docked arm's :class:`reconfsim.arm.closed_loop.ClosedLoop`, a mechanism's
+:class:`reconfsim.chain.mechanism.MechanismSystem`) gives x' = rhs(x[, t]), ``project`` (Eqs.
+15-19), its end stops and singular values. Every accepted step ends on the constraint manifold:
+Gauss-Newton on q, then q' <- P q'. Integrators: classical RK4, Dormand-Prince 5(4) and Radau IIA.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Protocol
+
+import numpy as np
+from numba import njit
+from scipy.integrate import RK45, Radau
+
+from ..core import integrate
+from ..core.errors import ReconfsimError, SingularConfigurationError
+from .stability import StepSizeError, StepSizeMonitor
+
+# Below this sigma_min(A_theta) or sigma_min(A_psi) the closed chain is treated as singular: the
+# canonical unfold stays above 0.5, and the controller's pinv and the estimator's normal
+# equations lose ~8 digits at 1e-4. A's rows are [m] and [rad] (Phi's translation and rotation)
+# and its columns per [rad] or per [m], so sigma_min is in mixed units: 1 m counts as 1 rad,
+# as in the estimator's K_omega = gain I (the arm's lengths are ~1 m, so the two are comparable).
+SINGULAR_SIGMA = 1e-3
+# How often [s of simulated time] the loop checks sigma_min while running.
+SINGULAR_CHECK_PERIOD = 0.1
+
+
+class System(Protocol):
+    """What :func:`simulate` integrates: a closed-chain system with state x (nx,).
+
+    Attributes:
+        nx: the state's size; timed: the rhs depends on t (it is then called as rhs(x, t));
+        evaluations: rhs calls so far; monitor: None or monitor(x, t), called at every sample
+            (it raises to stop the run there, e.g. at a contact).
+    """
+
+    nx: int
+    timed: bool
+    evaluations: int
+    monitor: Callable[[np.ndarray, float], None] | None
+
+    def rhs(self, x: np.ndarray, *t: float) -> np.ndarray: ...
+
+    def project(self, x: np.ndarray) -> np.ndarray:
+        """x moved onto the constraint manifold (Eqs. 15-19)."""
+
+    def warm_up(self, x: np.ndarray) -> None:
+        """Compile or load every kernel the loop calls."""
+
+    def end_stops(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(indices into x, lower, upper) of the ranges the run must stay in."""
+
+    def end_stop(self, x: np.ndarray, t: float) -> "EndStopError":
+        """The error naming the coordinate of x past its range."""
+
+    def sigma_min(self, x: np.ndarray) -> tuple[float, float]:
+        """The singular values the loop's singularity check compares (SINGULAR_SIGMA)."""
+
+
+@dataclass
+class Trajectory:
+    """Samples of a run at t = 0, dt, 2 dt, ...
+
+    Attributes:
+        t: sample times (N,) [s].
+        x: states (N, nx).
+        partial: True when the run stopped early; ``message`` says why.
+        steps, evaluations: accepted integrator steps and right-hand-side calls.
+        wall_s: wall time of the integration loop [s].
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    partial: bool = False
+    message: str = ""
+    steps: int = 0
+    rejected: int | None = 0
+    evaluations: int = 0
+    wall_s: float = 0.0
+    extra: dict = field(default_factory=dict)
+
+
+INTEGRATORS = ("rk4", "adaptive", "radau")
+# Per-method rtol, atol and max_step [s] of the error-controlled methods. Dormand-Prince's step
+# is bounded by stability (the closed loop's fast pole reaches -214 1/s as the arm unfolds: about
+# 3.3 / 214 s = 15 ms; RK4's bound is 2.8 / 214 s = 13 ms), so tight tolerances cost it little.
+# Radau's step is bounded by accuracy only: at rtol = 1e-5 the unfold takes 160 steps, its final
+# state is 7e-9 from RK4 at 5 ms and every sample is within 1.5e-6 of Dormand-Prince at 1e-9.
+METHOD_DEFAULTS = {"adaptive": {"rtol": 1e-9, "atol": 1e-11, "max_step": 0.1},
+                   "radau": {"rtol": 1e-5, "atol": 1e-7, "max_step": math.inf}}
+
+
+@dataclass(frozen=True)
+class IntegratorSettings:
+    """How to integrate.
+
+    Attributes:
+        method: one of :data:`INTEGRATORS`: "rk4" (classical, fixed step dt), "adaptive"
+            (Dormand-Prince 5(4), explicit, error-controlled) or "radau" (Radau IIA of order 5,
+            implicit and L-stable, error-controlled: for the stiff closed loop).
+        dt: the RK4 step and the output sampling period [s].
+        rtol, atol: the error-controlled methods' tolerances (relative, absolute in SI units).
+        max_step: the error-controlled methods' largest step [s].
+            For these three, None takes the method's entry in :data:`METHOD_DEFAULTS`.
+        drift_compensation: project onto the manifold after every step (Eqs. 15-19); off only
+            to show why it is needed.
+    """
+
+    method: str = "rk4"
+    dt: float = 0.005
+    rtol: float | None = None
+    atol: float | None = None
+    max_step: float | None = None
+    drift_compensation: bool = True
+
+    def resolved(self, key: str) -> float:
+        """rtol, atol or max_step in effect; NaN for rk4, which has none (a value given is
+        ignored there)."""
+        if self.method not in METHOD_DEFAULTS:
+            return math.nan
+        value = getattr(self, key)
+        return METHOD_DEFAULTS[self.method][key] if value is None else value
+
+
+class EndStopError(ReconfsimError):
+    """A passive joint reached the end of its range: the simulator models no end-stop impact.
+
+    Attributes:
+        details: {"joint", "value", "limit", "t_s"} [m or rad, s] for the summary.
+    """
+
+    def __init__(self, message: str, details: dict | None = None):
+        super().__init__(message)
+        self.details = details or {}
+
+
+def simulate(system: System, x0: np.ndarray, duration: float,
+             settings: IntegratorSettings = IntegratorSettings(),
+             progress: Callable[[float, np.ndarray], None] | None = None) -> Trajectory:
+    """Integrate from x0 (on the manifold) for ``duration`` [s], sampling every ``settings.dt``.
+
+    Stops early, keeping what it computed and marking the trajectory partial, on Ctrl-C, a
+    non-finite state, a singular configuration (sigma_min below :data:`SINGULAR_SIGMA`), a
+    passive joint at the end of its range (:class:`EndStopError`; the sample past the stop is
+    kept), or, for RK4, a step outside RK4's stability region for the closed loop's fastest pole
+    (:class:`reconfsim.chain.stability.StepSizeError`, checked at t = 0 and along the run; a
+    divergence of an RK4 run at such a step is reported as a step-size problem too).
+
+    Args:
+        duration: a multiple of ``settings.dt`` [s] (the scenario loader checks it).
+        progress: called with (simulated time [s], state x) about every 0.5 % of the run.
+    """
+    if settings.method not in INTEGRATORS:
+        raise ReconfsimError.at("IntegratorSettings", "method", f"unknown integrator "
+                                f"{settings.method!r}; allowed: {', '.join(INTEGRATORS)}")
+    dt = settings.dt
+    n = int(round(duration / dt)) + 1
+    t = dt * np.arange(n)
+    X = np.empty((n, system.nx))
+    X[0] = x0
+    traj = Trajectory(t=t, x=X)
+    check_every = max(1, int(round(SINGULAR_CHECK_PERIOD / dt)))
+    report_every = max(1, n // 200)
+    monitor = StepSizeMonitor(system.rhs, dt, system) if settings.method == "rk4" else None
+    stops = system.end_stops()
+    start = time.perf_counter()
+    filled = 1
+    try:
+        system.warm_up(x0)
+        start = time.perf_counter()
+        if monitor is not None:
+            monitor.check(x0, 0.0)
+        if system.monitor is not None:
+            system.monitor(x0, 0.0)
+        stepper = _STEPPERS[settings.method]
+        for i, x in stepper(system, x0, t, settings, traj):
+            if not math.isfinite(x @ x):  # NaN, inf or overflow anywhere in x
+                raise SingularConfigurationError(f"the state became non-finite at t = {t[i]:g} s")
+            X[i] = x
+            filled = i + 1
+            if outside_range(x, *stops) >= 0:
+                raise system.end_stop(x, t[i])
+            if i % check_every == 0:
+                check_regular(system, x, t[i])
+            if system.monitor is not None:  # at every sample: a run it stops ends at the first
+                system.monitor(x, t[i])     # sample that shows what it found (e.g. a contact)
+            if monitor is not None and t[i] >= monitor.next_t:
+                monitor.check(x, t[i])
+            if progress is not None and i % report_every == 0:
+                progress(t[i], x)
+    except KeyboardInterrupt:
+        traj.partial, traj.message = True, f"interrupted at t = {t[filled - 1]:g} s"
+    except EndStopError as exc:
+        traj.partial, traj.message = True, str(exc)
+        traj.extra["end_stop"] = exc.details
+    except StepSizeError as exc:
+        traj.partial, traj.message = True, str(exc)
+        traj.extra["step_size"] = exc.details
+    except SingularConfigurationError as exc:
+        traj.partial, traj.message = True, str(exc)
+        if " t = " not in traj.message:
+            traj.message += f" after t = {t[filled - 1]:g} s"
+    except np.linalg.LinAlgError as exc:  # a factorization in a kernel: A lost rank
+        traj.partial = True
+        traj.message = (f"a linear solve failed after t = {t[filled - 1]:g} s ({exc}): the "
+                        "closed chain became singular or the state diverged")
+    if traj.partial and monitor is not None and _failed(traj.message):
+        # an RK4 run that blew up at an unstable step: say so, not "singular"
+        explained = monitor.explain(X[filled - 1], float(t[filled - 1]))
+        if explained is not None:
+            traj.message, traj.extra["step_size"] = str(explained), explained.details
+            traj.extra.pop("end_stop", None)
+    traj.wall_s = time.perf_counter() - start
+    traj.evaluations = system.evaluations
+    traj.extra["stability_checks"] = 0 if monitor is None else monitor.checks
+    traj.t, traj.x = t[:filled], X[:filled]
+    return traj
+
+
+def _failed(message: str) -> bool:
+    """True for a stop that an unstable RK4 step can cause (a numerical failure or an end stop
+    reached by a spurious oscillation), not Ctrl-C or the step check itself."""
+    return not message.startswith(("interrupted", "step size"))
+
+
+@njit(cache=True)
+def outside_range(x, index, lower, upper):
+    """The first k with x[index[k]] outside [lower[k], upper[k]], or -1 (one compiled call per
+    sample: the end-stop check costs ~0.3 us)."""
+    for k in range(index.shape[0]):
+        value = x[index[k]]
+        if value < lower[k] or value > upper[k]:
+            return k
+    return -1
+
+
+def check_regular(system: System, x: np.ndarray, t: float) -> None:
+    """Raise SingularConfigurationError if x is at a singularity (sigma_min < SINGULAR_SIGMA)."""
+    s_theta, s_psi = system.sigma_min(x)
+    if min(s_theta, s_psi) < SINGULAR_SIGMA:
+        raise SingularConfigurationError(
+            f"singular configuration at t = {t:g} s: sigma_min(A_theta) = {s_theta:.2e}, "
+            f"sigma_min(A_psi) = {s_psi:.2e} (threshold {SINGULAR_SIGMA:g})")
+
+
+def _identity(x: np.ndarray) -> np.ndarray:
+    return x
+
+
+def _staged(system, t0: float, h: float, nodes):
+    """f(x) for a one-step scheme of :mod:`reconfsim.core.integrate` whose s-th evaluation is at
+    t0 + nodes[s] h (a setpoint path makes the rhs depend on t); the plain rhs otherwise."""
+    if not system.timed:
+        return system.rhs
+    times = iter([t0 + c * h for c in nodes])
+    return lambda x: system.rhs(x, next(times))
+
+
+DOPRI_NODES = tuple(RK45.C[1:6]) + (1.0,)  # stages 2..7 (the first is given, FSAL)
+
+
+def _rk4_samples(system, x, t, settings, traj):
+    """Fixed-step RK4 with projection; every step is a sample."""
+    h = settings.dt
+    project = system.project if settings.drift_compensation else _identity
+    for i in range(1, len(t)):
+        x = project(integrate.rk4_step(system.rhs, x, h, t[i - 1] if system.timed else None))
+        traj.steps += 1
+        yield i, x
+
+
+def _adaptive_samples(system, x, t, settings, traj):
+    """Dormand-Prince 5(4) with step-size control; samples from its dense output, projected."""
+    project = system.project if settings.drift_compensation else _identity
+    rtol, atol = settings.resolved("rtol"), settings.resolved("atol")
+    max_step = settings.resolved("max_step")
+    K = np.empty((7, system.nx))
+    k1 = system.rhs(x, 0.0) if system.timed else system.rhs(x)
+    t_now, t_end = 0.0, t[-1]
+    h = min(settings.dt, max_step)
+    i = 1
+    exponent = -1.0 / (integrate.ORDER_ERROR_ESTIMATE + 1)
+    while i < len(t):
+        h = min(h, max_step, t_end - t_now)
+        x_new = integrate.dopri5_step(_staged(system, t_now, h, DOPRI_NODES), x, h, k1, K)
+        scale = atol + rtol * np.maximum(np.abs(x), np.abs(x_new))
+        err = integrate.dopri5_error(K, h, scale)
+        if not math.isfinite(err):
+            err = math.inf
+        if err <= 1.0:
+            t_next = t_now + h
+            while i < len(t) and t[i] <= t_next + 1e-12 * t_end:
+                theta = (t[i] - t_now) / h
+                yield i, project(integrate.dopri5_dense(x, h, K, min(theta, 1.0)))
+                i += 1
+            x = project(x_new)
+            # FSAL: f at the unprojected end point; the projection moves x by less than the
+            # local error tolerance, so this k1 is as accurate as the step itself.
+            k1 = K[6].copy()
+            t_now = t_next
+            traj.steps += 1
+            factor = 5.0 if err == 0.0 else min(5.0, 0.9 * err ** exponent)
+        else:
+            traj.rejected += 1
+            factor = max(0.2, 0.9 * err ** exponent)
+        h *= factor
+        if h < 1e-12 * max(1.0, t_end):
+            raise SingularConfigurationError(f"step size underflow at t = {t_now:g} s")
+
+
+def _radau_samples(system, x, t, settings, traj):
+    """Radau IIA of order 5 (``scipy.integrate.Radau``) with projection after every step.
+
+    scipy's solvers have no hook for a projection, so it is applied to ``solver.y`` between
+    steps, and ``solver.f`` is re-evaluated there. That is sound for Radau, a one-step method:
+    the next step starts from (y, f) alone; the previous collocation polynomial only seeds
+    Newton's iteration. (Keeping the f of the unprojected point corrupts the error estimate, which
+    uses f + Z E: at rtol = 1e-4, atol = 1e-6 the step size then collapses at t = 4.2 s.)
+    Samples come from the step's dense output, projected.
+    """
+    project = system.project if settings.drift_compensation else _identity
+    max_step = settings.resolved("max_step")
+    t_end = t[-1]
+    traj.rejected = None  # scipy does not report its rejected steps
+
+    def f(t_now, y):
+        # scipy's finite-difference Jacobian passes column views; give the kernels one layout
+        y = np.ascontiguousarray(y)
+        dx = system.rhs(y, t_now) if system.timed else system.rhs(y)
+        if not math.isfinite(dx @ dx):  # scipy's LU would fail on it with a bare ValueError
+            raise SingularConfigurationError(f"the state became non-finite at t = {t_now:g} s")
+        return dx
+
+    solver = Radau(f, 0.0, x, t_end, rtol=settings.resolved("rtol"),
+                   atol=settings.resolved("atol"), max_step=max_step,
+                   first_step=min(settings.dt, max_step))
+    i = 1
+    while i < len(t):
+        message = solver.step()
+        if solver.status == "failed":
+            raise SingularConfigurationError(
+                f"the Radau solver stopped at t = {solver.t:g} s: {message}")
+        traj.steps += 1
+        j = int(np.searchsorted(t, solver.t + 1e-12 * t_end, side="right"))
+        if j > i:
+            samples = solver.dense_output()(t[i:j]).T.copy()  # (j - i, nx), C order
+            for k in range(i, j):
+                yield k, project(samples[k - i])
+            i = j
+        # a step may span many samples, or grind below one near a singularity: check every end
+        check_regular(system, solver.y, solver.t)
+        if settings.drift_compensation:
+            solver.y = project(solver.y)
+            solver.f = f(solver.t, solver.y)
+
+
+_STEPPERS = {"rk4": _rk4_samples, "adaptive": _adaptive_samples, "radau": _radau_samples}

@@ -1,0 +1,341 @@
+"""From a validated scenario to a ready system, and from a trajectory to its diagnostics.
+
+``prepare`` does every check that needs the model (joint ranges, the initial singularity test)
+before anything is written; ``diagnose`` recomputes per-sample quantities (tau, Phi, the docking
+wrench, sigma_min, K) from the saved state, outside the integration loop. The run itself (simulate,
+diagnose, summarize, write) is orchestrated in :mod:`reconfsim.runs.pipeline`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+import pinocchio as pin
+from numba import njit
+
+from ..arm.closed_loop import ClosedLoop, ControlLaw
+from ..arm.collision import Clearance
+from ..arm.dock import DockConstraint, singular_values, singular_values_batch
+from ..arm.estimator import estimator_gain
+from ..arm.model import Arm, load_arm
+from ..arm.rates import control_rates
+from ..chain.closures import Closure, check_closure
+from ..chain.dynamics import projected_acceleration
+from ..chain.stability import check_initial_step
+from ..chain.stepping import SINGULAR_SIGMA, IntegratorSettings, Trajectory
+from ..core import checkpoints
+from ..core.errors import ReconfsimError
+from ..scenarios.arm import Scenario
+
+
+@dataclass
+class Experiment:
+    """A scenario made concrete: the arm, the dock, the closed loop and x0."""
+
+    scenario: Scenario
+    arm: Arm
+    constraint: DockConstraint
+    system: ClosedLoop
+    x0: np.ndarray
+    settings: IntegratorSettings
+    clearance: Clearance | None = None
+
+    @property
+    def psi_target(self) -> np.ndarray:
+        """psi_d in psi order [m, rad] (empty in free mode)."""
+        if self.system.law is None:
+            return np.zeros(0)
+        return self.system.law.psi_d
+
+
+def _in_range(src: str, key: str, value: float, lo: float, hi: float, unit: str) -> None:
+    if not lo <= value <= hi:
+        raise ReconfsimError.at(src, key, f"{value:g} {unit} is outside the joint range "
+                                f"[{lo:g}, {hi:g}] {unit}")
+
+
+def prepare(sc: Scenario) -> Experiment:
+    """Build the model and the closed loop; check ranges and the initial configuration."""
+    src = sc.source
+    locked = {n: v for n, v in sc.psi0.items() if n not in sc.unlocked_names}
+    arm = load_arm(sc.model_args, sc.unlock, locked_psi=locked, gravity=sc.gravity)
+    model = arm.model
+    lo, hi = model.lowerPositionLimit, model.upperPositionLimit
+    for i, (j, th) in enumerate(zip(arm.active, sc.theta0)):
+        _in_range(src, f"initial.theta[{i}]", th, lo[j], hi[j], "rad")
+    full_limits = _passive_limits(arm)
+    for name, value in sc.psi0.items():
+        unit = "m" if name.startswith("L") else "rad"
+        _in_range(src, f"initial.psi.{name}", value, *full_limits[name], unit)
+    for name, value in sc.target.items():
+        unit = "m" if name.startswith("L") else "rad"
+        _in_range(src, f"target.psi.{name}", value, *full_limits[name], unit)
+        est = sc.psi0[name] + sc.initial_error.get(name, 0.0)
+        _in_range(src, f"estimator.initial_error.{name}", est, *full_limits[name], unit)
+    for i, point in enumerate(sc.waypoints):
+        for name, value in point.items():
+            unit = "m" if name.startswith("L") else "rad"
+            _in_range(src, f"target.waypoints[{i}].{name}", value, *full_limits[name], unit)
+
+    q0 = arm.q_from(sc.theta0, [sc.psi0[n] for n in arm.passive_names])
+    data = model.createData()
+    pin.framesForwardKinematics(model, data, q0)
+    # The dock pose is the EE pose at the initial configuration, and every further closure holds
+    # its frame where it is there: Phi(q0) = 0 by construction.
+    constraint = DockConstraint(arm, data.oMf[arm.ee_frame], sc.directions,
+                                _closures_at(sc, model, data), src)
+    A0 = constraint.velocity_jacobian(q0)
+    rank = np.linalg.matrix_rank(A0)
+    if len(constraint.closures) > 1 and rank < constraint.r:
+        raise ReconfsimError.at(src, "closure", f"the dock's and the closures' {constraint.r} "
+                                f"rows have rank {rank} at the initial configuration: a closure "
+                                "repeats what the others hold; drop it or some of its directions")
+    s_theta, s_psi = singular_values(A0, arm)
+    if sc.mode == "free":  # no estimator, no controller: only the dock's rows must be regular
+        s_theta = s_psi = float(np.linalg.svd(A0, compute_uv=False).min())
+    if min(s_theta, s_psi) < 10 * SINGULAR_SIGMA or rank < constraint.r:
+        raise ReconfsimError.at(src, "initial", f"at or near a singular configuration: "
+                                f"sigma_min(A_theta) = {s_theta:.2e}, sigma_min(A_psi) = "
+                                f"{s_psi:.2e}; both must be >= {10 * SINGULAR_SIGMA:g}")
+
+    if sc.mode == "free":
+        system = ClosedLoop(arm, constraint)
+        v0 = _free_initial_velocity(sc, arm, constraint, system, q0)
+        x0 = np.concatenate((q0, v0))
+    else:
+        names = arm.passive_names
+        path = None
+        if sc.speed_limit:  # a quintic setpoint from psi0 through the waypoints to the target
+            from ..arm.setpoint import QuinticPath
+
+            points = [sc.psi0] + list(sc.waypoints) + [sc.target]
+            path = QuinticPath.through(np.array([[p[n] for n in names] for p in points]),
+                                       np.array([sc.speed_limit[n] for n in names]))
+        law = ControlLaw(
+            psi_d=np.array([sc.target[n] for n in names]),
+            kp=np.array([sc.kp[n] for n in names]), kd=np.array([sc.kd[n] for n in names]),
+            K_omega=estimator_gain(sc.estimator_gain, constraint.r),
+            printed_sign=sc.printed_sign, path=path, self_motion_damping=sc.self_motion_damping,
+            effort=model.effortLimit[arm.active].copy() if sc.saturate else None)
+        system = ClosedLoop(arm, constraint, law)
+        psi_hat0 = np.array([sc.psi0[n] + sc.initial_error[n] for n in names])
+        x0 = np.concatenate((q0, np.zeros(model.nv), psi_hat0))
+    settings = IntegratorSettings(method=sc.integrator, dt=sc.dt, rtol=sc.rtol, atol=sc.atol,
+                                  max_step=sc.max_step,
+                                  drift_compensation=sc.drift_compensation)
+    if sc.integrator == "rk4":  # a step unstable from the start is bad input, not a run
+        check_initial_step(src, system, x0, sc.dt)
+    clearance = Clearance(arm)
+    if sc.on_collision == "stop":
+        system.monitor = clearance.monitor
+    return Experiment(sc, arm, constraint, system, x0, settings, clearance)
+
+
+def _closures_at(sc: Scenario, model: pin.Model, data: pin.Data) -> list[Closure]:
+    """The scenario's [[closure]] tables as closures held where they are in ``data`` (at q0):
+    to the world at the frame's pose, or to frame ``to`` at their relative pose."""
+    out = []
+    for i, spec in enumerate(sc.closures):
+        c = Closure(spec["frame"], spec["to"], spec["kind"], spec["directions"],
+                    name=spec["name"])
+        check_closure(c, model, sc.source, f"closure[{i}]")  # the frames exist, and so on
+        oM_a = data.oMf[model.getFrameId(c.frame)]
+        placement = oM_a if c.to is None else data.oMf[model.getFrameId(c.to)].actInv(oM_a)
+        out.append(replace(c, placement=pin.SE3(placement)))
+    return out
+
+
+def _passive_limits(arm: Arm) -> dict[str, tuple[float, float]]:
+    """Joint ranges of all four passive coordinates, read from the full (unlocked) model."""
+    from ..arm.model import CYLINDERS
+
+    full = pin.buildModelFromXML(arm.urdf)
+    out = {}
+    for pairs in CYLINDERS.values():
+        for name, joint in pairs:
+            idx = full.joints[full.getJointId(joint)].idx_q
+            out[name] = (float(full.lowerPositionLimit[idx]), float(full.upperPositionLimit[idx]))
+    return out
+
+
+def _free_initial_velocity(sc: Scenario, arm: Arm, constraint: DockConstraint,
+                           system: ClosedLoop, q0: np.ndarray) -> np.ndarray:
+    """q'(0) in null(A) with psi'(0) along ``psi_rate``, scaled so K(0) = ``kinetic_energy``."""
+    A = constraint.velocity_jacobian(q0)
+    direction = np.array([sc.psi_rate[n] for n in arm.passive_names])
+    v = np.zeros(arm.model.nv)
+    v[arm.passive] = direction
+    # theta' closes the chain: A_theta theta' = -A_psi psi' (minimum norm when r < 6)
+    v[arm.active] = -np.linalg.lstsq(A[:, arm.active], A[:, arm.passive] @ direction,
+                                     rcond=None)[0]
+    v -= A.T @ np.linalg.solve(A @ A.T, A @ v)  # exactly in null(A)
+    K = system.dynamics.kinetic_energy(q0, v)
+    if not (math.isfinite(K) and K > 0):
+        raise ReconfsimError.at(sc.source, "free.psi_rate", f"gives no motion of the closed "
+                                f"chain (K = {K:g} J for this direction); choose another")
+    return v * math.sqrt(sc.kinetic_energy / K)
+
+
+# Samples per chunk in diagnose: Pinocchio's terms of a chunk are gathered, then one compiled
+# kernel and one batched SVD per block run over it; large enough to amortize the calls, small in
+# memory (the terms take ~2 kB per sample: 8 MB per chunk).
+SVD_CHUNK = 4096
+# What a non-physical state makes the diagnostics raise (a factorization or an SVD of non-finite
+# numbers): the run is cut there, it is not an internal error.
+NUMERIC = (np.linalg.LinAlgError, ReconfsimError, ArithmeticError, ValueError)
+# How often (in samples) diagnose passes its checkpoint (reconfsim.core.checkpoints' test hook).
+CHECKPOINT_EVERY = 256
+
+
+@njit(cache=True)
+def _chunk_terms(X, M, V, A, gamma, A_hat, phi_hat, g_hat, law, active, passive, psi_d,
+                 psi_d_dot, kp, kd, K_omega, rcond, damping, effort, tau, wrench, energy):
+    """tau, the closures' forces and K = 1/2 q'^T M q' (20) for a chunk of samples, in place.
+
+    The same kernels as the right-hand side (:func:`reconfsim.arm.rates.control_rates`, Eq. (12)
+    corrected, and :func:`reconfsim.chain.dynamics.projected_acceleration`, Eq. (9)), so one
+    sample's
+    tau and forces are what the integrator saw there; law = False: tau = 0 (free mode).
+    A, gamma: the stacked rows at each sample; A_hat, phi_hat, g_hat: at its estimate.
+    psi_d, psi_d_dot: the setpoint at each sample of the chunk (N, k) [m, rad], [m/s, rad/s].
+    """
+    nv = M.shape[1]
+    for i in range(M.shape[0]):
+        v = X[i, nv:2 * nv]
+        if law:
+            tau[i] = control_rates(v, X[i, 2 * nv:], A_hat[i], phi_hat[i], g_hat[i], active,
+                                   passive, psi_d[i], psi_d_dot[i], kp, kd, K_omega, rcond,
+                                   damping, effort)[0]
+        else:
+            tau[i] = 0.0
+        wrench[i] = projected_acceleration(M[i], V[i], A[i], gamma[i], tau[i])[1]
+        energy[i] = 0.5 * (v @ (M[i] @ v))
+
+
+def diagnose(exp: Experiment, traj: Trajectory) -> dict[str, np.ndarray]:
+    """Per-sample tau, Phi (all 6 directions), docking wrench, sigma_min, K, psi, psi_hat and
+    the clearances (:mod:`reconfsim.arm.collision`).
+
+    Per sample, Pinocchio's passes only (the controller's at q_hat, ``computeAllTerms`` at q);
+    per chunk of samples, one compiled kernel (tau, wrench, K) and one batched SVD per block.
+
+    Stops early, never raising, on Ctrl-C or at the first sample whose diagnostics fail or are
+    not finite (a state that is finite but no longer physical, e.g. after a gain of 1e308): the
+    per-sample arrays are then NaN from that sample on (and the clearances are left out),
+    ``out["diagnosed"]`` is the number of samples diagnosed and ``out["stop"]`` is
+    ``("interrupted" | "failed", message)``.
+    """
+    system, arm, c = exp.system, exp.arm, exp.constraint
+    model, data = arm.model, system.dynamics.data
+    n = len(traj.t)
+    nq, nv, m = system.nq, system.nv, c.m
+    law = system.law is not None
+    if law:  # the controller's arguments, and its setpoint at every sample
+        gains = system._gains
+        if system.timed:
+            psi_d, psi_d_dot = system.law.path.sample(traj.t)
+        else:
+            psi_d, psi_d_dot = (np.broadcast_to(a, (n, len(a))) for a in system._step)
+    else:
+        gains = (np.zeros(0), np.zeros(0), np.zeros((0, 0)), 0.0, 0.0, np.zeros(0))
+        psi_d = psi_d_dot = np.zeros((n, 0))
+    tau = np.full((n, nv), np.nan)
+    phi = np.full((n, 6), np.nan)
+    wrench = np.full((n, m), np.nan)
+    residual = np.full((n, m), np.nan)
+    sigma = np.full((n, 2), np.nan)
+    energy = np.full(n, np.nan)
+    size = min(n, SVD_CHUNK)  # Pinocchio's terms of one chunk
+    M, V, A = np.zeros((size, nv, nv)), np.zeros((size, nv)), np.zeros((size, m, nv))
+    gamma, A_hat = np.zeros((size, m)), np.zeros((size if law else 1, m, nv))
+    phi_hat, g_hat = np.zeros((len(A_hat), m)), np.zeros((len(A_hat), nv))
+    terms = c.buffers()
+
+    def finish(first: int, lo: int, hi: int) -> None:
+        """The compiled kernel and the SVDs for rows lo:hi of the chunk at sample ``first``."""
+        chunk, rows_ = slice(first + lo, first + hi), slice(lo, hi)
+        hat = rows_ if law else slice(None)  # free mode: the kernel reads no estimate terms
+        _chunk_terms(X[rows_], M[rows_], V[rows_], A[rows_], gamma[rows_], A_hat[hat],
+                     phi_hat[hat], g_hat[hat], law, arm.active, arm.passive,
+                     np.ascontiguousarray(psi_d[chunk]), np.ascontiguousarray(psi_d_dot[chunk]),
+                     *gains, tau[chunk], wrench[chunk], energy[chunk])
+        sigma[chunk] = singular_values_batch(A[rows_], arm)
+
+    def salvage(first: int, k: int) -> int:
+        """After a failure in the chunk at ``first``: its first k gathered samples one by one,
+        up to the first that fails; how many succeeded."""
+        for i in range(k):
+            try:
+                finish(first, i, i + 1)
+            except NUMERIC:
+                return i
+        return k
+
+    done, stop, first, j = 0, None, 0, 0
+    try:
+        for first in range(0, n, size):
+            X = np.ascontiguousarray(traj.x[first:first + size])
+            for j, x in enumerate(X):
+                if (first + j) % CHECKPOINT_EVERY == 0:
+                    checkpoints.reached("diagnose")
+                if law:
+                    A_hat[j], phi_hat[j], g_hat[j] = system._estimate_terms(x)
+                pin.computeAllTerms(model, data, x[:nq], x[nq:nq + nv])
+                M[j], V[j] = data.M, data.nle
+                A[j], gamma[j] = c.motion_terms(data, x[nq:nq + nv], terms)
+                residual[first + j] = c.residual_at(data, terms)
+                phi[first + j] = terms.logs[0]  # the dock, closure 0: all six of its log6
+            j = len(X)
+            finish(first, 0, j)
+            done, j = first + len(X), 0
+    except KeyboardInterrupt:
+        stop = "interrupted"
+    except NUMERIC as exc:
+        stop = exc
+    if stop is not None and j > 0 and done == first:  # the chunk the loop left unfinished
+        done = first + salvage(first, j)
+    if isinstance(stop, Exception):
+        stop = ("failed", f"diagnostics failed at t = {traj.t[min(done, n - 1)]:g} s ({stop})")
+    if stop == "interrupted":
+        stop = ("interrupted", f"interrupted while diagnosing, at t = {traj.t[done - 1]:g} s"
+                if done else "interrupted while diagnosing, before the first sample")
+    # a finite state can still give non-finite diagnostics (K = inf at q' = 1e200): stop there
+    bad = ~(np.isfinite(tau[:done]).all(1) & np.isfinite(phi[:done]).all(1)
+            & np.isfinite(residual[:done]).all(1)
+            & np.isfinite(wrench[:done]).all(1) & np.isfinite(sigma[:done]).all(1)
+            & np.isfinite(energy[:done]))
+    if bad.any():
+        done = int(bad.argmax())
+        stop = ("failed", f"the state is no longer physical at t = {traj.t[done]:g} s "
+                "(non-finite torque, wrench, residual or energy)")
+    for arr in (tau, phi, wrench, sigma, energy, residual):
+        arr[done:] = np.nan
+    q = traj.x[:, :nq]
+    # the dock's wrench in its 6 directions (0 where it holds nothing); other closures apart
+    r_dock = len(c.rows)
+    dock = np.full((n, 6), np.nan)
+    dock[:, c.rows] = wrench[:, :r_dock]
+    dock[:done][:, [i for i in range(6) if i not in set(c.rows)]] = 0.0
+    extra = ({"closure_wrench": wrench[:, r_dock:], "closure_residual": residual}
+             if len(c.closures) > 1 else {})
+    wrench = dock
+    out = {"tau": tau, "phi": phi, "wrench": wrench, "sigma_min_A_theta": sigma[:, 0],
+           "sigma_min_A_psi": sigma[:, 1], "kinetic_energy": energy, "psi": q[:, arm.passive]}
+    if law:
+        out["psi_hat"] = traj.x[:, nq + nv:]
+        if system.timed:
+            out["psi_setpoint"] = psi_d
+    out["phi_norm"] = np.linalg.norm(residual, axis=1)
+    out.update(extra)
+    out["diagnosed"] = done
+    if stop is None and exp.clearance is not None:
+        try:  # signed distances by coal, per sample
+            out["clearance"] = exp.clearance.along(traj.x[:, :nq])
+        except KeyboardInterrupt:
+            stop = ("interrupted", "interrupted while computing the clearances: every sample's "
+                    "other diagnostics are kept, the clearances are left out")
+    if stop is not None:
+        out["stop"] = stop
+    return out

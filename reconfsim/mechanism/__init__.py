@@ -1,0 +1,2 @@
+"""A closed-chain mechanism (``mode = "mechanism"``): its run kind, diagnostics, summary and
+figures."""

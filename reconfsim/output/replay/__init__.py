@@ -1,0 +1,1 @@
+"""The meshcat view of a result: the live viewer, the standalone HTML replay, the scene."""

@@ -1,0 +1,102 @@
+"""A study's figures: a heatmap per metric over two grid keys, or a scatter matrix of the
+metrics against the varied keys (PNG files, written atomically)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..output.figures import DPI, figure, save
+
+# The metrics a sweep maps, when the table has them (summary.json names).
+SWEEP_METRICS = ("settling_time_s", "peak_torque_Nm", "max_abs_final_error", "peak_dock_force_N",
+                 "min_sigma_A_theta")
+
+
+def _finite_or_nan(values) -> np.ndarray:
+    return np.array([np.nan if v is None or isinstance(v, bool) else float(v) for v in values])
+
+
+def sweep_figures(study, cols: dict, folder: Path) -> list[Path]:
+    """A heatmap per metric for a 2-D grid (no random keys); otherwise a scatter matrix of the
+    metrics against each varied key. Empty cells: the point failed or did not settle."""
+    folder.mkdir(parents=True, exist_ok=True)
+    names = [m for m in SWEEP_METRICS if m in cols and np.isfinite(_finite_or_nan(cols[m])).any()]
+    numeric = [k for k in study.keys if all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                                            for v in cols[k])]
+    if not names or not numeric:
+        return []
+    if len(study.grid) == 2 and not study.random:
+        return [_heatmap(study, cols, m, folder / f"heatmap_{m}.png") for m in names]
+    return [_scatter_matrix(study, cols, names, numeric, folder / "scatter_matrix.png")]
+
+
+def _heatmap(study, cols: dict, metric: str, path: Path) -> Path:
+    (kx, xs), (ky, ys) = list(study.grid.items())[1], list(study.grid.items())[0]
+    grid = np.full((len(ys), len(xs)), np.nan)
+    values = _finite_or_nan(cols[metric])
+    for x, y, v in zip(cols[kx], cols[ky], values):
+        grid[ys.index(y), xs.index(x)] = v
+    fig, (ax,) = figure(1)
+    fig.set_size_inches(7.0, 5.2)
+    fig.subplots_adjust(left=0.12, right=0.97, bottom=0.11, top=0.92)
+    image = ax.imshow(grid, origin="lower", aspect="auto", cmap="viridis")
+    fig.colorbar(image, ax=ax, label=metric)
+    # a grid may vary a string (sim.integrator = ["rk4", "radau"]): ":g" is for numbers only
+    ax.set_xticks(range(len(xs)), [f"{x:g}" if isinstance(x, (int, float)) else str(x) for x in xs])
+    ax.set_yticks(range(len(ys)), [f"{y:g}" if isinstance(y, (int, float)) else str(y) for y in ys])
+    ax.set_xlabel(kx)
+    ax.set_ylabel(ky)
+    ax.set_facecolor("0.85")  # failed or not settled cells
+    finite = grid[np.isfinite(grid)]
+    middle = 0.5 * (finite.min() + finite.max()) if finite.size else 0.0
+    for i in range(len(ys)):
+        for j in range(len(xs)):
+            v = grid[i, j]
+            ax.text(j, i, "-" if not np.isfinite(v) else f"{v:.3g}", ha="center", va="center",
+                    fontsize=7, color="w" if np.isfinite(v) and v < middle else "k")
+    mark, title = study.mark, f"{study.name}: {metric} (-: failed or not settled)"
+    if kx in mark and ky in mark and mark[kx] in xs and mark[ky] in ys:
+        from matplotlib.patches import Rectangle
+
+        ax.add_patch(Rectangle((xs.index(mark[kx]) - 0.5, ys.index(mark[ky]) - 0.5), 1, 1,
+                               fill=False, ec="r", lw=2.5))
+        title += f"; red: {study.mark_label or 'marked point'}"
+    ax.set_title(title, fontsize=9, y=1.0)
+    save(fig, path)
+    return path
+
+
+def _scatter_matrix(study, cols: dict, metrics: list[str], keys: list[str], path: Path) -> Path:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(2.4 * len(keys) + 0.8, 1.9 * len(metrics) + 0.6), dpi=DPI)
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(len(metrics), len(keys), squeeze=False, sharex="col")
+    ok = np.array([s == "ok" for s in cols["status"]])
+    for i, m in enumerate(metrics):
+        y = _finite_or_nan(cols[m])
+        for j, k in enumerate(keys):
+            ax = axes[i, j]
+            x = _finite_or_nan(cols[k])
+            ax.scatter(x[ok], y[ok], s=10)
+            if (~ok).any():
+                ax.scatter(x[~ok], y[~ok], s=12, marker="x", color="r")
+            if k in study.mark:
+                ax.axvline(study.mark[k], color="r", lw=0.8, ls=":")
+            if study.random.get(k, (1, 1, ""))[2] == "log":
+                ax.set_xscale("log")
+            ax.grid(True, alpha=0.3)
+            ax.tick_params(labelsize=7)
+            if j == 0:
+                ax.set_ylabel(m, fontsize=8)
+            if i == len(metrics) - 1:
+                ax.set_xlabel(k, fontsize=8)
+    fig.suptitle(f"{study.name}: metrics against the varied keys (x: failed or partial)",
+                 fontsize=10)
+    fig.subplots_adjust(left=0.8 / fig.get_figwidth(), right=0.98, hspace=0.25, wspace=0.3,
+                        bottom=0.5 / fig.get_figheight(), top=1 - 0.4 / fig.get_figheight())
+    save(fig, path)
+    return path
