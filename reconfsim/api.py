@@ -11,8 +11,8 @@ import numpy as np
 
 from .core.errors import ReconfsimError
 from .output.store import Staging
-from .runs.kind import RunKind
 from .runs import pipeline
+from .runs.kind import RunKind
 from .runs.pipeline import RunResult
 
 

@@ -5,13 +5,8 @@ import numpy as np
 import pytest
 
 import reconfsim as rs
-from reconfsim.chain.stability import (
-    StepSizeMonitor,
-    rhs_eigenvalues,
-    rk4_amplification,
-    stable_step,
-    step_bound,
-)
+from reconfsim.chain.stability import (StepSizeMonitor, rhs_eigenvalues, rk4_amplification,
+                                       stable_step, step_bound)
 from reconfsim.chain.stepping import INTEGRATORS, METHOD_DEFAULTS, IntegratorSettings
 
 # The criterion: final state within 1e-6 of RK4 at 5 ms. The final state is the

@@ -208,9 +208,9 @@ def _bad_trajectory(system, x0, settings, n_good: int, n: int = 30):
 def test_non_finite_diagnostics_truncate_the_run(work, capsys, monkeypatch):
     """A state that is finite but not physical ended in LinAlgError in the diagnostics (exit 1,
     nothing written): now the run keeps the samples before it, partial, exit 3, strict JSON."""
-    from reconfsim.docked import run as arm_run
+    from reconfsim.runs import kind
 
-    monkeypatch.setattr(arm_run, "simulate", lambda system, x0, duration, settings, progress:
+    monkeypatch.setattr(kind, "simulate", lambda system, x0, duration, settings, progress:
                         _bad_trajectory(system, x0, settings, 12))
     out = work.parent / "out"
     rc, stdout, err = run_main(["run", "--scenario", "unfold", "--out", str(out)], capsys)
@@ -222,12 +222,12 @@ def test_non_finite_diagnostics_truncate_the_run(work, capsys, monkeypatch):
 
 
 def test_integrator_exceptions_are_a_stopped_run(work, capsys, monkeypatch):
-    from reconfsim.docked import run as arm_run
+    from reconfsim.runs import kind
 
     def fail(*args, **kwargs):
         raise ValueError("array must not contain infs or NaNs")
 
-    monkeypatch.setattr(arm_run, "simulate", fail)
+    monkeypatch.setattr(kind, "simulate", fail)
     out = work.parent / "out"
     rc, stdout, err = run_main(["run", "--scenario", "unfold", "--out", str(out),
                                 "--no-plots"], capsys)

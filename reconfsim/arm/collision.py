@@ -341,6 +341,16 @@ def contact_intervals(t: np.ndarray, samples: ClearanceSamples, pairs: list[Pair
     return sorted(out, key=lambda c: (c["start_s"], c["bodies"]))
 
 
+def along_or_stop(clearance: "Clearance", q: np.ndarray) -> tuple[object | None, tuple | None]:
+    """(the clearances of every sample, None), or (None, the stop) when a Ctrl-C comes while
+    they are computed: a run's other diagnostics are whole, so only these are left out."""
+    try:
+        return clearance.along(q), None
+    except KeyboardInterrupt:
+        return None, ("interrupted", "interrupted while computing the clearances: every "
+                      "sample's other diagnostics are kept, the clearances are left out")
+
+
 def clearance_arrays(samples: ClearanceSamples, clearance: Clearance) -> dict[str, np.ndarray]:
     """The per-sample clearances as trajectory.npz stores them (a run's and a mission's)."""
     return {"clearance_satellite": samples.satellite, "clearance_self": samples.self,

@@ -18,13 +18,8 @@ import numpy as np
 from numba import njit
 
 from ..chain.projection import projector_parts
-from ..core.dense import (
-    cholesky,
-    cholesky_solve_vector,
-    lu_solve_matrix,
-    matvec,
-    spd_solve_vector,
-)
+from ..core.dense import (cholesky, cholesky_solve_vector, gram, lu_solve_matrix, matvec,
+                          spd_solve_vector)
 
 # pinv(P_aa) cut-off: P_aa has rank n + 2m - r (4 for the paper's case), its zero eigenvalues are
 # round-off (~1e-16) and its smallest true one is O(0.1) away from singularities.
@@ -79,14 +74,7 @@ def reconfiguration_torque(A_hat, psi_hat, psi_rate, theta_rate, psi_d, kp, kd, 
             for c in range(k):
                 A_psi[i, c] = -A_hat[i, passive[c]]
         Q = lu_solve_matrix(A_theta, A_psi)
-        H = np.empty((k, k))
-        for a in range(k):
-            for c in range(a + 1):
-                s = 0.0
-                for i in range(n):
-                    s += Q[i, a] * Q[i, c]
-                H[a, c] = s
-                H[c, a] = s
+        H = gram(np.ascontiguousarray(Q.T))  # Q^T Q
         tau_theta = matvec(Q, cholesky_solve_vector(cholesky(H), u))
     else:
         tau_theta = (_pinv_form(A_hat, u, active, passive, rcond)

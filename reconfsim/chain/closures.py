@@ -29,14 +29,8 @@ import pinocchio as pin
 
 from ..core.errors import ReconfsimError, SingularConfigurationError
 from .projection import correction, velocity_projection
-from .rows import (
-    KIND_POINT,
-    KIND_WELD,
-    stack_jacobian,
-    stack_motion,
-    stack_residual,
-    stack_residual_jacobian,
-)
+from .rows import (KIND_POINT, KIND_WELD, stack_jacobian, stack_motion, stack_residual,
+                   stack_residual_jacobian)
 
 # Gauss-Newton stops when |g| is below this [m, rad]: round-off of log6 is ~1e-15.
 PROJECTION_TOL = 1e-12

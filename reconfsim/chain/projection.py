@@ -13,17 +13,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ..core.dense import (
-    cholesky,
-    cholesky_solve,
-    gram,
-    lu_solve,
-    matmul,
-    matvec,
-    rank_revealing,
-    spd_solve_vector,
-    tmatvec,
-)
+from ..core.dense import (cholesky, cholesky_solve, gram, lu_solve, matmul, matvec, rank_revealing,
+                          spd_solve_vector, tmatvec)
 
 
 @njit(cache=True)

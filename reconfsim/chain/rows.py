@@ -103,16 +103,22 @@ def _point_jacobian(J, R, a, t, out):
 
 
 @njit(cache=True)
-def _origin_acceleration(J, acc, R, f, v):
-    """The classical acceleration of frame f's origin in B at q'' = 0 [m/s^2]:
-    R (a + w x u) with (u, w) = J v and a the linear part of the LOCAL bias acceleration."""
-    nv = J.shape[2]
+def _twist(J, v):
+    """J v (6,) for a 6 x nv Jacobian J: a frame's twist [m/s; rad/s]."""
     tw = np.zeros(6)
     for i in range(6):
         s = 0.0
-        for j in range(nv):
-            s += J[f, i, j] * v[j]
+        for j in range(J.shape[1]):
+            s += J[i, j] * v[j]
         tw[i] = s
+    return tw
+
+
+@njit(cache=True)
+def _origin_acceleration(J, acc, R, f, v):
+    """The classical acceleration of frame f's origin in B at q'' = 0 [m/s^2]:
+    R (a + w x u) with (u, w) = J v and a the linear part of the LOCAL bias acceleration."""
+    tw = _twist(J[f], v)
     local = np.empty(3)
     local[0] = acc[f, 0] + tw[4] * tw[2] - tw[5] * tw[1]
     local[1] = acc[f, 1] + tw[5] * tw[0] - tw[3] * tw[2]
@@ -154,20 +160,9 @@ def stack_motion(J, acc, R, p, v, kind, a, t, start, axes):
                 aR, ap = _relative_placement(R[ak], p[ak], R[tk], p[tk])
                 moved = np.empty(6)
                 _act(aR, ap, acc[tk], moved)
-                v_t = np.zeros(6)
-                for i in range(6):
-                    s = 0.0
-                    for j in range(nv):
-                        s += J[tk, i, j] * v[j]
-                    v_t[i] = s
                 v_t_a = np.empty(6)
-                _act(aR, ap, v_t, v_t_a)
-                v_rel = np.zeros(6)
-                for i in range(6):
-                    s = 0.0
-                    for j in range(nv):
-                        s += rel[i, j] * v[j]
-                    v_rel[i] = s
+                _act(aR, ap, _twist(J[tk], v), v_t_a)
+                v_rel = _twist(rel, v)
                 cross = np.empty(6)
                 _cross_motion(v_rel, v_t_a, cross)
                 for i in range(6):

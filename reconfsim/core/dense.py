@@ -181,38 +181,12 @@ def lu_solve_matrix(A, B):
 
 @njit(cache=True)
 def lu_solve(A, b):
-    """x = A^-1 b by Gaussian elimination with partial pivoting (A (n x n) is not modified).
+    """x = A^-1 b for b (n,) (:func:`lu_solve_matrix` with one column).
 
     Raises:
         np.linalg.LinAlgError: A is singular (a zero pivot) or not finite.
     """
-    n = A.shape[0]
-    U = A.copy()
-    x = b.copy()
-    for k in range(n):
-        p, big = k, abs(U[k, k])
-        for i in range(k + 1, n):
-            if abs(U[i, k]) > big:
-                p, big = i, abs(U[i, k])
-        if not big > 0.0:
-            raise LinAlgError("Matrix is singular.")
-        if p != k:
-            for j in range(k, n):
-                U[k, j], U[p, j] = U[p, j], U[k, j]
-            x[k], x[p] = x[p], x[k]
-        d = U[k, k]
-        for i in range(k + 1, n):
-            f = U[i, k] / d
-            if f != 0.0:
-                for j in range(k + 1, n):
-                    U[i, j] -= f * U[k, j]
-                x[i] -= f * x[k]
-    for i in range(n - 1, -1, -1):
-        s = x[i]
-        for j in range(i + 1, n):
-            s -= U[i, j] * x[j]
-        x[i] = s / U[i, i]
-    return x
+    return lu_solve_matrix(A, np.ascontiguousarray(b).reshape((b.shape[0], 1)))[:, 0]
 
 
 @njit(cache=True)

@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 import reprlib
 import tomllib
+from pathlib import Path
 from typing import Any, Callable, NamedTuple
 
 from .errors import ReconfsimError
@@ -107,6 +108,25 @@ def parse_override(item: str, src: str) -> tuple[list[str], Any]:
     except (RecursionError, ValueError):
         parse_toml(f"v = {value.strip()}", "--set", key.strip())  # raises the one-line error
     return [p.strip() for p in parts], parsed
+
+
+# An input file (a scenario, a sweep spec) is a few hundred bytes: refuse what cannot be one.
+MAX_FILE_BYTES = 2**20
+
+
+def read_toml(path: Path, what: str) -> dict:
+    """The table of the TOML file at ``path``, named by its file name in errors; ``what`` says
+    what it should be ("scenario file", "sweep spec") when it is too large to be one."""
+    src = path.name
+    try:
+        if path.stat().st_size > MAX_FILE_BYTES:
+            raise ReconfsimError.at(src, "file", f"larger than {MAX_FILE_BYTES} bytes: not a "
+                                    f"{what}")
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ReconfsimError.at(src, "file", f"cannot read: {exc}") from None
+    # malformed, nested too deeply or a 5000-digit integer: the one-line error
+    return parse_toml(text, src, "toml")
 
 
 def parse_toml(text: str, src: str, key: str) -> dict:

@@ -16,7 +16,7 @@ import pinocchio as pin
 from numba import njit
 
 from ..arm.closed_loop import ClosedLoop, ControlLaw
-from ..arm.collision import Clearance
+from ..arm.collision import Clearance, along_or_stop
 from ..arm.dock import DockConstraint, singular_values, singular_values_batch
 from ..arm.estimator import estimator_gain
 from ..arm.model import Arm, load_arm
@@ -330,12 +330,10 @@ def diagnose(exp: Experiment, traj: Trajectory) -> dict[str, np.ndarray]:
     out["phi_norm"] = np.linalg.norm(residual, axis=1)
     out.update(extra)
     out["diagnosed"] = done
-    if stop is None and exp.clearance is not None:
-        try:  # signed distances by coal, per sample
-            out["clearance"] = exp.clearance.along(traj.x[:, :nq])
-        except KeyboardInterrupt:
-            stop = ("interrupted", "interrupted while computing the clearances: every sample's "
-                    "other diagnostics are kept, the clearances are left out")
+    if stop is None and exp.clearance is not None:  # signed distances by coal, per sample
+        found, stop = along_or_stop(exp.clearance, traj.x[:, :nq])
+        if found is not None:
+            out["clearance"] = found
     if stop is not None:
         out["stop"] = stop
     return out

@@ -8,34 +8,20 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
 
-from ..chain.stepping import Trajectory, simulate
-from ..runs.kind import RunKind
+from ..chain.stepping import Trajectory
+from ..runs.kind import SimulatedRun
 from .experiment import Experiment, diagnose, prepare
 from .summary import format_summary, summarize, trajectory_arrays
 
 
-class ArmRun(RunKind):
+class ArmRun(SimulatedRun):
     """A single reconfiguration or energy test of the docked arm."""
 
     live_view = True
 
-    def header(self, sc) -> str:
-        return (f"reconfsim: {sc.name} ({sc.source}): {sc.duration:g} s, {sc.integrator}, "
-                f"dt = {sc.dt:g} s")
-
     def prepare(self, sc) -> Experiment:
         return prepare(sc)
-
-    def warm_up(self, exp: Experiment) -> None:
-        exp.system.warm_up(exp.x0)
-
-    def initial(self, exp: Experiment) -> Trajectory:
-        return Trajectory(t=np.zeros(1), x=exp.x0[None, :].copy())
-
-    def integrate(self, exp: Experiment, report) -> Trajectory:
-        return simulate(exp.system, exp.x0, exp.scenario.duration, exp.settings, report)
 
     def diagnose(self, exp: Experiment, traj: Trajectory) -> dict:
         return diagnose(exp, traj)

@@ -13,12 +13,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..arm.model import EE_FRAME
-from ..output.report import (
-    clearance_rows,
-    motor_saturation,
-    package_versions,
-    saturation_text,
-)
+from ..output.report import clearance_rows, motor_saturation, package_versions, saturation_text
 
 if TYPE_CHECKING:  # annotations only: experiment.py does not import this module either
     from ..chain.stepping import Trajectory

@@ -18,10 +18,10 @@ from typing import Any
 
 import numpy as np
 
-from ..chain.stepping import Trajectory, simulate
+from ..chain.stepping import Trajectory
 from ..core import checkpoints
 from ..output.report import package_versions
-from ..runs.kind import RunKind
+from ..runs.kind import SimulatedRun
 from ..scenarios.mechanism import MechanismExperiment, MechanismScenario, prepare
 
 # How often (in samples) the diagnostics pass their checkpoint (reconfsim.core.checkpoints).
@@ -214,28 +214,15 @@ def format_summary(s: dict[str, Any]) -> str:
     return "\n".join(f"  {k:<{width}}  {v}" for k, v in rows)
 
 
-class MechanismRun(RunKind):
+class MechanismRun(SimulatedRun):
     """A closed-chain mechanism: any model, its closures and force elements
     (:mod:`reconfsim.scenarios.mechanism`), integrated by
     :func:`reconfsim.chain.stepping.simulate`."""
 
     html_replay = False  # the replay shows the arm only
 
-    def header(self, sc: MechanismScenario) -> str:
-        return (f"reconfsim: {sc.name} ({sc.source}): {sc.duration:g} s, {sc.integrator}, "
-                f"dt = {sc.dt:g} s")
-
     def prepare(self, sc: MechanismScenario) -> MechanismExperiment:
         return prepare(sc)
-
-    def warm_up(self, exp: MechanismExperiment) -> None:
-        exp.system.warm_up(exp.x0)
-
-    def initial(self, exp: MechanismExperiment) -> Trajectory:
-        return Trajectory(t=np.zeros(1), x=exp.x0[None, :].copy())
-
-    def integrate(self, exp: MechanismExperiment, report) -> Trajectory:
-        return simulate(exp.system, exp.x0, exp.scenario.duration, exp.settings, report)
 
     def diagnose(self, exp: MechanismExperiment, traj: Trajectory) -> dict:
         return diagnose(exp, traj)

@@ -14,17 +14,12 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from ..arm.collision import clearance_arrays, clearance_summary
+from ..arm.collision import along_or_stop, clearance_arrays, clearance_summary
 from ..arm.model import CYLINDERS, EE_FRAME
 from ..chain.stepping import Trajectory
 from ..core import checkpoints
 from ..core.errors import ReconfsimError
-from ..output.report import (
-    clearance_rows,
-    motor_saturation,
-    package_versions,
-    saturation_text,
-)
+from ..output.report import clearance_rows, motor_saturation, package_versions, saturation_text
 from ..runs.kind import RunKind
 from ..scenarios.mission import Mission
 from .runner import PSI_NAMES, Runner
@@ -107,11 +102,9 @@ class MissionRun(RunKind):
         out = {"ee_position": ee, "phi": phi, "goal_distance": goal_distance,
                "diagnosed": done}
         if stop is None:
-            try:
-                out["clearance"] = runner.clearance.along(q)
-            except KeyboardInterrupt:
-                stop = ("interrupted", "interrupted while computing the clearances: every "
-                        "sample's other diagnostics are kept, the clearances are left out")
+            found, stop = along_or_stop(runner.clearance, q)
+            if found is not None:
+                out["clearance"] = found
         if stop is not None:
             out["stop"] = stop
         return out

@@ -16,18 +16,8 @@ import numpy as np
 
 from ..core.errors import ReconfsimError
 from ..scenarios.arm import Scenario
-from .planner import (
-    DOCK_CANDIDATES,
-    QUANTITIES,
-    SETTLE_S,
-    SPEED_LIMIT,
-    DockPlan,
-    Margins,
-    PathReport,
-    PlanResult,
-    Region,
-    plan,
-)
+from .planner import (DOCK_CANDIDATES, QUANTITIES, SETTLE_S, SPEED_LIMIT, DockPlan, Margins,
+                      PathReport, PlanResult, Region, plan)
 
 
 def planned_scenario_toml(sc: Scenario, dp: DockPlan, names) -> str:

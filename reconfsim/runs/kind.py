@@ -9,7 +9,7 @@ from typing import Callable
 
 import numpy as np
 
-from ..chain.stepping import Trajectory
+from ..chain.stepping import Trajectory, simulate
 
 
 class RunKind:
@@ -74,3 +74,22 @@ class RunKind:
     def format_summary(self, summary: dict) -> str:
         """A short plain-text table of a summary."""
         raise NotImplementedError
+
+
+class SimulatedRun(RunKind):
+    """A kind whose prepared experiment holds a system integrated by
+    :func:`reconfsim.chain.stepping.simulate` (``exp.system``, ``exp.x0``, ``exp.settings``,
+    ``exp.scenario.duration``): the docked arm's single run and a mechanism's."""
+
+    def header(self, sc) -> str:
+        return (f"reconfsim: {sc.name} ({sc.source}): {sc.duration:g} s, {sc.integrator}, "
+                f"dt = {sc.dt:g} s")
+
+    def warm_up(self, exp) -> None:
+        exp.system.warm_up(exp.x0)
+
+    def initial(self, exp) -> Trajectory:
+        return Trajectory(t=np.zeros(1), x=exp.x0[None, :].copy())
+
+    def integrate(self, exp, report) -> Trajectory:
+        return simulate(exp.system, exp.x0, exp.scenario.duration, exp.settings, report)

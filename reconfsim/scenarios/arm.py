@@ -39,13 +39,8 @@ from typing import Any
 
 from ..arm.control import SELF_MOTION_DAMPING
 from ..arm.dock import DIRECTIONS, check_counts, direction_rows
-from ..arm.model import (
-    CANONICAL_PSI0,
-    CYLINDERS,
-    canonical_theta0,
-    default_model_path,
-    xacro_defaults,
-)
+from ..arm.model import (CANONICAL_PSI0, CYLINDERS, canonical_theta0, default_model_path,
+                         xacro_defaults)
 from ..chain.stepping import INTEGRATORS
 from ..core.errors import ReconfsimError
 from ..core.validation import (  # noqa: F401

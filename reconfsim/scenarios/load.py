@@ -9,10 +9,9 @@ from pathlib import Path
 from typing import Any
 
 from ..core.errors import ReconfsimError
-from ..core.validation import check_keys, parse_override, parse_toml
+from ..core.validation import check_keys, parse_override, read_toml
 from .arm import SCHEMA, Scenario, from_dict
 
-MAX_FILE_BYTES = 2**20  # a scenario file is a few hundred bytes; refuse what cannot be one
 SCENARIO_FILES = "reconfsim.scenario_files"
 
 
@@ -42,13 +41,7 @@ def load(name_or_path: str, overrides: list[str] | None = None) -> Scenario:
     :class:`reconfsim.scenarios.mechanism.MechanismScenario`."""
     path = resolve(name_or_path)
     src = path.name
-    try:
-        if path.stat().st_size > MAX_FILE_BYTES:
-            raise ReconfsimError.at(src, "file", f"larger than {MAX_FILE_BYTES} bytes: not a "
-                                    "scenario file")
-        raw = parse_toml(path.read_text(encoding="utf-8"), src, "toml")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ReconfsimError.at(src, "file", f"cannot read: {exc}") from None
+    raw = read_toml(path, "scenario file")
     if raw.get("mode") == "mechanism":  # a closed-chain mechanism: its own schema and loader
         from . import mechanism as mech
 

@@ -44,20 +44,8 @@ from ..chain.forces import JointTorque, Spring
 from ..chain.mechanism import Mechanism, MechanismSystem, initial_state
 from ..chain.stepping import IntegratorSettings
 from ..core.errors import ReconfsimError
-from ..core.validation import (
-    NUMBER,
-    NUMBER_TABLE,
-    NUMBERS,
-    SIM_SCHEMA,
-    STRING,
-    STRINGS,
-    TABLES,
-    check_keys,
-    number,
-    one_of,
-    show,
-    text,
-)
+from ..core.validation import (NUMBER, NUMBER_TABLE, NUMBERS, SIM_SCHEMA, STRING, STRINGS, TABLES,
+                               check_keys, number, one_of, show, text)
 
 if TYPE_CHECKING:  # annotations only: scenarios.load imports this module
     from .. import scenarios

@@ -225,7 +225,7 @@ def _gains(r: _Reader, key: str, names: tuple[str, ...], default: float) -> dict
 
 def from_dict(raw: dict, src: str, default_name: str = "mission") -> Mission:
     """Validate a parsed multi-phase scenario (see the module docstring)."""
-    top = _Reader(src, "", raw, TOP_KEYS)
+    _Reader(src, "", raw, TOP_KEYS)  # the top level's keys, checked
     for key in ("name", "description"):
         if key in raw and not isinstance(raw[key], str):
             raise ReconfsimError.at(src, key, f"must be a string, got {show(raw[key])}")

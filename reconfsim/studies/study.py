@@ -34,7 +34,7 @@ from pathlib import Path
 from typing import Any
 
 from ..core.errors import ReconfsimError
-from ..core.validation import Kind, number, one_of, parse_toml, show, text
+from ..core.validation import Kind, number, one_of, read_toml, show, text
 
 SPEC_KEYS = ("name", "description", "scenario", "set", "grid", "random", "mark")
 RANDOM_KEYS = ("low", "high", "scale")
@@ -42,7 +42,6 @@ SCALES = ("linear", "log")
 # A bound that keeps a study's table in memory (a row is ~1 kB) and its resolution quick.
 MAX_POINTS = 1_000_000
 MAX_NAME = 100          # characters of a study's name (it names the default result folder)
-MAX_FILE_BYTES = 2**20  # a spec is a few hundred bytes; refuse what cannot be one
 
 
 @dataclass(frozen=True)
@@ -176,16 +175,7 @@ def _table(raw: dict, src: str, key: str, what: str) -> dict:
 def load(name_or_path: str) -> Study:
     """Read and validate a sweep spec (see the module docstring)."""
     path = resolve(name_or_path)
-    src = path.name
-    try:
-        if path.stat().st_size > MAX_FILE_BYTES:
-            raise ReconfsimError.at(src, "file", f"larger than {MAX_FILE_BYTES} bytes: not a "
-                                    "sweep spec")
-        content = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ReconfsimError.at(src, "file", f"cannot read: {exc}") from None
-    # malformed, nested too deeply or a 5000-digit integer: the one-line error
-    return from_dict(parse_toml(content, src, "toml"), src, default_name=path.stem)
+    return from_dict(read_toml(path, "sweep spec"), path.name, default_name=path.stem)
 
 
 def from_dict(raw: dict, src: str, default_name: str = "study") -> Study:
