@@ -59,6 +59,12 @@ class ClosedLoop:
         arm: the loaded arm; its model's gravity is what the plant feels.
         constraint: the docking constraint.
         law: the controller and estimator; None simulates the free system (tau = 0, Sec. 3.1).
+
+    Attributes:
+        law_args, gains: what the compiled law takes after its per-sample inputs (the index
+            arrays of theta and psi; Kp, Kd, K_omega, the pinv cut-off, the self-motion
+            damping and the efforts), with the printed sign applied; step_setpoint: (psi_d,
+            0), the setpoint of a law without a path.
     """
 
     def __init__(self, arm: Arm, constraint: DockConstraint, law: ControlLaw | None = None):
@@ -82,10 +88,10 @@ class ClosedLoop:
             sign = -1.0 if law.printed_sign else 1.0
             effort = (np.full(len(arm.active), np.inf) if law.effort is None
                       else np.asarray(law.effort, dtype=float))
-            self._law_args = (arm.active, arm.passive)
-            self._gains = (sign * law.kp, sign * law.kd, law.K_omega, PINV_RCOND,
+            self.law_args = (arm.active, arm.passive)
+            self.gains = (sign * law.kp, sign * law.kd, law.K_omega, PINV_RCOND,
                            float(law.self_motion_damping), effort)
-            self._step = (law.psi_d, np.zeros(self.k))
+            self.step_setpoint = (law.psi_d, np.zeros(self.k))
         # the right-hand side depends on t only through a setpoint path
         self.timed = law is not None and law.path is not None
         self.evaluations = 0
@@ -112,7 +118,7 @@ class ClosedLoop:
                  else self._zero_tau)
         return hat, g_hat
 
-    def _estimate_terms(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def estimate_terms(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(A (r x nv), Phi (r,), G (nv,)) at q_hat: the closures' stacked rows and residual
         and gravity, as the controller computes them."""
         hat, g_hat = self._gather_estimate(x)
@@ -122,15 +128,15 @@ class ClosedLoop:
 
     def setpoint(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """(psi_d, psi_d') at t [s]: the law's path, or its step."""
-        return self.law.path(t) if self.timed else self._step
+        return self.law.path(t) if self.timed else self.step_setpoint
 
     def control(self, x: np.ndarray, t: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """(tau (nv,) [N, N m], psi_hat' (k,)) from the measured theta, theta' and psi_hat."""
         if self.law is None:
             return self._zero_tau, np.zeros(0)
         _, v, psi_hat = self.split(x)
-        return control_rates(v, psi_hat, *self._estimate_terms(x), *self._law_args,
-                             *self.setpoint(t), *self._gains)
+        return control_rates(v, psi_hat, *self.estimate_terms(x), *self.law_args,
+                             *self.setpoint(t), *self.gains)
 
     def rhs(self, x: np.ndarray, t: float = 0.0) -> np.ndarray:
         """x' = [q', q'', psi_hat'] with q'' from Eq. (9): two Pinocchio passes (the plant at q,
@@ -144,11 +150,11 @@ class ClosedLoop:
         b = c.gather_motion(data, self._plant)
         if self.law is None:
             return free_rates(x, data.M, data.nle, b.J, b.acc, b.R, b.p, c.layout)
-        psi_d, psi_d_dot = self.law.path(t) if self.timed else self._step
+        psi_d, psi_d_dot = self.law.path(t) if self.timed else self.step_setpoint
         hat, g_hat = self._gather_estimate(x)
         return closed_loop_rates(x, data.M, data.nle, b.J, b.acc, b.R, b.p, hat.J, hat.R,
-                                 hat.p, hat.logs, g_hat, c.layout, c.ref_p, *self._law_args,
-                                 psi_d, psi_d_dot, *self._gains)
+                                 hat.p, hat.logs, g_hat, c.layout, c.ref_p, *self.law_args,
+                                 psi_d, psi_d_dot, *self.gains)
 
     def project(self, x: np.ndarray) -> np.ndarray:
         """x with (q, q') moved onto the constraint manifold, Eqs. (15)-(19); psi_hat untouched.

@@ -232,15 +232,7 @@ def diagnose(exp: Experiment, traj: Trajectory) -> dict[str, np.ndarray]:
     n = len(traj.t)
     nq, nv, m = system.nq, system.nv, c.m
     law = system.law is not None
-    if law:  # the controller's arguments, and its setpoint at every sample
-        gains = system._gains
-        if system.timed:
-            psi_d, psi_d_dot = system.law.path.sample(traj.t)
-        else:
-            psi_d, psi_d_dot = (np.broadcast_to(a, (n, len(a))) for a in system._step)
-    else:
-        gains = (np.zeros(0), np.zeros(0), np.zeros((0, 0)), 0.0, 0.0, np.zeros(0))
-        psi_d = psi_d_dot = np.zeros((n, 0))
+    gains, psi_d, psi_d_dot = _law_inputs(system, traj.t)
     tau = np.full((n, nv), np.nan)
     phi = np.full((n, 6), np.nan)
     wrench = np.full((n, m), np.nan)
@@ -281,7 +273,7 @@ def diagnose(exp: Experiment, traj: Trajectory) -> dict[str, np.ndarray]:
                 if (first + j) % CHECKPOINT_EVERY == 0:
                     checkpoints.reached("diagnose")
                 if law:
-                    A_hat[j], phi_hat[j], g_hat[j] = system._estimate_terms(x)
+                    A_hat[j], phi_hat[j], g_hat[j] = system.estimate_terms(x)
                 pin.computeAllTerms(model, data, x[:nq], x[nq:nq + nv])
                 M[j], V[j] = data.M, data.nle
                 A[j], gamma[j] = c.motion_terms(data, x[nq:nq + nv], terms)
@@ -301,39 +293,68 @@ def diagnose(exp: Experiment, traj: Trajectory) -> dict[str, np.ndarray]:
     if stop == "interrupted":
         stop = ("interrupted", f"interrupted while diagnosing, at t = {traj.t[done - 1]:g} s"
                 if done else "interrupted while diagnosing, before the first sample")
+    per_sample = (tau, phi, wrench, sigma, energy, residual)
     # a finite state can still give non-finite diagnostics (K = inf at q' = 1e200): stop there
-    bad = ~(np.isfinite(tau[:done]).all(1) & np.isfinite(phi[:done]).all(1)
-            & np.isfinite(residual[:done]).all(1)
-            & np.isfinite(wrench[:done]).all(1) & np.isfinite(sigma[:done]).all(1)
-            & np.isfinite(energy[:done]))
-    if bad.any():
-        done = int(bad.argmax())
+    bad = _first_non_finite(per_sample, done)
+    if bad is not None:
+        done = bad
         stop = ("failed", f"the state is no longer physical at t = {traj.t[done]:g} s "
                 "(non-finite torque, wrench, residual or energy)")
-    for arr in (tau, phi, wrench, sigma, energy, residual):
+    for arr in per_sample:
         arr[done:] = np.nan
-    q = traj.x[:, :nq]
-    # the dock's wrench in its 6 directions (0 where it holds nothing); other closures apart
-    r_dock = len(c.rows)
-    dock = np.full((n, 6), np.nan)
-    dock[:, c.rows] = wrench[:, :r_dock]
-    dock[:done][:, [i for i in range(6) if i not in set(c.rows)]] = 0.0
-    extra = ({"closure_wrench": wrench[:, r_dock:], "closure_residual": residual}
-             if len(c.closures) > 1 else {})
-    wrench = dock
-    out = {"tau": tau, "phi": phi, "wrench": wrench, "sigma_min_A_theta": sigma[:, 0],
-           "sigma_min_A_psi": sigma[:, 1], "kinetic_energy": energy, "psi": q[:, arm.passive]}
-    if law:
-        out["psi_hat"] = traj.x[:, nq + nv:]
-        if system.timed:
-            out["psi_setpoint"] = psi_d
-    out["phi_norm"] = np.linalg.norm(residual, axis=1)
-    out.update(extra)
-    out["diagnosed"] = done
+    out = _assembled(exp, traj, done, tau, phi, wrench, sigma, energy, residual)
+    if law and system.timed:
+        out["psi_setpoint"] = psi_d
     if stop is None and exp.clearance is not None:  # signed distances by coal, per sample
         found, stop = along_or_stop(exp.clearance, traj.x[:, :nq])
         if found is not None:
             out["clearance"] = found
     if stop is not None:
         out["stop"] = stop
+    return out
+
+
+def _law_inputs(system: ClosedLoop, t: np.ndarray):
+    """(the law's gains, psi_d (N, k), psi_d' (N, k)) at the sample times t [s], as the
+    right-hand side used them; empty in free mode."""
+    n = len(t)
+    if system.law is None:
+        return ((np.zeros(0), np.zeros(0), np.zeros((0, 0)), 0.0, 0.0, np.zeros(0)),
+                np.zeros((n, 0)), np.zeros((n, 0)))
+    if system.timed:
+        psi_d, psi_d_dot = system.law.path.sample(t)
+    else:
+        psi_d, psi_d_dot = (np.broadcast_to(a, (n, len(a))) for a in system.step_setpoint)
+    return system.gains, psi_d, psi_d_dot
+
+
+def _first_non_finite(arrays, done: int) -> int | None:
+    """The first of the ``done`` samples where an array (leading dimension: samples) is not
+    finite, or None."""
+    ok = np.ones(done, dtype=bool)
+    for a in arrays:
+        ok &= np.isfinite(a[:done].reshape(done, -1)).all(axis=1)
+    return None if ok.all() else int((~ok).argmax())
+
+
+def _assembled(exp: Experiment, traj: Trajectory, done: int, tau, phi, wrench, sigma, energy,
+               residual) -> dict:
+    """The diagnostics' arrays as results report them: the dock's wrench in its 6 directions
+    (0 where it holds nothing), the other closures' rows apart, psi and psi_hat from the
+    states."""
+    system, arm, c = exp.system, exp.arm, exp.constraint
+    nq, nv, n = system.nq, system.nv, len(traj.t)
+    r_dock = len(c.rows)
+    dock = np.full((n, 6), np.nan)
+    dock[:, c.rows] = wrench[:, :r_dock]
+    dock[:done][:, [i for i in range(6) if i not in set(c.rows)]] = 0.0
+    out = {"tau": tau, "phi": phi, "wrench": dock, "sigma_min_A_theta": sigma[:, 0],
+           "sigma_min_A_psi": sigma[:, 1], "kinetic_energy": energy,
+           "psi": traj.x[:, :nq][:, arm.passive]}
+    if system.law is not None:
+        out["psi_hat"] = traj.x[:, nq + nv:]
+    out["phi_norm"] = np.linalg.norm(residual, axis=1)
+    if len(c.closures) > 1:
+        out.update(closure_wrench=wrench[:, r_dock:], closure_residual=residual)
+    out["diagnosed"] = done
     return out
