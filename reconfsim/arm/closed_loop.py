@@ -78,7 +78,7 @@ class ClosedLoop:
         self._data_hat = model.createData()
         # the closures' per-frame quantities: the plant's at q, the controller's at q_hat
         self._plant, self._hat = constraint.buffers(), constraint.buffers()
-        self._has_gravity = bool(np.any(model.gravity.linear != 0.0))
+        self.has_gravity = bool(np.any(model.gravity.linear != 0.0))
         self._zero_tau = np.zeros(self.nv)
         # x indices of q_hat = (theta, psi_hat): q's own entries, the passive ones from psi_hat
         self._q_hat_index = np.arange(self.nq)
@@ -114,7 +114,7 @@ class ClosedLoop:
         q_hat = self.q_hat(x)
         pin.computeJointJacobians(model, data, q_hat)
         hat = self.constraint.gather_pose(data, self._hat)
-        g_hat = (pin.computeGeneralizedGravity(model, data, q_hat) if self._has_gravity
+        g_hat = (pin.computeGeneralizedGravity(model, data, q_hat) if self.has_gravity
                  else self._zero_tau)
         return hat, g_hat
 

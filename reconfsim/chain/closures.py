@@ -226,43 +226,57 @@ class ClosureSet:
         return Terms(len(self.slot_frames), len(self.closures), self.model.nv)
 
     # --- gathering Pinocchio's per-frame quantities ------------------------------------------
-    def _gather_poses(self, data: pin.Data, buf: Terms) -> None:
+    # Into arrays (a Terms' or one sample's row of a chunk's): J (F, 6, nv), acc (F, 6), R
+    # (F, 3, 3), p (F, 3), logs (K, 6), jlogs (K, 6, 6), F the slots and K the closures.
+    def _poses_into(self, data: pin.Data, R: np.ndarray, p: np.ndarray) -> None:
         for f in self._pose_slots:
             M = pin.updateFramePlacement(self.model, data, self.slot_frames[f])
-            buf.R[f] = M.rotation
-            buf.p[f] = M.translation
+            R[f] = M.rotation
+            p[f] = M.translation
 
-    def gather_motion(self, data: pin.Data, buf: Terms) -> Terms:
-        """Fill J, acc (and the poses a kernel reads) after ``pin.computeAllTerms`` at (q, q'),
+    def motion_into(self, data: pin.Data, J: np.ndarray, acc: np.ndarray, R: np.ndarray,
+                    p: np.ndarray) -> None:
+        """J, acc (and the poses a kernel reads) after ``pin.computeAllTerms`` at (q, q'),
         whose ``data.a`` is the bias acceleration at q'' = 0."""
         model = self.model
         for f, fid in enumerate(self.slot_frames):
-            buf.J[f] = pin.getFrameJacobian(model, data, fid, LOCAL)
-            buf.acc[f] = pin.getFrameAcceleration(model, data, fid, LOCAL).vector
+            J[f] = pin.getFrameJacobian(model, data, fid, LOCAL)
+            acc[f] = pin.getFrameAcceleration(model, data, fid, LOCAL).vector
         if self._pose_slots:
-            self._gather_poses(data, buf)
-        return buf
+            self._poses_into(data, R, p)
 
-    def gather_pose(self, data: pin.Data, buf: Terms, jlog: bool = False,
-                    jacobians: bool = True) -> Terms:
-        """Fill J, the poses and every weld's log6 (and Jlog6 with ``jlog``) after the joint
-        Jacobians and placements of ``data`` are current (``pin.computeJointJacobians``; without
-        ``jacobians``, the placements suffice: ``pin.forwardKinematics``)."""
+    def pose_into(self, data: pin.Data, J: np.ndarray | None, R: np.ndarray, p: np.ndarray,
+                  logs: np.ndarray, jlogs: np.ndarray | None = None) -> None:
+        """J (unless None), the poses and every weld's log6 (and Jlog6 into ``jlogs``) after the
+        joint Jacobians and placements of ``data`` are current (``pin.computeJointJacobians``;
+        without J, the placements suffice: ``pin.forwardKinematics``)."""
         model = self.model
-        if jacobians:
+        if J is not None:
             for f, fid in enumerate(self.slot_frames):
-                buf.J[f] = pin.getFrameJacobian(model, data, fid, LOCAL)
+                J[f] = pin.getFrameJacobian(model, data, fid, LOCAL)
         if self._pose_slots:
-            self._gather_poses(data, buf)
+            self._poses_into(data, R, p)
         for k in self._welds:
             oM_a = pin.updateFramePlacement(model, data, self.frames[k])
             t = self.targets[k]
             # t_M_a: the relative pose whose log is the weld's residual (Eq. 5, with the log)
             tMa = (self._fixedM_o[k] * oM_a if t is None
                    else pin.updateFramePlacement(model, data, t).actInv(oM_a))
-            buf.logs[k] = pin.log6(tMa).vector
-            if jlog:
-                buf.jlogs[k] = pin.Jlog6(tMa)
+            logs[k] = pin.log6(tMa).vector
+            if jlogs is not None:
+                jlogs[k] = pin.Jlog6(tMa)
+
+    def gather_motion(self, data: pin.Data, buf: Terms) -> Terms:
+        """:meth:`motion_into` the buffers ``buf``."""
+        self.motion_into(data, buf.J, buf.acc, buf.R, buf.p)
+        return buf
+
+    def gather_pose(self, data: pin.Data, buf: Terms, jlog: bool = False,
+                    jacobians: bool = True) -> Terms:
+        """:meth:`pose_into` the buffers ``buf`` (Jlog6 too with ``jlog``; the Jacobians unless
+        ``jacobians`` is False)."""
+        self.pose_into(data, buf.J if jacobians else None, buf.R, buf.p, buf.logs,
+                       buf.jlogs if jlog else None)
         return buf
 
     # --- the stacked rows ----------------------------------------------------------------------

@@ -20,7 +20,8 @@ from ..arm.collision import Clearance, along_or_stop
 from ..arm.dock import DockConstraint, singular_values, singular_values_batch
 from ..arm.estimator import estimator_gain
 from ..arm.model import Arm, load_arm
-from ..arm.rates import control_rates
+from ..arm.rates import control_rates, estimate_rows
+from ..chain.rows import stack_motion, stack_residual
 from ..chain.closures import Closure, check_closure
 from ..chain.dynamics import projected_acceleration
 from ..chain.stability import check_initial_step
@@ -190,36 +191,83 @@ CHECKPOINT_EVERY = 256
 
 
 @njit(cache=True)
-def _chunk_terms(X, M, V, A, gamma, A_hat, phi_hat, g_hat, law, active, passive, psi_d,
-                 psi_d_dot, kp, kd, K_omega, rcond, damping, effort, tau, wrench, energy):
-    """tau, the closures' forces and K = 1/2 q'^T M q' (20) for a chunk of samples, in place.
+def _chunk_terms(X, M, V, J, acc, R, p, logs, J_hat, R_hat, p_hat, logs_hat, g_hat, layout,
+                 ref_p, law, active, passive, psi_d, psi_d_dot, kp, kd, K_omega, rcond, damping,
+                 effort, A, residual, tau, wrench, energy):
+    """For a chunk of samples, in place: the closures' rows A and residual g, tau, the closures'
+    forces lambda and K = 1/2 q'^T M q' (20), from what Pinocchio gave per sample.
 
-    The same kernels as the right-hand side (:func:`reconfsim.arm.rates.control_rates`, Eq. (12)
-    corrected, and :func:`reconfsim.chain.dynamics.projected_acceleration`, Eq. (9)), so one
-    sample's
-    tau and forces are what the integrator saw there; law = False: tau = 0 (free mode).
-    A, gamma: the stacked rows at each sample; A_hat, phi_hat, g_hat: at its estimate.
-    psi_d, psi_d_dot: the setpoint at each sample of the chunk (N, k) [m, rad], [m/s, rad/s].
+    The same kernels as the right-hand side (:mod:`reconfsim.chain.rows`,
+    :func:`reconfsim.arm.rates.control_rates` for Eq. (12) corrected and
+    :func:`reconfsim.chain.dynamics.projected_acceleration` for Eq. (9)), so one sample's tau
+    and forces are what the integrator saw there; law = False: tau = 0 (free mode).
+
+    Args:
+        X: the chunk's states (S, nx); M, V: (S, nv, nv), (S, nv) at them.
+        J, acc, R, p, logs: the closures' slots at each sample's q (the plant's); J_hat, R_hat,
+            p_hat, logs_hat, g_hat: at its estimate q_hat (read with ``law``).
+        layout, ref_p: the closure set's; psi_d, psi_d_dot: the setpoint at each sample (S, k).
     """
+    kind, a, t, start, axes = layout
     nv = M.shape[1]
     for i in range(M.shape[0]):
         v = X[i, nv:2 * nv]
+        Ai, gamma = stack_motion(J[i], acc[i], R[i], p[i], v, kind, a, t, start, axes)
+        A[i] = Ai
+        residual[i] = stack_residual(p[i], logs[i], kind, a, t, ref_p, start, axes)
         if law:
-            tau[i] = control_rates(v, X[i, 2 * nv:], A_hat[i], phi_hat[i], g_hat[i], active,
-                                   passive, psi_d[i], psi_d_dot[i], kp, kd, K_omega, rcond,
-                                   damping, effort)[0]
+            A_hat, phi_hat = estimate_rows(J_hat[i], R_hat[i], p_hat[i], logs_hat[i], layout,
+                                           ref_p)
+            tau[i] = control_rates(v, X[i, 2 * nv:], A_hat, phi_hat, g_hat[i], active, passive,
+                                   psi_d[i], psi_d_dot[i], kp, kd, K_omega, rcond, damping,
+                                   effort)[0]
         else:
             tau[i] = 0.0
-        wrench[i] = projected_acceleration(M[i], V[i], A[i], gamma[i], tau[i])[1]
+        wrench[i] = projected_acceleration(M[i], V[i], Ai, gamma, tau[i])[1]
         energy[i] = 0.5 * (v @ (M[i] @ v))
+
+
+class _Chunk:
+    """What Pinocchio gives per sample for a chunk of samples: the inputs of
+    :func:`_chunk_terms` (the estimate's only with a law)."""
+
+    def __init__(self, size: int, exp: Experiment):
+        c, nv, law = exp.constraint, exp.system.nv, exp.system.law is not None
+        F, K, m = len(c.slot_frames), len(c.closures), c.m
+        h = size if law else 1  # free mode reads no estimate
+        self.M, self.V = np.zeros((size, nv, nv)), np.zeros((size, nv))
+        self.J, self.acc = np.zeros((size, F, 6, nv)), np.zeros((size, F, 6))
+        self.R, self.p = np.tile(np.eye(3), (size, F, 1, 1)), np.zeros((size, F, 3))
+        self.logs = np.zeros((size, K, 6))
+        self.J_hat, self.R_hat = np.zeros((h, F, 6, nv)), np.tile(np.eye(3), (h, F, 1, 1))
+        self.p_hat, self.logs_hat = np.zeros((h, F, 3)), np.zeros((h, K, 6))
+        self.g_hat = np.zeros((h, nv))
+        self.A = np.zeros((size, m, nv))
+
+    def gather(self, exp: Experiment, i: int, x: np.ndarray, data, data_hat) -> None:
+        """Sample i of the chunk at state x: one Pinocchio pass at q (and one at q_hat)."""
+        system, c = exp.system, exp.constraint
+        model, nq, nv = exp.arm.model, system.nq, system.nv
+        pin.computeAllTerms(model, data, x[:nq], x[nq:nq + nv])
+        self.M[i], self.V[i] = data.M, data.nle
+        c.motion_into(data, self.J[i], self.acc[i], self.R[i], self.p[i])
+        c.pose_into(data, None, self.R[i], self.p[i], self.logs[i])
+        if system.law is not None:
+            q_hat = system.q_hat(x)
+            pin.computeJointJacobians(model, data_hat, q_hat)
+            c.pose_into(data_hat, self.J_hat[i], self.R_hat[i], self.p_hat[i],
+                        self.logs_hat[i])
+            if system.has_gravity:
+                self.g_hat[i] = pin.computeGeneralizedGravity(model, data_hat, q_hat)
 
 
 def diagnose(exp: Experiment, traj: Trajectory) -> dict[str, np.ndarray]:
     """Per-sample tau, Phi (all 6 directions), docking wrench, sigma_min, K, psi, psi_hat and
     the clearances (:mod:`reconfsim.arm.collision`).
 
-    Per sample, Pinocchio's passes only (the controller's at q_hat, ``computeAllTerms`` at q);
-    per chunk of samples, one compiled kernel (tau, wrench, K) and one batched SVD per block.
+    Per sample, Pinocchio's passes only (``computeAllTerms`` at q, the joint Jacobians at the
+    controller's q_hat); per chunk of samples, one compiled kernel (the closures' rows, tau,
+    the forces, K) and one batched SVD per block.
 
     Stops early, never raising, on Ctrl-C or at the first sample whose diagnostics fail or are
     not finite (a state that is finite but no longer physical, e.g. after a gain of 1e308): the
@@ -228,42 +276,28 @@ def diagnose(exp: Experiment, traj: Trajectory) -> dict[str, np.ndarray]:
     ``("interrupted" | "failed", message)``.
     """
     system, arm, c = exp.system, exp.arm, exp.constraint
-    model, data = arm.model, system.dynamics.data
-    n = len(traj.t)
-    nq, nv, m = system.nq, system.nv, c.m
+    n, nv, m = len(traj.t), system.nv, c.m
     law = system.law is not None
     gains, psi_d, psi_d_dot = _law_inputs(system, traj.t)
-    tau = np.full((n, nv), np.nan)
-    phi = np.full((n, 6), np.nan)
-    wrench = np.full((n, m), np.nan)
-    residual = np.full((n, m), np.nan)
-    sigma = np.full((n, 2), np.nan)
-    energy = np.full(n, np.nan)
-    size = min(n, SVD_CHUNK)  # Pinocchio's terms of one chunk
-    M, V, A = np.zeros((size, nv, nv)), np.zeros((size, nv)), np.zeros((size, m, nv))
-    gamma, A_hat = np.zeros((size, m)), np.zeros((size if law else 1, m, nv))
-    phi_hat, g_hat = np.zeros((len(A_hat), m)), np.zeros((len(A_hat), nv))
-    terms = c.buffers()
+    tau, phi = np.full((n, nv), np.nan), np.full((n, 6), np.nan)
+    wrench, residual = np.full((n, m), np.nan), np.full((n, m), np.nan)
+    sigma, energy = np.full((n, 2), np.nan), np.full(n, np.nan)
+    size = min(n, SVD_CHUNK)
+    chunk = _Chunk(size, exp)
+    data, data_hat = arm.model.createData(), arm.model.createData()
 
     def finish(first: int, lo: int, hi: int) -> None:
         """The compiled kernel and the SVDs for rows lo:hi of the chunk at sample ``first``."""
-        chunk, rows_ = slice(first + lo, first + hi), slice(lo, hi)
-        hat = rows_ if law else slice(None)  # free mode: the kernel reads no estimate terms
-        _chunk_terms(X[rows_], M[rows_], V[rows_], A[rows_], gamma[rows_], A_hat[hat],
-                     phi_hat[hat], g_hat[hat], law, arm.active, arm.passive,
-                     np.ascontiguousarray(psi_d[chunk]), np.ascontiguousarray(psi_d_dot[chunk]),
-                     *gains, tau[chunk], wrench[chunk], energy[chunk])
-        sigma[chunk] = singular_values_batch(A[rows_], arm)
-
-    def salvage(first: int, k: int) -> int:
-        """After a failure in the chunk at ``first``: its first k gathered samples one by one,
-        up to the first that fails; how many succeeded."""
-        for i in range(k):
-            try:
-                finish(first, i, i + 1)
-            except NUMERIC:
-                return i
-        return k
+        out, rows = slice(first + lo, first + hi), slice(lo, hi)
+        hat = rows if law else slice(None)
+        _chunk_terms(X[rows], chunk.M[rows], chunk.V[rows], chunk.J[rows], chunk.acc[rows],
+                     chunk.R[rows], chunk.p[rows], chunk.logs[rows], chunk.J_hat[hat],
+                     chunk.R_hat[hat], chunk.p_hat[hat], chunk.logs_hat[hat], chunk.g_hat[hat],
+                     c.layout, c.ref_p, law, arm.active, arm.passive,
+                     np.ascontiguousarray(psi_d[out]), np.ascontiguousarray(psi_d_dot[out]),
+                     *gains, chunk.A[rows], residual[out], tau[out], wrench[out], energy[out])
+        phi[out] = chunk.logs[rows, 0]  # the dock, closure 0: all six of its log6
+        sigma[out] = singular_values_batch(chunk.A[rows], arm)
 
     done, stop, first, j = 0, None, 0, 0
     try:
@@ -272,13 +306,7 @@ def diagnose(exp: Experiment, traj: Trajectory) -> dict[str, np.ndarray]:
             for j, x in enumerate(X):
                 if (first + j) % CHECKPOINT_EVERY == 0:
                     checkpoints.reached("diagnose")
-                if law:
-                    A_hat[j], phi_hat[j], g_hat[j] = system.estimate_terms(x)
-                pin.computeAllTerms(model, data, x[:nq], x[nq:nq + nv])
-                M[j], V[j] = data.M, data.nle
-                A[j], gamma[j] = c.motion_terms(data, x[nq:nq + nv], terms)
-                residual[first + j] = c.residual_at(data, terms)
-                phi[first + j] = terms.logs[0]  # the dock, closure 0: all six of its log6
+                chunk.gather(exp, j, x, data, data_hat)
             j = len(X)
             finish(first, 0, j)
             done, j = first + len(X), 0
@@ -287,12 +315,8 @@ def diagnose(exp: Experiment, traj: Trajectory) -> dict[str, np.ndarray]:
     except NUMERIC as exc:
         stop = exc
     if stop is not None and j > 0 and done == first:  # the chunk the loop left unfinished
-        done = first + salvage(first, j)
-    if isinstance(stop, Exception):
-        stop = ("failed", f"diagnostics failed at t = {traj.t[min(done, n - 1)]:g} s ({stop})")
-    if stop == "interrupted":
-        stop = ("interrupted", f"interrupted while diagnosing, at t = {traj.t[done - 1]:g} s"
-                if done else "interrupted while diagnosing, before the first sample")
+        done = first + _salvage(finish, first, j)
+    stop = _stop_reason(stop, traj.t, done)
     per_sample = (tau, phi, wrench, sigma, energy, residual)
     # a finite state can still give non-finite diagnostics (K = inf at q' = 1e200): stop there
     bad = _first_non_finite(per_sample, done)
@@ -306,12 +330,33 @@ def diagnose(exp: Experiment, traj: Trajectory) -> dict[str, np.ndarray]:
     if law and system.timed:
         out["psi_setpoint"] = psi_d
     if stop is None and exp.clearance is not None:  # signed distances by coal, per sample
-        found, stop = along_or_stop(exp.clearance, traj.x[:, :nq])
+        found, stop = along_or_stop(exp.clearance, traj.x[:, :system.nq])
         if found is not None:
             out["clearance"] = found
     if stop is not None:
         out["stop"] = stop
     return out
+
+
+def _salvage(finish, first: int, k: int) -> int:
+    """After a failure in the chunk at ``first``: its first k gathered samples one by one
+    (``finish(first, i, i + 1)``), up to the first that fails; how many succeeded."""
+    for i in range(k):
+        try:
+            finish(first, i, i + 1)
+        except NUMERIC:
+            return i
+    return k
+
+
+def _stop_reason(stop, t: np.ndarray, done: int):
+    """(why, message) of what stopped the diagnostics ("interrupted" or an exception), or None."""
+    if isinstance(stop, Exception):
+        return ("failed", f"diagnostics failed at t = {t[min(done, len(t) - 1)]:g} s ({stop})")
+    if stop == "interrupted":
+        return ("interrupted", f"interrupted while diagnosing, at t = {t[done - 1]:g} s"
+                if done else "interrupted while diagnosing, before the first sample")
+    return None
 
 
 def _law_inputs(system: ClosedLoop, t: np.ndarray):
