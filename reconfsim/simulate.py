@@ -430,11 +430,15 @@ def _adaptive_samples(system, x, t, settings, traj):
     h = min(settings.dt, max_step)
     i = 1
     exponent = -1.0 / (integrate.ORDER_ERROR_ESTIMATE + 1)
+    # A system may measure the error only along its constraint manifold (``tangent_part``): the
+    # projection after the step removes the rest, which near a singular position is where the
+    # equations' ill-conditioned part lives (a mechanism's collinear passage).
+    tangent = getattr(system, "tangent_part", None) if settings.drift_compensation else None
     while i < len(t):
         h = min(h, max_step, t_end - t_now)
         x_new = integrate.dopri5_step(_staged(system, t_now, h, DOPRI_NODES), x, h, k1, K)
         scale = atol + rtol * np.maximum(np.abs(x), np.abs(x_new))
-        err = integrate.dopri5_error(K, h, scale)
+        err = integrate.dopri5_error(K if tangent is None else tangent(x, K), h, scale)
         if not math.isfinite(err):
             err = math.inf
         if err <= 1.0:
