@@ -68,10 +68,13 @@ def check_model_args(path: Path, args: Mapping[str, float]) -> None:
     src = str(path)
     positive = ("outer_length", "inner_length", "tube_radius", "housing_length",
                 "tube_density", "joint_mass", "joint_inertia", "angle_limit", "satellite_size",
-                "shoulder_effort", "wrist_effort")
+                "shoulder_effort", "wrist_effort", "length", "mass")
     for key in positive:
         if key in args and not args[key] > 0:
             raise ReconfsimError.at(src, key, f"must be > 0, got {args[key]!r}")
+    if "N" in args and not (1 <= args["N"] <= 1000 and float(args["N"]).is_integer()):
+        # the N-four-bar's windows (models/n_four_bar.urdf.xacro)
+        raise ReconfsimError.at(src, "N", f"must be an integer from 1 to 1000, got {args['N']!r}")
     if "extra_modules" in args and not (args["extra_modules"] >= 0
                                         and float(args["extra_modules"]).is_integer()):
         raise ReconfsimError.at(src, "extra_modules", f"must be an integer >= 0, got "
