@@ -8,6 +8,9 @@ dampers' dissipated energy (trapezoidal rule). Its error is reported relative to
 of max K, max |U - U(0)| and max |W| over the run.
 The Test Set's "mixed error significant digits" at the reference time:
 scd = -log10 max_i |q_i - q_ref,i| / (1 + |q_ref,i|).
+A [branch] (the IFToMM benchmark's A02, the N-four-bar) is compared with its exact 1-DOF
+solution: the largest distance [m] between the point's simulated position and its position on that
+solution, over the samples (the benchmark's high-precision bar is 1e-3 m).
 """
 
 from __future__ import annotations
@@ -18,12 +21,18 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pinocchio as pin
 
 from . import checkpoints
 from .errors import ReconfsimError
 from .mechanism_scenarios import MechanismExperiment, MechanismScenario, prepare
 from .results import package_versions
 from .simulate import Trajectory, simulate
+
+# The exact solution on a [branch] is integrated to this (relative and absolute, in its own
+# coordinate s [rad or m]): ~1e-10 of the point's position after the twenty top passages of
+# the N-four-bar's 20 s, far below the benchmark's 1e-3 m bar and the integrators' own errors.
+BRANCH_TOL = 1e-12
 
 
 def diagnose(exp: MechanismExperiment, traj: Trajectory,
@@ -71,6 +80,51 @@ def diagnose(exp: MechanismExperiment, traj: Trajectory,
     out["residual_norm"] = np.linalg.norm(out["residual"], axis=1)
     if exp.testset_index is not None:
         out["testset_q"] = exp.to_testset(traj.x[:, :nv])
+    if exp.branch_direction is not None:
+        point = exp.system.model.getFrameId(exp.scenario.branch.point)
+        out["branch_point"] = frame_positions(system.model, point, traj.x[:, :nv])
+        out["branch_point_reference"] = frame_positions(system.model, point,
+                                                        branch_solution(exp, traj.t))
+    return out
+
+
+def branch_solution(exp: MechanismExperiment, t: np.ndarray) -> np.ndarray:
+    """q (len(t), nv) of the exact solution on the [branch] at the times t [s].
+
+    On the line q(s) = q(0) + s u the closures hold, so their forces do no work along u, and
+    u^T (M q'' + C q' + G - tau) = 0 with q' = s' u, q'' = s'' u: s'' = u^T (tau - nle) /
+    (u^T M u), on the open chain (Pinocchio's RNEA and kinetic energy, no closure in it),
+    integrated by DOP853 at :data:`BRANCH_TOL`.
+    """
+    from scipy.integrate import solve_ivp
+
+    system, u = exp.system, exp.branch_direction
+    model, data, nv = system.model, system.model.createData(), system.nv
+    q0, forces, tau = exp.x0[:nv], system.forces, np.zeros(nv)
+
+    def rhs(time: float, y: np.ndarray) -> list[float]:
+        q, v = q0 + y[0] * u, y[1] * u
+        nle = pin.nonLinearEffects(model, data, q, v)
+        if forces.springs:
+            pin.computeJointJacobians(model, data, q)
+        f = forces.generalized(data, time, v, tau) - nle
+        inertia = 2.0 * pin.computeKineticEnergy(model, data, q, u)  # u^T M u
+        return [y[1], float(u @ f) / inertia]
+
+    if t[-1] <= 0.0:
+        return q0[None, :].repeat(len(t), axis=0)
+    sol = solve_ivp(rhs, (0.0, float(t[-1])), [0.0, float(u @ exp.x0[nv:2 * nv])],
+                    method="DOP853", rtol=BRANCH_TOL, atol=BRANCH_TOL, t_eval=t)
+    return q0[None, :] + sol.y[0][:, None] * u[None, :]
+
+
+def frame_positions(model: pin.Model, frame: int, qs: np.ndarray) -> np.ndarray:
+    """The world position (n, 3) [m] of a frame at each configuration of qs (n, nv)."""
+    data = model.createData()
+    out = np.empty((len(qs), 3))
+    for i, q in enumerate(qs):
+        pin.forwardKinematics(model, data, q)
+        out[i] = pin.updateFramePlacement(model, data, frame).translation
     return out
 
 
@@ -140,6 +194,11 @@ def summarize(exp: MechanismExperiment, traj: Trajectory, diag: dict) -> dict[st
     }
     if sc.testset is not None:
         out["testset"] = testset_figures(exp, traj, diag)
+    if sc.branch is not None:
+        error = np.linalg.norm(diag["branch_point"] - diag["branch_point_reference"], axis=1)
+        out["branch"] = {"source": sc.branch.source, "point": sc.branch.point,
+                         "max_error_m": float(error.max()), "final_error_m": float(error[-1]),
+                         "t_s": float(traj.t[-1]), "samples": len(traj.t)}
     out["versions"] = package_versions()
     return out
 
@@ -157,6 +216,9 @@ def trajectory_arrays(exp: MechanismExperiment, traj: Trajectory,
     for key in ("qdd", "tau", "multipliers", "residual", "sigma", "rank", "kinetic_energy",
                 "potential_energy", "work", "dissipated", "energy_balance"):
         arrays[key] = diag[key]
+    for key in ("branch_point", "branch_point_reference"):
+        if key in diag:
+            arrays[key] = diag[key]
     if "testset_q" in diag:
         arrays["testset_q"] = diag["testset_q"]
         ts = exp.scenario.testset
@@ -190,6 +252,11 @@ def format_summary(s: dict[str, Any]) -> str:
                            ("lambda0_rel_error", "lambda(0) vs ref")):
             if key in ts:
                 rows.append((label, f"{ts[key]:.1e} relative"))
+    br = s.get("branch")
+    if br:
+        rows.append((f"{br['point']} vs exact", f"max |dp| = {br['max_error_m']:.2e} m over "
+                     f"{br['t_s']:g} s ({br['samples']} samples), {br['final_error_m']:.2e} m "
+                     "at the end"))
     if s["partial"]:
         rows.append(("PARTIAL", s["message"]))
     width = max(len(k) for k, _ in rows)

@@ -21,6 +21,13 @@ Schema (every key optional unless noted; unknown keys are errors; SI units, radi
                  offsets [rad or m]: joint coordinate = reference coordinate + offset;
                  t [s] and q at t (required together), qdd0 and lambda0 (at t = 0),
                  lambda_sign: lambda_reference = lambda_sign * lambda (default 1), source
+    [branch]     the exact 1-DOF solution on a straight branch: the closures hold along the
+                 line q(s) = q(0) + s u through the initial state along its velocity,
+                 u = q'(0) / |q'(0)| (checked over a turn of the fastest joint), so the motion
+                 on it is s'' = u^T (tau - C q' - G) / (u^T M u), integrated tightly on the open
+                 chain (the N-four-bar's parallelogram branch: cranks turn, couplers
+                 translate); point (a frame, required): its position is compared with that
+                 solution at every sample; source
     [sim]        as the arm's: duration, integrator (default "radau"), dt, rtol, atol,
                  max_step, gravity, drift_compensation
 """
@@ -63,6 +70,7 @@ SCHEMA: dict[str, Any] = {
     "testset": {"names": STRINGS, "joints": STRINGS, "offsets": NUMBERS, "t": NUMBER,
                 "q": NUMBERS, "qdd0": NUMBERS, "lambda0": NUMBERS, "lambda_sign": NUMBER,
                 "source": STRING},
+    "branch": {"point": STRING, "source": STRING},
     "sim": SIM_SCHEMA,
 }
 # Physical bounds (lo, hi) of a mechanism's numbers, SI units, by key without its index: they
@@ -113,6 +121,18 @@ class TestSet:
 
 
 @dataclass(frozen=True)
+class Branch:
+    """The exact solution on the straight branch through the initial state (module docstring).
+
+    Attributes:
+        point: the frame whose position is compared [m]; source: where the problem comes from.
+    """
+
+    point: str
+    source: str = ""
+
+
+@dataclass(frozen=True)
 class MechanismScenario:
     """A validated mechanism scenario (see the module docstring)."""
 
@@ -128,6 +148,7 @@ class MechanismScenario:
     testset_q0: tuple[float, ...] | None
     testset: TestSet | None
     sim: scenarios.Scenario  # only its integration fields are used
+    branch: Branch | None = None
     mode: str = "mechanism"
     model_file: str = ""
 
@@ -274,6 +295,16 @@ def from_dict(raw: dict, src: str, folder: Path, default_name: str,
         testset_q0 = _numbers(src, "initial.testset_q", initial["testset_q"],
                               len(testset.names))
 
+    branch = None
+    if "branch" in raw:
+        table = raw["branch"]
+        if "point" not in table:
+            raise ReconfsimError.at(src, "branch.point", "required with [branch]: a frame name")
+        if not model.existFrame(table["point"]):
+            raise ReconfsimError.at(src, "branch.point", f"no frame {table['point']!r} in the "
+                                    "model")
+        text(src, "branch.source", table.get("source", ""), 2000)
+        branch = Branch(table["point"], table.get("source", ""))
     if testset is not None and testset.t is not None:
         k = round(testset.t / settings.dt)
         if not (abs(k * settings.dt - testset.t) <= 1e-9 * testset.t
@@ -284,7 +315,7 @@ def from_dict(raw: dict, src: str, folder: Path, default_name: str,
         name=name, source=src, description=raw.get("description", ""),
         urdf=urdf, closures=tuple(closures), springs=tuple(springs), torques=tuple(torques),
         q0=q0, v0=v0, testset_q0=testset_q0, testset=testset, sim=settings,
-        model_file=model_file)
+        model_file=model_file, branch=branch)
 
 
 @dataclass
@@ -296,6 +327,7 @@ class MechanismExperiment:
     x0: np.ndarray
     settings: IntegratorSettings
     testset_index: np.ndarray | None  # indices into q of the reference's coordinates
+    branch_direction: np.ndarray | None = None  # u of [branch]: q(s) = x0[:nv] + s u
 
     def to_testset(self, q: np.ndarray) -> np.ndarray:
         """Reference coordinates (..., n) of joint coordinates q (..., nv)."""
@@ -342,4 +374,34 @@ def prepare(sc: MechanismScenario) -> MechanismExperiment:
                                   max_step=s.max_step, drift_compensation=s.drift_compensation)
     if not math.isfinite(x0 @ x0):
         raise ReconfsimError.at(src, "initial", "the initial state is not finite")
-    return MechanismExperiment(sc, system, x0, settings, index)
+    direction = None if sc.branch is None else straight_branch(system, x0, src)
+    return MechanismExperiment(sc, system, x0, settings, index, direction)
+
+
+# The closures must hold to this [m, rad] along a [branch] line: it is exact there, so only
+# round-off is left (measured 4e-15 on the N-four-bar's parallelogram branch, N = 40).
+BRANCH_RESIDUAL = 1e-9
+
+
+def straight_branch(system: MechanismSystem, x0: np.ndarray, src: str) -> np.ndarray:
+    """u = q'(0) / |q'(0)| of a [branch], after checking that the closures hold along
+    q(0) + s u over a full turn of the fastest joint (16 points).
+
+    Raises:
+        ReconfsimError: q'(0) = 0, or the line leaves the closures (the branch is not straight).
+    """
+    nv = system.nv
+    q0, v0 = x0[:nv], x0[nv:2 * nv]
+    speed = float(np.linalg.norm(v0))
+    if not speed > 0.0:
+        raise ReconfsimError.at(src, "branch", "needs a non-zero initial velocity: the branch "
+                                "is the line through the initial state along it")
+    u = v0 / speed
+    reach = 2.0 * math.pi / float(np.abs(u).max())  # s of one turn of the fastest joint
+    for s in np.linspace(0.0, reach, 17)[1:]:
+        g = float(np.abs(system.residual(q0 + s * u)).max()) if system.m else 0.0
+        if not g <= BRANCH_RESIDUAL:
+            raise ReconfsimError.at(src, "branch", f"the closures do not hold along the line "
+                                    f"through the initial state along its velocity (|g| = "
+                                    f"{g:.2e} at s = {s:.3g}): that branch is not straight")
+    return u
