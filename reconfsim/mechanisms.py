@@ -77,6 +77,28 @@ ROUNDOFF_CONTRACTION = 0.9
 
 
 @njit(cache=True)
+def robust_svd(A):
+    """(U, s, V^T) of A: LAPACK's divide-and-conquer SVD (numba's) does not always converge
+    on A's clustered tiny singular values at an N-four-bar's passage (40 at once for N = 40,
+    met by Radau's finite-difference Jacobian); the SVD of A^T takes another path.
+
+    Raises:
+        np.linalg.LinAlgError: neither converged.
+    """
+    try:
+        U, s, Vt = np.linalg.svd(A)
+        return np.ascontiguousarray(U), s, np.ascontiguousarray(Vt)
+    except Exception:  # numba: a ValueError, "Internal algorithm failed to converge"
+        pass
+    try:
+        U2, s, Vt2 = np.linalg.svd(np.ascontiguousarray(A.T))
+        return np.ascontiguousarray(Vt2.T), s, np.ascontiguousarray(U2.T)
+    except Exception:
+        pass
+    raise np.linalg.LinAlgError("the SVD of the closures' Jacobian did not converge")
+
+
+@njit(cache=True)
 def closure_basis(A, rtol, soft):
     """The SVD of A cut at its numerical rank, with the soft band's weights.
 
@@ -91,7 +113,7 @@ def closure_basis(A, rtol, soft):
     if A.shape[0] == 0:
         return (np.zeros((nv, 0)), np.zeros((0, 0)), np.zeros(0), np.zeros(0), np.eye(nv), 0,
                 np.zeros(0))
-    U, s, Vt = np.linalg.svd(A)
+    U, s, Vt = robust_svd(A)
     rank = 0
     if s[0] > 0:
         for sigma in s:
