@@ -79,8 +79,9 @@ ROUNDOFF_CONTRACTION = 0.9
 @njit(cache=True)
 def robust_svd(A):
     """(U, s, V^T) of A: LAPACK's divide-and-conquer SVD (numba's) does not always converge
-    on A's clustered tiny singular values at an N-four-bar's passage (40 at once for N = 40,
-    met by Radau's finite-difference Jacobian); the SVD of A^T takes another path.
+    (it failed once on a02 under Radau's finite-difference Jacobian, whose columns perturb a
+    state near a passage, where 40 singular values are small together); the SVD of A^T takes
+    another path.
 
     Raises:
         np.linalg.LinAlgError: neither converged.
