@@ -144,10 +144,11 @@ def test_radau_stays_on_the_branch_too(n):
     """Radau IIA (scipy's, rtol 1e-8), whose error norm counts the directions normal to the
     manifold, so its steps end close to the singular positions (where the soft band and a
     Gauss-Newton converged in q matter): 10 s (5 turns, 10 passages), the crank within 1e-6 rad
-    of the exact solution (measured 2.8e-8 (N = 1), 2.9e-8 (N = 2); 2e-4 with Gauss-Newton
-    stopped on |g| alone), every crank within 1e-8 rad of the first (measured 1e-12; 3 rad
-    without the soft band: the anti-parallelogram branch). Its passages cost more evaluations
-    than Dormand-Prince's (not asserted: reported in README.md)."""
+    of the exact solution (measured 2.8e-8 (N = 1), 2.5e-8 (N = 2); 1.7e-4 and 2.8e-4 with
+    Gauss-Newton stopped on |g| alone), every crank within 1e-8 rad of the first (measured
+    1e-12; without the soft band N = 1 ends 23 rad off, on another branch, and N = 2 stalls at
+    its first passage). Its passages cost more evaluations than Dormand-Prince's (not
+    asserted: reported in README.md)."""
     system, cranks, couplers = four_bar(n)
     x0 = initial_state(system, *on_branch(system, cranks, couplers, THETA0, OMEGA0))
     settings = IntegratorSettings(method="radau", dt=0.01, rtol=1e-8, atol=1e-10)
