@@ -1,7 +1,9 @@
 """Drift compensation's velocity projection (Eq. 19) against a tangent space built in the test.
 
 After Gauss-Newton from states off the manifold, the returned v must be the orthogonal projection
-of the given v onto null(A(q)) at the *returned* q. A(q) is written out here, not taken from
+of the given v onto null(A(q)) at the *returned* q: Euclidean for the arm (Eq. 19), in the
+kinetic-energy metric M(q) for a mechanism (its projections are M-orthogonal: what they remove
+changes K at second order only; tests/test_singular_passage.py says why that matters). A(q) is written out here, not taken from
 :mod:`reconfsim.chain.closures`: analytic planar kinematics (a four-bar, the double parallelogram),
 the Test Set's Jacobian of Andrews' mechanism, or Pinocchio's own constraint Jacobian
 (``pin.getConstraintsJacobian`` of ``RigidConstraintModel``s built from frame names) for Talos and
@@ -45,12 +47,18 @@ LOCAL, WORLD_ALIGNED = pin.ReferenceFrame.LOCAL, pin.ReferenceFrame.LOCAL_WORLD_
 
 
 def check_tangent(A: np.ndarray, v_in: np.ndarray, v_out: np.ndarray,
-                  rcond: float | None = None) -> None:
-    """v_out is in null(A) and is the orthogonal projection of v_in onto it (scipy's basis)."""
+                  rcond: float | None = None, M: np.ndarray | None = None) -> None:
+    """v_out is in null(A) and is the orthogonal projection of v_in onto it (scipy's basis):
+    Euclidean (the arm's Eq. 19), or, with M, in the kinetic-energy metric (a mechanism's:
+    v_out = argmin |u - v_in|_M over null(A) = N (N^T M N)^-1 N^T M v_in)."""
     N = scipy.linalg.null_space(A, rcond=rcond)
     scale = np.linalg.norm(v_in)
     assert np.linalg.norm(A @ v_out) <= TANGENT_TOL * np.linalg.norm(A, 2) * scale
-    assert np.linalg.norm(v_out - N @ (N.T @ v_in)) <= TANGENT_TOL * scale
+    if M is None:
+        reference = N @ (N.T @ v_in)
+    else:
+        reference = N @ np.linalg.solve(N.T @ M @ N, N.T @ (M @ v_in))
+    assert np.linalg.norm(v_out - reference) <= TANGENT_TOL * scale
 
 
 @pytest.fixture
@@ -67,6 +75,12 @@ def iterates(monkeypatch):
 
     monkeypatch.setattr(ClosureSet, "residual_terms", counted)
     return count
+
+
+def mass_at(model: pin.Model, q: np.ndarray) -> np.ndarray:
+    """M(q) by Pinocchio's CRBA, symmetrized here (CRBA fills the upper triangle)."""
+    M = pin.crba(model, model.createData(), q)
+    return np.triu(M) + np.triu(M, 1).T
 
 
 def _unit_perp(a):
@@ -162,7 +176,7 @@ def test_fourbar_projection_is_orthogonal_onto_null_A(fourbar, iterates):
         q_out, v_out, rank = system.project_qv(q, v)
         assert iterates[0] >= 3 and rank == 2  # >= 2 Gauss-Newton steps, then the final SVD
         assert np.linalg.norm(fourbar_g(q_out, idx)) < 1e-12
-        check_tangent(fourbar_A(q_out, idx), v, v_out)
+        check_tangent(fourbar_A(q_out, idx), v, v_out, M=mass_at(system.model, q_out))
 
 
 def test_every_sample_of_a_fourbar_run_is_tangent(fourbar):
@@ -218,7 +232,7 @@ def test_redundant_parallelogram_projection_is_orthogonal_onto_null_A(iterates):
         A = parallelogram_A(q_out, model)
         s = np.linalg.svd(A, compute_uv=False)
         assert s[3] < 1e-15 * s[0] and s[2] > 0.08 * s[0]
-        check_tangent(A, v, v_out, rcond=1e-10)
+        check_tangent(A, v, v_out, rcond=1e-10, M=mass_at(model, q_out))
 
 
 # --- Andrews' squeezing mechanism: the Test Set's own Jacobian -----------------------------------
@@ -240,7 +254,7 @@ def test_andrews_projection_is_orthogonal_onto_the_test_sets_null_space(iterates
         assert np.abs(ref_g(q_ts)).max() < 1e-12
         A = np.zeros((6, system.nv))
         A[:, idx] = ref_G(q_ts)
-        check_tangent(A, v, v_out)
+        check_tangent(A, v, v_out, M=mass_at(system.model, q_out))
 
 
 # --- Talos and the arm: Pinocchio's own constraint Jacobian --------------------------------------
@@ -305,7 +319,7 @@ def test_talos_projection_against_pinocchios_constraint_jacobian(iterates):
         iterates[0] = 0
         q_out, v_out, rank = system.project_qv(q, v)
         assert iterates[0] >= 3 and rank == 18
-        check_tangent(ref.jacobian(q_out), v, v_out)
+        check_tangent(ref.jacobian(q_out), v, v_out, M=mass_at(system.model, q_out))
 
 
 def test_arm_closure_set_projection_against_pinocchios_constraint_jacobian(arm, q0):
@@ -360,4 +374,5 @@ def test_a_closure_near_its_singular_position_keeps_its_rank():
             v = rng.normal(size=4)
             q_out, v_out, rank = system.project_qv(q, v)
             assert rank == 3
-            check_tangent(parallelogram_A(q_out, model), v, v_out, rcond=1e-10)
+            check_tangent(parallelogram_A(q_out, model), v, v_out, rcond=1e-10,
+                          M=mass_at(model, q_out))

@@ -20,11 +20,6 @@ from ..core.errors import SingularConfigurationError
 from .control import reconfiguration_torque
 from .estimator import passive_rate_terms
 
-# The arm's closures keep full row rank (the singularity monitor stops a run before A loses it):
-# Eq. (9) by a Cholesky factor (reconfsim.chain.projection).
-FULL_RANK = -1.0
-
-
 @njit(cache=True)
 def check_finite(x):
     """Raise SingularConfigurationError on NaN or inf in x (else a factorization would fail with
@@ -49,7 +44,7 @@ def free_rates(x, M, V, J, acc, R, p, layout):
     v = x[nv:2 * nv]
     A, gamma = stack_motion(J, acc, R, p, v, layout[0], layout[1], layout[2], layout[3],
                             layout[4])
-    qdd = closed_chain_acceleration(M, V, A, gamma, np.zeros(nv), FULL_RANK)[0]
+    qdd = closed_chain_acceleration(M, V, A, gamma, np.zeros(nv))[0]
     out = np.empty(2 * nv)
     out[:nv] = v
     out[nv:] = qdd
@@ -114,7 +109,7 @@ def closed_loop_rates(x, M, V, J, acc, R, p, Jh, Rh, ph, logs_h, g_hat, layout, 
                                      psi_d, psi_d_dot, kp, kd, K_omega, rcond, damping, effort)
     A, gamma = stack_motion(J, acc, R, p, v, layout[0], layout[1], layout[2], layout[3],
                             layout[4])
-    qdd = closed_chain_acceleration(M, V, A, gamma, tau, FULL_RANK)[0]
+    qdd = closed_chain_acceleration(M, V, A, gamma, tau)[0]
     out = np.empty(2 * nv + k)
     out[:nv] = v
     out[nv:2 * nv] = qdd

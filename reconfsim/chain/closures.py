@@ -22,19 +22,23 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 import pinocchio as pin
 
 from ..core.errors import ReconfsimError, SingularConfigurationError
-from .projection import correction, velocity_projection
+from .projection import correction, mass_correction, velocity_projection
 from .rows import (KIND_POINT, KIND_WELD, stack_jacobian, stack_motion, stack_residual,
                    stack_residual_jacobian)
 
 # Gauss-Newton stops when |g| is below this [m, rad]: round-off of log6 is ~1e-15.
 PROJECTION_TOL = 1e-12
 PROJECTION_MAX_ITER = 20
+# In the mechanisms' mode, a Gauss-Newton step that shrinks by less than this factor has reached
+# the round-off floor (its steps then hover at ~eps |x| / sigma_min; Newton contracts
+# quadratically, and by 1/2 per step where g is quadratic at a singular position).
+ROUNDOFF_CONTRACTION = 0.9
 
 LOCAL = pin.ReferenceFrame.LOCAL
 WORLD_ALIGNED = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
@@ -330,8 +334,9 @@ class ClosureSet:
               max_iter: int = PROJECTION_MAX_ITER, columns: np.ndarray | None = None,
               rank_rtol: float | None = None, damping: float | None = None,
               max_step: float | None = None, lower: np.ndarray | None = None,
-              upper: np.ndarray | None = None, strict: bool = True
-              ) -> tuple[np.ndarray, int, float]:
+              upper: np.ndarray | None = None, strict: bool = True,
+              mass: Callable[[np.ndarray], np.ndarray] | None = None,
+              soft: float = 0.0) -> tuple[np.ndarray, int, float]:
         """q with g(q) = 0 near the given q: Gauss-Newton on the exact residual Jacobian G,
         Eqs. (15)-(18), dq = -G^+ g until |g| < tol [m, rad].
 
@@ -349,6 +354,13 @@ class ClosureSet:
             max_step: the largest |dq_i| of an iteration [m, rad]; a longer step is scaled.
             lower, upper: the moved coordinates are clipped to these after each step.
             strict: raise when it does not converge; else return the last iterate.
+            mass: the mechanisms' mode (with ``rank_rtol`` and the soft band ``soft``): M(q)
+                at an iterate, for the least-M-norm steps (:func:`reconfsim.chain.projection.
+                mass_correction`; least squares from where |g| stops falling), and convergence
+                in q as well as in g: |g| < tol and a step |dq| < tol, or one that no longer
+                contracts (q at its round-off floor, ~eps / sigma_min). Near a singular position
+                |g| ~ sigma_min d for a distance d off the branch, so |g| alone left d ~ 1e-6,
+                and the dynamics followed that level set onto the other branch.
 
         Returns:
             (q, iterations, |g|).
@@ -357,6 +369,8 @@ class ClosureSet:
             SingularConfigurationError: strict, and no convergence in max_iter iterations or G
                 lost rank (full-rank mode).
         """
+        if mass is not None:
+            return self._solve_in_q(q, tol, max_iter, rank_rtol, soft, mass)
         q = np.array(q, dtype=float)
         cols = np.arange(self.model.nv) if columns is None else np.asarray(columns)
         norm = math.inf
@@ -386,31 +400,53 @@ class ClosureSet:
                 f"drift compensation did not converge: |Phi| = {norm:.3e}")
         return q, it, norm
 
-    def project(self, q: np.ndarray, v: np.ndarray, tol: float = PROJECTION_TOL,
-                rank_rtol: float | None = None) -> tuple[np.ndarray, np.ndarray, int]:
-        """Drift compensation, Eqs. (15)-(19): :meth:`solve` on q, then v <- P v at the new q.
+    def _solve_in_q(self, q, tol, max_iter, rank_rtol, soft, mass):
+        """:meth:`solve`'s mechanisms' mode (see its ``mass``)."""
+        q = np.array(q, dtype=float)
+        previous, previous_norm, weighted = math.inf, math.inf, True
+        dq = np.zeros_like(q)
+        for it in range(max_iter + 1):
+            M = mass(q)  # first: it may overwrite the joint Jacobians
+            g, G = self.residual_terms(q)
+            norm = math.sqrt(g @ g)
+            if weighted and tol <= norm and previous_norm <= norm:
+                # far from the manifold an M-orthogonal Newton path can wander (light links
+                # swing): from the last point, least-squares steps as Eqs. (15)-(18)
+                weighted = False
+                q += dq
+                continue
+            dq = mass_correction(M, G, g, rank_rtol, soft, weighted)
+            step = math.sqrt(dq @ dq)
+            if norm < tol and (step < tol or step > ROUNDOFF_CONTRACTION * previous
+                               or it == max_iter):
+                return q, it, norm
+            if it == max_iter:
+                break
+            q -= dq  # 1-DOF joints: q + dq is pin.integrate
+            previous, previous_norm = step, norm
+        raise SingularConfigurationError(f"drift compensation did not converge: |g| = "
+                                         f"{norm:.3e}")
+
+    def project(self, q: np.ndarray, v: np.ndarray, tol: float = PROJECTION_TOL
+                ) -> tuple[np.ndarray, np.ndarray, int]:
+        """Drift compensation, Eqs. (15)-(19), for closures of full row rank: :meth:`solve` on
+        q, then v <- P v at the new q (a mechanism's, whose rank may drop, are
+        :meth:`reconfsim.chain.mechanism.MechanismSystem.project_qv`).
 
         Returns:
             (q, v, iterations): q on the manifold (|g| < tol), v in null(A(q)).
 
         Raises:
-            SingularConfigurationError: A lost rank (full-rank mode) or no convergence.
+            SingularConfigurationError: A lost rank or no convergence.
         """
-        return self.project_state(q, v, tol, rank_rtol)[:3]
-
-    def project_state(self, q: np.ndarray, v: np.ndarray, tol: float = PROJECTION_TOL,
-                      rank_rtol: float | None = None) -> tuple[np.ndarray, np.ndarray, int, int]:
-        """:meth:`project`, and the numerical rank of A(q) as a fourth value (rank_rtol: the
-        rank-revealing mode of :mod:`reconfsim.chain.projection`)."""
-        q, it, _ = self.solve(q, tol, rank_rtol=rank_rtol)
+        q, it, _ = self.solve(q, tol)
         b = self._own  # the last iterate's Jacobians and poses: at q
         A = stack_jacobian(b.J, b.R, b.p, *self.layout)
         try:
-            v, rank = velocity_projection(A, np.ascontiguousarray(v, dtype=float),
-                                          -1.0 if rank_rtol is None else rank_rtol)
+            v = velocity_projection(A, np.ascontiguousarray(v, dtype=float))
         except np.linalg.LinAlgError:
             raise SingularConfigurationError("the closures' Jacobian lost rank") from None
-        return q, v, it, rank
+        return q, v, it
 
     def labels(self) -> list[str]:
         """One label per row, e.g. ``"loop1.x"``."""

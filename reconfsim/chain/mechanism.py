@@ -1,5 +1,5 @@
 """A closed-chain mechanism: any 1-DOF-joint model + loop closures + force elements, as a system
-for :func:`reconfsim.chain.stepping.simulate` (the ``ClosedLoop`` duck interface).
+for :func:`reconfsim.chain.stepping.simulate` (its ``System`` protocol).
 
 State x = [q (nv), q' (nv)] in Pinocchio's joint order, plus the time t [s] as a last component
 when a force element depends on time (``simulate`` calls ``rhs(x)`` without t; the clock state
@@ -14,7 +14,30 @@ rank is reported per sample. The multipliers are the minimum-norm ones,
 lambda = (A^+)^T (M q'' + V - tau): M q'' + V = tau + A^T lambda, lambda the generalized
 constraint force along the closure rows [N, N m] (unique when A has full row rank).
 Drift compensation (Eqs. 15-19): Gauss-Newton with the same truncated pseudo-inverse of the exact
-residual Jacobian, then q' <- P q'.
+residual Jacobian, converged in q (not only in g), then the velocity's projection on null(A); both
+M-orthogonal (least kinetic-energy change), where the paper's Eq. (19) is Euclidean.
+
+Through singular positions (a rank that drops at isolated configurations, e.g. the collinear
+passages of a four-bar), the motion continues on the branch its velocity is tangent to (another
+branch would need an impulse), without stalling. Four things make it so, each measured on the
+N-four-bar (tests/test_singular_passage.py):
+
+- Gauss-Newton (the closure set's one solve, in its mechanisms' mode) stops on its step |dq|,
+  not on |g| alone: near a singular position
+  |g| ~ sigma_min d for a distance d off the branch, so |g| < 1e-12 left d ~ 1e-6 there, and the
+  dynamics, which keep g's level set, followed that level set onto the other branch.
+- The soft band (:data:`SOFT_RTOL`): along a direction of A whose singular value is in it, the
+  velocity projection and the normal acceleration -A^+ A' q' do not act (they are ill-determined
+  by q at round-off there); the velocity keeps its component along it.
+- The projections are M-orthogonal (:func:`reconfsim.chain.projection.tangent_projector`): a Euclidean one changes the
+  kinetic energy at first order in what it removes, 2.5e-8 J per passage of a four-bar.
+- The error-controlled stepper measures its error on the tangent space (:meth:`tangent_part`):
+  normal to it the equations are ill-conditioned near a singular position (the level set's
+  sensitivity grows as 1/sigma_min), and the projections remove that part anyway; measuring it
+  made the steps shrink geometrically into every passage.
+
+Outside the band the dynamics are Eq. (9) exactly, by Cholesky factors (no SVD) where a cheap
+rigorous bound shows the band is far (:func:`reconfsim.chain.projection.gram_factor`).
 """
 
 from __future__ import annotations
@@ -29,13 +52,25 @@ import pinocchio as pin
 from ..core.errors import ReconfsimError, SingularConfigurationError
 from .closures import PROJECTION_TOL, Closure, ClosureSet
 from .forces import ForceSet, JointTorque, Spring
-from .projection import closed_chain_acceleration
+from .projection import soft_dynamics, tangent_projector
 
 # Rank-revealing threshold, relative to the largest singular value of A. A redundant closure's
 # extra singular values sit at round-off (measured <= 1e-15 sigma_max on the double
 # parallelogram of tests/test_mechanisms.py); the same 1e-8 as the controller's pinv rcond keeps
 # A^+ within 1e8 of sigma_max^-1 where a closure is merely close to singular.
 RANK_RTOL = 1e-8
+# The soft band, relative to sigma_max: a direction of A whose singular value is below
+# 2 SOFT_RTOL sigma_max is not trusted to carry the velocity projection or the normal
+# acceleration, and below SOFT_RTOL sigma_max it carries neither (a C2 blend between). Near an
+# isolated singular position sigma_min ~ k |distance to it|, and the singular vector of sigma_min
+# depends on q with a gain ~ 1/sigma_min^2: q known to round-off (~eps / sigma_min after
+# Gauss-Newton) fixes that direction to ~eps / sigma_min^2, 5e-7 of a velocity at 2e-5 sigma_max.
+# Closer in, projecting the velocity on it tilts the motion, and -A^+ A' q' along it is a noisy
+# numerator over sigma_min. 1e-5 keeps clear of closure sets that are merely badly scaled
+# everywhere (Talos' four closures of tests/test_closures.py: sigma_min ~ 8e-5 sigma_max at
+# regular configurations; Andrews' stays above 0.19).
+SOFT_RTOL = 1e-5
+
 
 
 @dataclass(frozen=True)
@@ -89,15 +124,13 @@ class MechanismSystem:
 
     def evaluate(self, t: float, q: np.ndarray, v: np.ndarray):
         """(q'' (nv,), lambda (m,), rank, tau (nv,)) at (t, q, q'): one Pinocchio pass, then
-        Eqs. (9)-(10) with the rank-revealing projector
-        (:func:`reconfsim.chain.projection.closed_chain_acceleration`). Leaves ``data`` at (q, q')
-        with M and the frame poses."""
+        :func:`reconfsim.chain.projection.soft_dynamics`. Leaves ``data`` at (q, q') with M and the frame poses."""
         model, data, cs = self.model, self.data, self.closures
         pin.computeAllTerms(model, data, q, v)
         self.A, gamma = cs.motion_terms(data, v, self._terms)
         tau = self.forces.generalized(data, t, v, self._tau)
-        qdd, lam, rank = closed_chain_acceleration(data.M, data.nle, self.A, gamma, tau,
-                                                   RANK_RTOL)
+        qdd, lam, rank = soft_dynamics(data.M, data.nle, tau, self.A, gamma, RANK_RTOL,
+                                       SOFT_RTOL)
         return qdd, lam, rank, tau
 
     def rhs(self, x: np.ndarray) -> np.ndarray:
@@ -122,13 +155,41 @@ class MechanismSystem:
         """A(q) (m x nv) (= dg/dq on the manifold)."""
         return self.closures.velocity_jacobian(q)
 
+    def mass(self, q: np.ndarray) -> np.ndarray:
+        """M(q) (nv x nv, its upper triangle filled) [kg, kg m, kg m^2]."""
+        return pin.crba(self.model, self.data, q)
+
     def project_qv(self, q: np.ndarray, v: np.ndarray,
                    tol: float = PROJECTION_TOL) -> tuple[np.ndarray, np.ndarray, int]:
-        """Drift compensation, Eqs. (15)-(19), rank-revealing: the closure set's Gauss-Newton
-        (:meth:`reconfsim.chain.closures.ClosureSet.project`) with singular values at or below
-        ``RANK_RTOL sigma_max`` counting as zero. Returns (q, v, rank of A(q))."""
-        q, v, _, rank = self.closures.project_state(q, v, tol, RANK_RTOL)
-        return q, v, rank
+        """Drift compensation, Eqs. (15)-(19), through singular positions: the closure set's
+        Gauss-Newton in its mechanisms' mode (M-orthogonal steps, converged in q:
+        :meth:`reconfsim.chain.closures.ClosureSet.solve`), then v <- Pi v, Pi the M-orthogonal
+        projector on null(A) with the soft band's directions kept
+        (:func:`reconfsim.chain.projection.tangent_projector`). Returns (q, v, rank of A(q)).
+        """
+        q, _, _ = self.closures.solve(q, tol, rank_rtol=RANK_RTOL, soft=SOFT_RTOL,
+                                      mass=self.mass)
+        M = self.mass(q)
+        Pi, rank = tangent_projector(M, self.jacobian(q), RANK_RTOL, SOFT_RTOL)
+        return q, Pi @ v, rank
+
+    def tangent_part(self, x: np.ndarray, K: np.ndarray) -> np.ndarray:
+        """K (k x nx), rows of state derivatives at x, with their q' and q'' parts projected on
+        the tangent space at x M-orthogonally (:func:`tangent_projector`; the clock untouched).
+
+        The error-controlled stepper measures its error on this (:mod:`reconfsim.chain.stepping`):
+        what is normal to the manifold, the projections after the step remove, and near a
+        singular position that part is ill-conditioned (the dynamics keep g's level set, whose
+        normal sensitivity grows as 1/sigma_min): measuring it made the steps shrink
+        geometrically into each collinear passage of a four-bar.
+        """
+        nv = self.nv
+        q = x[:nv]
+        Pi = tangent_projector(self.mass(q), self.jacobian(q), RANK_RTOL, SOFT_RTOL)[0]
+        out = K.copy()
+        out[:, :nv] = K[:, :nv] @ Pi.T
+        out[:, nv:2 * nv] = K[:, nv:2 * nv] @ Pi.T
+        return out
 
     def project(self, x: np.ndarray) -> np.ndarray:
         """x with (q, q') moved onto the constraint manifold; the clock untouched."""
@@ -141,9 +202,11 @@ class MechanismSystem:
         return out
 
     def warm_up(self, x: np.ndarray) -> None:
-        """Evaluate once (nothing to compile); resets ``evaluations``."""
+        """Evaluate, project and measure once (numba loads or compiles its kernels here, not in
+        the timed loop); resets ``evaluations``."""
         self.rhs(x)
         self.project(x)
+        self.tangent_part(x, np.zeros((1, self.nx)))
         self.evaluations = 0
 
     def velocity_jacobian(self, q: np.ndarray) -> np.ndarray:
@@ -163,8 +226,7 @@ class MechanismSystem:
                 self.model.upperPositionLimit.copy())
 
     def end_stop(self, x: np.ndarray, t: float):
-        """The :class:`reconfsim.chain.stepping.EndStopError` naming the joint of x past its
-        range."""
+        """The :class:`reconfsim.chain.stepping.EndStopError` naming the joint of x past its range."""
         from .stepping import EndStopError
 
         index, lower, upper = self.end_stops()

@@ -190,6 +190,76 @@ def lu_solve(A, b):
 
 
 @njit(cache=True)
+def lower_solve(L, B):
+    """X with L X = B, L lower triangular (n x n), B (n x k): forward substitution (scalar
+    loops: at n ~ 80 they beat a BLAS call per row)."""
+    n, k = B.shape
+    X = B.copy()
+    for i in range(n):
+        for j in range(i):
+            lij = L[i, j]
+            if lij != 0.0:
+                for c in range(k):
+                    X[i, c] -= lij * X[j, c]
+        d = L[i, i]
+        for c in range(k):
+            X[i, c] /= d
+    return X
+
+
+@njit(cache=True)
+def upper_solve_matrix(L, B):
+    """X with L^T X = B (L lower triangular), B (n x k): back substitution by rows."""
+    n, k = B.shape
+    X = B.copy()
+    for i in range(n - 1, -1, -1):
+        d = L[i, i]
+        for c in range(k):
+            X[i, c] /= d
+        for j in range(i):
+            lij = L[i, j]
+            if lij != 0.0:
+                for c in range(k):
+                    X[j, c] -= lij * X[i, c]
+    return X
+
+
+@njit(cache=True)
+def symmetric(M):
+    """M from its upper triangle (what Pinocchio's CRBA fills)."""
+    n = M.shape[0]
+    S = np.empty((n, n))
+    for i in range(n):
+        for j in range(i, n):
+            S[i, j] = M[i, j]
+            S[j, i] = M[i, j]
+    return S
+
+
+@njit(cache=True)
+def robust_svd(A):
+    """(U, s, V^T) of A: LAPACK's divide-and-conquer SVD (numba's) does not always converge
+    (it failed once on a02 under Radau's finite-difference Jacobian, whose columns perturb a
+    state near a passage, where 40 singular values are small together); the SVD of A^T takes
+    another path.
+
+    Raises:
+        np.linalg.LinAlgError: neither converged.
+    """
+    try:
+        U, s, Vt = np.linalg.svd(A)
+        return np.ascontiguousarray(U), s, np.ascontiguousarray(Vt)
+    except Exception:  # numba: a ValueError, "Internal algorithm failed to converge"
+        pass
+    try:
+        U2, s, Vt2 = np.linalg.svd(np.ascontiguousarray(A.T))
+        return np.ascontiguousarray(Vt2.T), s, np.ascontiguousarray(U2.T)
+    except Exception:
+        pass
+    raise LinAlgError("the SVD of the closures' Jacobian did not converge")
+
+
+@njit(cache=True)
 def rank_revealing(A, rtol):
     """(A^+ (nv x m), N (nv x (nv - rank)), rank, singular values (min(m, nv),)) of A by SVD:
     singular values at or below ``rtol * sigma_max`` count as zero.
@@ -199,7 +269,7 @@ def rank_revealing(A, rtol):
     nv = A.shape[1]
     if A.shape[0] == 0:
         return np.zeros((nv, 0)), np.eye(nv), 0, np.zeros(0)
-    U, s, Vt = np.linalg.svd(A)
+    U, s, Vt = robust_svd(A)
     rank = 0
     if s[0] > 0:
         for sigma in s:

@@ -23,7 +23,7 @@ from ..arm.model import Arm, load_arm
 from ..arm.rates import control_rates, estimate_rows
 from ..chain.rows import stack_motion, stack_residual
 from ..chain.closures import Closure, check_closure
-from ..chain.dynamics import projected_acceleration
+from ..chain.projection import closed_chain_acceleration
 from ..chain.stability import check_initial_step
 from ..chain.stepping import SINGULAR_SIGMA, IntegratorSettings, Trajectory
 from ..core import checkpoints
@@ -199,7 +199,7 @@ def _chunk_terms(X, M, V, J, acc, R, p, logs, J_hat, R_hat, p_hat, logs_hat, g_h
 
     The same kernels as the right-hand side (:mod:`reconfsim.chain.rows`,
     :func:`reconfsim.arm.rates.control_rates` for Eq. (12) corrected and
-    :func:`reconfsim.chain.dynamics.projected_acceleration` for Eq. (9)), so one sample's tau
+    :func:`reconfsim.chain.projection.closed_chain_acceleration` for Eq. (9)), so one sample's tau
     and forces are what the integrator saw there; law = False: tau = 0 (free mode).
 
     Args:
@@ -223,7 +223,7 @@ def _chunk_terms(X, M, V, J, acc, R, p, logs, J_hat, R_hat, p_hat, logs_hat, g_h
                                    effort)[0]
         else:
             tau[i] = 0.0
-        wrench[i] = projected_acceleration(M[i], V[i], Ai, gamma, tau[i])[1]
+        wrench[i] = closed_chain_acceleration(M[i], V[i], Ai, gamma, tau[i])[1]
         energy[i] = 0.5 * (v @ (M[i] @ v))
 
 
