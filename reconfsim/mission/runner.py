@@ -437,14 +437,3 @@ class Runner:
         for cyl in p.cylinders:
             self.locked[cyl] = True
         self.log.events.append(ev)
-
-
-@dataclass
-class MissionResult:
-    """What a mission produced: trajectory arrays, the summary, and whether it stopped early."""
-
-    arrays: dict
-    summary: dict
-    partial: bool
-    message: str
-
