@@ -1,7 +1,8 @@
 """The acceptance-size reliability probe (too slow for the suite): prints what it counted.
 
-1. the seeded fuzz of tests/test_reliability.py with CASES mutations for each of SEEDS;
-2. SIGKILL at eleven instants of the full 80 s unfold (the kill test, sized up);
+1. the seeded fuzz of tests/test_fuzz.py with CASES mutations for each of SEEDS;
+2. SIGKILL at eleven instants of the full 80 s unfold (the kill test of tests/test_interrupts.py,
+   sized up);
 3. SIGINT at five instants of the full unfold (compile, integration, diagnostics, writing,
    figures) and inside a cold-cache numba compile of the warm-up, each checked here: exit 3,
    one line on stderr, no traceback, and a result folder that read_result accepts.
@@ -24,9 +25,9 @@ KILLS = ("staged,progress#1,progress#100,progress#199,diagnosing,diagnose#30,wro
 INTERRUPTS = ["compiling", "progress#100", "diagnose#30", "writing", "figures"]
 
 
-def pytest(k: str, env: dict) -> int:
-    r = subprocess.run([sys.executable, "-m", "pytest", "-q", "-s", "tests/test_reliability.py",
-                        "-k", k], env={**os.environ, **env}, capture_output=True, text=True)
+def pytest(path: str, k: str, env: dict) -> int:
+    r = subprocess.run([sys.executable, "-m", "pytest", "-q", "-s", path, "-k", k],
+                       env={**os.environ, **env}, capture_output=True, text=True)
     lines = [ln for ln in r.stdout.splitlines() if "outcomes" in ln or "after each" in ln
              or "passed" in ln or "failed" in ln]
     print("\n".join("    " + ln for ln in lines))
@@ -56,11 +57,11 @@ def main() -> int:
     failures = 0
     for seed in seeds:
         print(f"fuzz: {cases} mutations, seed {seed}")
-        failures += pytest("fuzz_in_process", {"RECONFSIM_FUZZ_CASES": cases,
-                                                "RECONFSIM_FUZZ_SEED": seed}) != 0
+        failures += pytest("tests/test_fuzz.py", "fuzz_in_process",
+                           {"RECONFSIM_FUZZ_CASES": cases, "RECONFSIM_FUZZ_SEED": seed}) != 0
     print(f"SIGKILL at {len(KILLS.split(','))} instants of the 80 s unfold")
-    failures += pytest("sigkill", {"RECONFSIM_KILL_POINTS": KILLS,
-                                   "RECONFSIM_KILL_DURATION": "80"}) != 0
+    failures += pytest("tests/test_interrupts.py", "sigkill",
+                       {"RECONFSIM_KILL_POINTS": KILLS, "RECONFSIM_KILL_DURATION": "80"}) != 0
     print("SIGINT in each phase of the 80 s unfold")
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)

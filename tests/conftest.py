@@ -1,4 +1,5 @@
-"""Shared fixtures: the canonical arm docked at its canonical start, and random consistent states."""
+"""Shared fixtures: the canonical arm docked at its canonical start, random consistent states, and
+an empty working folder for the command line."""
 
 from __future__ import annotations
 
@@ -9,6 +10,15 @@ import pinocchio as pin
 import pytest
 
 import reconfsim as rs
+
+
+@pytest.fixture
+def work(tmp_path, monkeypatch):
+    """An empty working folder (runs/ defaults land here)."""
+    folder = tmp_path / "work"
+    folder.mkdir()
+    monkeypatch.chdir(folder)
+    return folder
 
 
 @pytest.fixture(scope="session")

@@ -1,5 +1,5 @@
 """Bad input in every kind, refused as in a single run: missions, mechanisms, sweep specs and
-``plan`` keep the contract of tests/test_reliability.py (one line ``error: FILE: KEY: what is
+``plan`` keep the contract of a single run (tests/helpers.py; one line ``error: FILE: KEY: what is
 allowed``, exit 2, before any work: no cluster started, nothing planned, nothing written, no
 traceback, no warning on stderr).
 
@@ -23,8 +23,7 @@ from importlib import resources
 from pathlib import Path
 
 import pytest
-from test_reliability import check_contract, listing, run_main, toml, work  # noqa: F401
-from test_reliability_kinds import builtin, mutate
+from helpers import builtin, check_contract, listing, mutate, run_main, toml, toml_value
 
 from reconfsim.planning import report as plan_report
 from reconfsim.runs import pipeline
@@ -463,12 +462,10 @@ def test_plan_names_the_kind_it_cannot_plan(work, capsys, stubbed, scenario, kin
 # --- the fuzz -----------------------------------------------------------------------------------
 def spec_toml(spec: dict) -> str:
     """A sweep spec as TOML: its keys quoted ("control.kp" is one key, not a dotted path)."""
-    from test_reliability import _value
-
-    top = [f"{json.dumps(k)} = {_value(v)}" for k, v in spec.items() if not isinstance(v, dict)]
+    top = [f"{json.dumps(k)} = {toml_value(v)}" for k, v in spec.items() if not isinstance(v, dict)]
     for name, table in spec.items():
         if isinstance(table, dict):
-            top += [f"[{json.dumps(name)}]"] + [f"{json.dumps(k)} = {_value(v)}"
+            top += [f"[{json.dumps(name)}]"] + [f"{json.dumps(k)} = {toml_value(v)}"
                                                 for k, v in table.items()]
     return "\n".join(top) + "\n"
 

@@ -6,11 +6,15 @@ durations so the whole set runs in about a minute; the notebooks read it themsel
 
 from __future__ import annotations
 
+import json
+import re
 from pathlib import Path
 
 import nbformat
 import pytest
 from nbclient import NotebookClient
+
+import reconfsim as rs
 
 NOTEBOOKS = sorted((Path(__file__).resolve().parents[1] / "notebooks").glob("*.ipynb"))
 CELL_TIMEOUT = 300  # [s] per cell
@@ -42,3 +46,17 @@ def test_notebook_outputs_stripped(path: Path):
              and (cell.get("outputs") or cell.get("execution_count") is not None)]
     assert not dirty, (f"{path.name}: code cells {dirty} have outputs or execution counts; "
                        "strip them before committing")
+
+
+def test_public_api_has_what_the_notebooks_use():
+    used = set()
+    for nb in (Path(rs.__file__).parents[1] / "notebooks").glob("*.ipynb"):
+        cells = json.loads(nb.read_text(encoding="utf-8"))["cells"]
+        code = "\n".join("".join(c["source"]) for c in cells if c["cell_type"] == "code")
+        used |= set(re.findall(r"\brs\.(\w+)", code))
+        # the public API only: no module of the package imported by name
+        assert not re.findall(r"(from|import) reconfsim\.|from reconfsim import", code), nb
+    assert used and used <= set(rs.__all__), used - set(rs.__all__)
+    for name in ("read_result", "run", "plan", "write_replay_html", "format_summary",
+                 "ProximalWeld", "kkt_acceleration"):
+        assert name in rs.__all__ and getattr(rs, name)

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from test_reliability import check_contract, run_main, work  # noqa: F401
+from helpers import check_contract, run_main
 
 import reconfsim as rs
 from reconfsim.core.errors import SingularConfigurationError

@@ -1,5 +1,6 @@
-"""Reliability of the second wave's scenario kinds: mechanism scenarios (``mode = "mechanism"``)
-and missions (a ``[[phase]]`` list) keep the contract of tests/test_reliability.py.
+"""Reliability of the mechanism scenarios (``mode = "mechanism"``)
+and missions (a ``[[phase]]`` list) keep the contract of a single run (tests/helpers.py,
+:func:`check_contract`).
 
 Malformed files and ``--set`` overrides are refused in one line naming file, key and what is
 allowed (exit 2, nothing written, no traceback); a Ctrl-C anywhere in a run ends it with exit 3
@@ -13,30 +14,22 @@ handler turns it into KeyboardInterrupt where the run can keep its samples), so 
 
 from __future__ import annotations
 
-import copy
 import math
 import os
 import random
 import re
 import shutil
-import tomllib
-from importlib import resources
 from pathlib import Path
 
 import numpy as np
 import pytest
-from test_reliability import check_contract, listing, run_main, toml, work  # noqa: F401
+from helpers import builtin, check_contract, listing, mutate, run_main, toml
 
 import reconfsim as rs
 
 FUZZ_CASES = int(os.environ.get("RECONFSIM_FUZZ_CASES", "40"))
 FUZZ_SEED = int(os.environ.get("RECONFSIM_FUZZ_SEED", "11"))
 BUILTINS = ("andrews", "mission", "mission-refold")
-
-
-def builtin(name: str) -> dict:
-    path = resources.files("reconfsim.scenario_files") / f"{name}.toml"
-    return tomllib.loads(path.read_text(encoding="utf-8"))
 
 
 RUNTIME_REFUSAL = re.compile(r"^error: [^:]+: phase\[\d+\] "
@@ -179,98 +172,6 @@ def test_mission_overrides_reach_the_phases(work, capsys):
 
 
 # --- the fuzz -----------------------------------------------------------------------------------
-HOSTILE = [1e-320, -1e-320, 1e308, -1e308, 10**400, -(10**30), 0, -1, 0.5, 3, math.nan,
-           math.inf, -math.inf, True, "", "x", "\u0000", [], [["cyl1"]], [1.0] * 7, ["x", "y"],
-           {}, {"L1": 1.0}, {"L9": 1.0}, {"L1": [1.0]}, {"a": {"b": 1}}, [{}], [[[[1.0]]]]]
-SCALES = (1e-320, 1e-30, 1e-6, 0.1, 1.0, 3.0, 1e6, 1e30, 1e300, -1.0)
-
-
-def _leaves(node, path=()):
-    """Every (path, value) below ``node``: table keys and list indices."""
-    items = node.items() if isinstance(node, dict) else enumerate(node)
-    for k, v in items:
-        yield path + (k,), v
-        if isinstance(v, (dict, list)):
-            yield from _leaves(v, path + (k,))
-
-
-def _scaled(value, factor):
-    if isinstance(value, bool) or not isinstance(value, (int, float, list)):
-        return None
-    if isinstance(value, list):
-        return [x * factor for x in value] if all(
-            isinstance(x, (int, float)) and not isinstance(x, bool) for x in value) else None
-    return value * factor
-
-
-def _set_text(path: tuple) -> str | None:
-    """The --set key of a path: phase[N].key... for a mission's phases, else dotted."""
-    parts = []
-    for k in path:
-        if isinstance(k, int):
-            if not parts:
-                return None
-            parts[-1] += f"[{k}]"
-        else:
-            parts.append(k)
-    return ".".join(parts)
-
-
-def _value_text(v) -> str:
-    from test_reliability import _value
-
-    return _value(v)
-
-
-def mutate(rng: random.Random, sc: dict) -> tuple[list[str], list[str]]:
-    """One to three mutations of ``sc`` in place (or as --set); returns (labels, overrides)."""
-    labels, overrides = [], []
-    for _ in range(rng.choice((1, 1, 2, 3))):
-        leaves = list(_leaves(sc))
-        op = rng.random()
-        lists = [(p, v) for p, v in leaves if isinstance(v, list) and v
-                 and all(isinstance(x, dict) for x in v)] + \
-            ([(("phase",), sc["phase"])] if isinstance(sc.get("phase"), list) and sc["phase"]
-             else [])
-        if op < 0.15 and lists:  # reorder, drop, duplicate or empty a [[table]] list
-            path, items = rng.choice(lists)
-            how = rng.choice(("shuffle", "drop", "duplicate", "empty", "reverse"))
-            if how == "shuffle":
-                rng.shuffle(items)
-            elif how == "drop":
-                items.pop(rng.randrange(len(items)))
-            elif how == "duplicate":
-                items.insert(rng.randrange(len(items) + 1), copy.deepcopy(rng.choice(items)))
-            elif how == "empty":
-                items.clear()
-            else:
-                items.reverse()
-            labels.append(f"{how} {_set_text(path)}")
-            continue
-        path, old = rng.choice(leaves)
-        parent = sc
-        for k in path[:-1]:
-            parent = parent[k]
-        if op < 0.22 and isinstance(parent, dict):  # an unknown key beside it
-            parent["bogus_" + str(path[-1])] = 1.0
-            labels.append(f"unknown {_set_text(path)}")
-            continue
-        if op < 0.28 and isinstance(parent, dict):
-            del parent[path[-1]]
-            labels.append(f"delete {_set_text(path)}")
-            continue
-        value = _scaled(old, rng.choice(SCALES)) if rng.random() < 0.5 else None
-        if value is None:
-            value = copy.deepcopy(rng.choice(HOSTILE))
-        key = _set_text(path)
-        labels.append(f"{key}={value!r}"[:50])
-        if rng.random() < 0.3 and key and not isinstance(value, dict):
-            overrides.append(f"{key}={_value_text(value)}")
-        else:
-            parent[path[-1]] = value
-    return labels, overrides
-
-
 def test_fuzz_in_process(work, capsys):
     """FUZZ_CASES seeded mutations of the built-in mechanism and mission files (values, types,
     [[table]] lists reordered, dropped, duplicated, emptied; unknown and deleted keys; in the
