@@ -266,6 +266,32 @@ def bench_command(json_path: Path | None = None, check: bool = False) -> int:
     from .output.store import write_json
 
     start = time.perf_counter()
+    result = measure()
+    print_dynamics(result)
+    print_runs(result)
+    print("targets")
+    for key, t in result["targets"].items():
+        extra = f" ({t['integrator']})" if "integrator" in t else ""
+        print(f"  {key:<16} {t['value']:8.3f} {'>=' if t.get('at_least') else '<='} "
+              f"{t['limit']:g}{extra}: {'met' if met(t) else 'MISSED'}")
+    m = result["machine"]
+    print(f"machine: {m['cpu']}, {m['cpus']} CPUs, Python {m['python']}, pin {m['pin']}; "
+          f"bench took {time.perf_counter() - start:.1f} s")
+    if json_path is not None:
+        write_json(Path(json_path), result)
+    missed = [key for key, t in result["targets"].items() if not met(t)]
+    return 1 if check and missed else 0
+
+
+def met(target: dict) -> bool:
+    """Whether a target's value is within its limit (at or above it for an ``at_least``)."""
+    if target.get("at_least", False):
+        return target["value"] >= target["limit"]
+    return target["value"] <= target["limit"]
+
+
+def measure() -> dict:
+    """Every measurement of the bench and its targets, as written to ``--json``."""
     calls = per_call()
     ratios = {"a/c": calls["closed_chain"] / calls["kkt_forward_dynamics"],
               "a/d": calls["closed_chain"] / calls["constraint_dynamics"],
@@ -286,10 +312,14 @@ def bench_command(json_path: Path | None = None, check: bool = False) -> int:
                              "limit": SWEEP_TARGETS["sweep_overhead_s"]},
         "run_unfold_s": {"value": studies["run_unfold_s"],
                          "limit": SWEEP_TARGETS["run_unfold_s"]}})
-    result = {"per_call_us": calls, "ratios": ratios, "unfold": runs, "scaling": sizes,
-              "clearance": clear, "mission": mission, "sweep": studies, "targets": targets,
-              "machine": machine()}
+    return {"per_call_us": calls, "ratios": ratios, "unfold": runs, "scaling": sizes,
+            "clearance": clear, "mission": mission, "sweep": studies, "targets": targets,
+            "machine": machine()}
 
+
+def print_dynamics(result: dict) -> None:
+    """The dynamics' cost per call, the unfold per integrator and the cost against the size."""
+    calls = result["per_call_us"]
     labels = {"closed_chain": "(a) closed-chain q'', Eq. (9)",
               "closed_loop": "(b) closed-loop rhs (dynamics, controller, estimator)",
               "kkt_forward_dynamics": "(c) KKT, pin.forwardDynamics from Python",
@@ -297,30 +327,34 @@ def bench_command(json_path: Path | None = None, check: bool = False) -> int:
     print(f"per call [us, median of {N_STATES} consistent states x {REPEATS} calls]")
     for key, label in labels.items():
         print(f"  {label:<56} {calls[key]:8.1f}")
-    for key, value in ratios.items():
+    for key, value in result["ratios"].items():
         print(f"  ratio {key:<50} {value:8.2f}")
     print(f"unfold, {UNFOLD_S:g} s simulated, samples every 5 ms; wall: median of "
           f"{UNFOLD_REPEATS} runs")
     print(f"  {'integrator':<10} {'wall [s]':>9} {'evals':>8} {'steps':>7} {'x real time':>12} "
           f"{'|x - x_rk4|':>12} {'max |Phi|':>10}")
-    for method, r in runs.items():
+    for method, r in result["unfold"].items():
         print(f"  {method:<10} {r['wall_s']:9.3f} {r['rhs_evals']:8d} {r['steps']:7d} "
               f"{r['realtime_factor']:12.1f} {r['final_state_diff']:12.2e} {r['max_phi']:10.1e}"
               + ("" if r["complete"] else "  (stopped early)"))
     print("model size: the arm with k extra modules, EE welded in 6-D [us per call]")
     print(f"  {'k':>3} {'nv':>4} {'(a) Eq. 9':>10} {'(c) KKT':>9} {'(d) prox':>9} {'(e) aba':>8} "
           f"{'a/c':>6}")
-    for row in sizes:
+    for row in result["scaling"]:
         print(f"  {row['extra_modules']:3d} {row['nv']:4d} {row['closed_chain']:10.1f} "
               f"{row['kkt_forward_dynamics']:9.1f} {row['constraint_dynamics']:9.1f} "
               f"{row['aba']:8.1f} {row['closed_chain'] / row['kkt_forward_dynamics']:6.2f}")
+
+
+def print_runs(result: dict) -> None:
+    """The whole runs: the mission, the clearance's share of the unfold, the sweeps."""
+    mission, clear, w = result["mission"], result["clearance"], result["sweep"]
     print(f"mission: {mission['simulated_s']:.1f} s simulated, {mission['samples']} samples, "
           f"wall {mission['wall_s']:.2f} s (median of {MISSION_REPEATS}), final EE error "
           f"{mission['final_ee_error_m']:.1e} m")
     print(f"clearance (coal, {clear['pairs']} pairs): {clear['per_sample_us']:.1f} us per sample; "
           f"on the unfold's {clear['samples']} samples {clear['added_s']:.2f} s added to a run "
           f"of {clear['run_s']:.2f} s ({100 * clear['run_fraction']:.0f} %)")
-    w = studies
     print(f"sweep: the unfold over a {' x '.join(str(len(v)) for v in SWEEP_GRID.values())} "
           f"grid of {', '.join(SWEEP_GRID)} ({w['points']} points, {w['failed']} failed)")
     print(f"  one after another, one process   {w['serial_s']:8.2f} s ({w['serial_point_s']:.3f} "
@@ -335,18 +369,3 @@ def bench_command(json_path: Path | None = None, check: bool = False) -> int:
           f"{RUN_REPEATS}, figures included; CPU {w['run_unfold_cpu_s']:.2f} s)")
     print(f"  load average during the sweep bench: {w['load_average']:.2f} on {os.cpu_count()} "
           "CPUs (above 0 the others' work shares the cores: walls grow, ratios shrink)")
-    print("targets")
-    for key, t in targets.items():
-        above = t.get("at_least", False)
-        ok = t["value"] >= t["limit"] if above else t["value"] <= t["limit"]
-        extra = f" ({t['integrator']})" if "integrator" in t else ""
-        print(f"  {key:<16} {t['value']:8.3f} {'>=' if above else '<='} {t['limit']:g}{extra}: "
-              f"{'met' if ok else 'MISSED'}")
-    m = result["machine"]
-    print(f"machine: {m['cpu']}, {m['cpus']} CPUs, Python {m['python']}, pin {m['pin']}; "
-          f"bench took {time.perf_counter() - start:.1f} s")
-    if json_path is not None:
-        write_json(Path(json_path), result)
-    missed = [key for key, t in targets.items() if not (
-        t["value"] >= t["limit"] if t.get("at_least") else t["value"] <= t["limit"])]
-    return 1 if check and missed else 0
