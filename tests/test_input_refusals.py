@@ -5,6 +5,7 @@ nothing written; values at the edges of what is allowed run to strict JSON."""
 from __future__ import annotations
 
 import shutil
+from importlib import resources
 
 import numpy as np
 import pytest
@@ -96,3 +97,40 @@ def test_hostile_overrides(work, capsys):
             raise AssertionError(f"--set {item!r}: {exc}") from None
         if out.exists():
             shutil.rmtree(out)
+
+
+def test_a_mode_of_no_kind_is_refused_at_mode(work, capsys):
+    """mode = "Mechanism" (a case variant) was read as an arm scenario and refused at an
+    unrelated key (the mechanism's [[spring]]); --set mode=mechanism on an arm scenario said
+    "must be one of reconfigure, free, mechanism; got 'mechanism'"."""
+    andrews = (resources.files("reconfsim.scenario_files") / "andrews.toml").read_text()
+    path = work.parent / "m.toml"
+    path.write_text(andrews.replace('mode = "mechanism"', 'mode = "Mechanism"'))
+    out = work.parent / "out"
+    for args, line in [
+            (["--scenario", str(path)], "error: m.toml: mode: must be one of reconfigure, free, "
+             "mechanism, got 'Mechanism'"),
+            (["--scenario", "unfold", "--set", "mode=mechanism"], "error: unfold.toml: mode: "
+             "must be one of reconfigure, free, got 'mechanism' (an arm scenario's modes; a "
+             "mechanism is a file of its own, with mode = \"mechanism\")")]:
+        rc, stdout, err = run_main(["run", *args, "--out", str(out), "--no-plots"], capsys)
+        check_contract(rc, stdout, err, out, work, [])
+        assert rc == 2 and err.strip() == line, err
+
+
+@pytest.mark.parametrize("scenario, item, key", [
+    ("unfold", "closure[0].frame=link2", "closure[0]"),
+    ("andrews", "closure[0].frame=k3_E", "closure[0]"),
+    ("unfold", "initial.theta[0]=0.1", "initial.theta[0]")])
+def test_an_entry_of_an_array_is_no_key_of_set(work, capsys, scenario, item, key):
+    """--set closure[0].frame=... listed closure among the allowed keys: the array is allowed
+    as a whole, said as such."""
+    out = work.parent / "out"
+    rc, stdout, err = run_main(["run", "--scenario", scenario, "--out", str(out), "--set",
+                                item], capsys)
+    check_contract(rc, stdout, err, out, work, [])
+    array = key.rsplit(".", 1)[-1].split("[")[0]
+    assert rc == 2 and err.startswith(f"error: --set: {key}: unknown key; allowed: "), err
+    keys, _, whole = err.partition("allowed: ")[2].partition(", or ")
+    assert array not in keys.split(", "), err
+    assert whole.startswith(f"{array} as a whole ({array} = ["), err

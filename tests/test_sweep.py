@@ -156,7 +156,7 @@ def test_scheduler_and_local_cluster_give_the_same_table_and_run_the_same_points
     assert a == b  # every parameter, metric, status and message, bit for bit
     assert a["status"] == ["ok", "ok", "error", "partial", "partial", "error"]
     assert a["control.kd"] == [20.0, 30.0, -1.0] * 2
-    # kd = -1 is outside control.kd's bounds [0, 1e6] (validation.BOUNDS)
+    # kd = -1 is outside control.kd's bounds [0, 1e6] (scenarios.arm.SCHEMA)
     assert all("control.kd" in m and "must be in [0, 1e+06]" in m for m, s in
                zip(a["message"], a["status"]) if s == "error")
     # Eq. (12) as printed diverges (PHYSICS.md section 1): partial, well before 2 s

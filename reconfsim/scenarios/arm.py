@@ -25,71 +25,106 @@ Schema (see README.md for the full example)::
                  configuration: frame (a frame of the arm), to (a frame, or none: the world),
                  kind = "point" | "weld", directions, name (see reconfsim.chain.closures)
 
-Every value is checked here, once: its structure (a number, an array of strings, a table of
-numbers, ...), finiteness, and the physical bounds of :data:`BOUNDS` and :data:`MODEL_BOUNDS`, so
-that any malformed value becomes one :class:`ReconfsimError` naming the file, the key and what is
-allowed. The joint ranges and the initial singularity test need the model: ``experiment.prepare``.
+Every value is checked here, once, against :data:`SCHEMA` (typed keys of
+:mod:`reconfsim.core.validation`): its structure (a number, an array of strings, a table of
+numbers, ...), finiteness and physical bounds (each key's; :data:`MODEL_BOUNDS` for the xacro
+arguments), so that any malformed value becomes one :class:`ReconfsimError` naming the file, the
+key and what is allowed. The joint ranges and the initial singularity test need the model:
+``experiment.prepare``.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Sequence
 
 from ..arm.control import SELF_MOTION_DAMPING
 from ..arm.dock import DIRECTIONS, check_counts, direction_rows
 from ..arm.model import (CANONICAL_PSI0, CYLINDERS, canonical_theta0, default_model_path,
                          xacro_defaults)
+from ..chain.closures import KINDS, POINT_DIRECTIONS, WELD_DIRECTIONS
 from ..chain.stepping import INTEGRATORS
 from ..core.errors import ReconfsimError
-from ..core.validation import (  # noqa: F401
-    BOOLEAN,
-    BOUNDS,
-    MODEL_BOUNDS,
-    NUMBER,
-    NUMBER_OR_TABLE,
-    NUMBER_TABLE,
-    NUMBERS,
-    ON_COLLISION,
-    RTOL_RANGE,
-    SIM_SCHEMA,
-    STRING,
-    STRINGS,
-    TABLES,
-    TABLES_OF_NUMBERS,
-    check_keys,
-    is_number,
-    number,
-    parse_override,
-    parse_toml,
-    show,
-    text,
-)
+from ..core.validation import (Choice, Either, Fields, Flag, Number, Numbers, NumberTable,
+                               Strings, Subset, Table, Tables, Text, show)
 
 PSI_NAMES = tuple(name for pairs in CYLINDERS.values() for name, _ in pairs)  # L1 alpha1 L2 alpha2
 MODES = ("reconfigure", "free")
-
-
-SCHEMA: dict[str, Any] = {
-    "name": STRING, "description": STRING, "mode": STRING, "unlock": STRINGS,
-    "on_collision": STRING,
-    "model": NUMBER_TABLE,
-    "initial": {"theta": NUMBERS, "psi": NUMBER_TABLE},
-    "target": {"psi": NUMBER_TABLE, "waypoints": TABLES_OF_NUMBERS,
-               "speed_limit": NUMBER_OR_TABLE},
-    "control": {"kp": NUMBER_OR_TABLE, "kd": NUMBER_OR_TABLE, "printed_sign": BOOLEAN,
-                "saturate": BOOLEAN, "self_motion_damping": NUMBER},
-    "estimator": {"gain": NUMBER, "initial_error": NUMBER_TABLE},
-    "free": {"kinetic_energy": NUMBER, "psi_rate": NUMBER_TABLE},
-    "sim": SIM_SCHEMA,
-    "dock": {"directions": STRINGS},
-    "closure": TABLES,
-}
-CLOSURE_KEYS = {"name": STRING, "frame": STRING, "to": STRING, "kind": STRING,
-                "directions": STRINGS}
-
+# on_collision: a contact is reported; or it also stops the run there (partial, exit 3)
+ON_COLLISION = ("warn", "stop")
 MAX_NAME = 100          # characters of a scenario name (it names the result folder)
+
+# Physical bounds of the values, SI units, declared with their keys below. They keep every
+# run's arithmetic finite and its meaning physical: gains and rates 1e5 times the paper's
+# (Kp = 5, Kd = 30, K_omega = 10 1/s) are still allowed; a step below 1 us resolves nothing the
+# closed loop has (its fastest pole is about -214 1/s); an absolute tolerance below 1e-15 is
+# below the round-off of the O(1) m, rad, m/s states; relative tolerances below 100 eps see only
+# round-off, and at 1 or above they control nothing.
+RTOL_RANGE = (100 * 2.220446049250313e-16, 1.0)
+# Bounds of the xacro arguments ([m], [kg/m], [kg], [kg m^2], [rad]): below them the inertia
+# matrix loses its digits (a 1e-300 kg joint makes K = NaN), above them nothing is an arm.
+# ``model.check_model_args`` then checks the construction (length_max reachable, ...).
+MODEL_BOUNDS: dict[str, tuple[float, float]] = {
+    **{k: (0.0, 100.0) for k in ("d1", "d4", "d5", "d6")},
+    **{k: (1e-3, 100.0) for k in ("outer_length", "inner_length", "housing_length",
+                                  "length_min", "length_max", "satellite_size")},
+    "tube_radius": (1e-4, 10.0), "tube_density": (1e-3, 1e5), "joint_mass": (1e-3, 1e5),
+    "joint_inertia": (1e-9, 1e5), "angle_limit": (1e-3, 100.0), "extra_modules": (0, 64),
+}
+
+
+class PsiTable(NumberTable):
+    """Values by psi name (``L1`` ...): a name of a locked cylinder is said to be one."""
+
+    def refusal(self, name: str, names: Sequence[str], none: str) -> str:
+        if name not in PSI_NAMES:
+            return super().refusal(name, names, none)
+        return (f"not allowed here; {name} belongs to a locked cylinder; allowed: "
+                + ", ".join(names))
+
+
+ANGLES = Numbers(Number((-100.0, 100.0)), 6, "angles [rad]")  # prepare checks joint ranges
+PSI = PsiTable(Number((-100.0, 100.0)))                       # [m, rad]; likewise
+GAIN = Number((0.0, 1e6))                 # kp [N/m, N m/rad], kd [N s/m, N m s/rad], [1/s]
+GAINS = Either(GAIN, PsiTable(GAIN))      # one for every unlocked coordinate, or by name
+# The [sim] table of every kind of scenario (a mission's has no duration and no
+# drift_compensation)
+SIM = Table({
+    "duration": Number((1e-6, 1e7), positive=True),                    # [s]
+    "integrator": Choice(INTEGRATORS),
+    "dt": Number((1e-6, 1e3), positive=True),                          # [s]; and <= duration
+    "rtol": Number(RTOL_RANGE, positive=True, open_above=True),
+    "atol": Number((1e-15, 1.0), positive=True),
+    "max_step": Number((1e-9, math.inf), positive=True, unlimited=True),  # [s]; >= dt / 1000
+    "gravity": Numbers(Number((-1e3, 1e3)), 3, "numbers [m/s^2]"),   # ~100 g per component
+    "drift_compensation": Flag(),
+})
+NAME, DESCRIPTION = Text(MAX_NAME), Text(2000)
+MODEL = NumberTable({k: Number(b) for k, b in MODEL_BOUNDS.items()}, "unknown model argument")
+CLOSURE = Table({"name": Text(MAX_NAME), "frame": Text(MAX_NAME), "to": Text(MAX_NAME),
+                 "kind": Choice(KINDS), "directions": Strings()})
+SCHEMA = Table({
+    "name": NAME, "description": DESCRIPTION,
+    "mode": Choice(MODES, note=" (an arm scenario's modes; a mechanism is a file of its own, "
+                   "with mode = \"mechanism\")"),
+    "unlock": Subset(CYLINDERS, "cylinder", "there is nothing to move otherwise"),
+    "on_collision": Choice(ON_COLLISION),
+    "model": MODEL,
+    "initial": Table({"theta": ANGLES, "psi": PSI}),
+    "target": Table({"psi": PSI, "waypoints": Tables(PSI, "array of tables of numbers"),
+                     "speed_limit": Either(Number((0.0, 1e3)),                 # [m/s, rad/s]
+                                           PsiTable(Number((0.0, 1e3))))}),   # and > 0
+    "control": Table({"kp": GAINS, "kd": GAINS, "printed_sign": Flag(), "saturate": Flag(),
+                      "self_motion_damping": Number((0.0, 1e6))}),         # [N m s/rad]
+    "estimator": Table({"gain": GAIN,
+                        "initial_error": PsiTable(Number((-10.0, 10.0)))}),   # [m, rad]
+    "free": Table({"kinetic_energy": Number((1e-12, 1e3)),   # [J]; the paper's K0 = 3.2e-2 J
+                   "psi_rate": PsiTable(Number((-1e6, 1e6)))}),  # a direction: only ratios
+    "sim": SIM,
+    "dock": Table({"directions": Strings(DIRECTIONS)}),
+    "closure": Tables(CLOSURE),
+})
 
 
 @dataclass(frozen=True)
@@ -157,242 +192,159 @@ class Scenario:
 
 
 # Bounds that keep a run finite in memory and time: samples held in memory (states and
-# diagnostics take ~0.5 kB each), integrator steps between two samples, and relative tolerances
-# (below 100 eps the error control only sees round-off; at 1 or above it controls nothing).
+# diagnostics take ~0.5 kB each) and integrator steps between two samples.
 MAX_SAMPLES = 2e7
 MAX_STEPS_PER_SAMPLE = 1000
 
 
-def _finite(src: str, key: str, value: Any, bounds: tuple[float, float] | None = None) -> float:
-    """A finite float within ``bounds`` (default: ``BOUNDS`` of the key or of its table)."""
-    if bounds is None:
-        bounds = BOUNDS.get(key) or BOUNDS.get(key.rsplit(".", 1)[0]) or \
-            BOUNDS.get(key.split("[", 1)[0])
-    return number(src, key, value, bounds)
+def per_coordinate(fields: Fields, key: str, names: tuple[str, ...]) -> dict:
+    """The value of ``key`` by psi name: one number for every name in ``names``, or a table of
+    some of them."""
+    if isinstance(fields.get(key), dict):
+        return fields.read(key, None, names)
+    value = fields.read(key)
+    return {n: value for n in names}
 
 
-def _psi_table(src: str, key: str, table: dict, allowed: tuple[str, ...]) -> dict:
-    out = {}
-    for name, value in table.items():
-        if name not in allowed:
-            hint = (f"; {name} belongs to a locked cylinder" if name in PSI_NAMES else "")
-            raise ReconfsimError.at(src, f"{key}.{name}", "not allowed here" + hint +
-                                    "; allowed: " + ", ".join(allowed))
-        out[name] = _finite(src, f"{key}.{name}", value)
-    return out
-
-
-def _gains(src: str, key: str, value: Any, names: tuple[str, ...], default: float) -> dict:
-    if value is None:
-        return {n: default for n in names}
-    if isinstance(value, dict):
-        gains = {n: default for n in names}
-        gains.update(_psi_table(src, key, value, names))
-    else:
-        gains = {n: _finite(src, key, value) for n in names}
-    for n, g in gains.items():
-        if g < 0:
-            raise ReconfsimError.at(src, key, f"gains must be >= 0, got {n} = {g:g}")
-    return gains
+def gains(fields: Fields, key: str, names: tuple[str, ...], default: float) -> dict:
+    """A gain ``key`` (kp, kd) by unlocked coordinate; a coordinate not given keeps
+    ``default``."""
+    given = per_coordinate(fields, key, names) if key in fields else {}
+    return {**{n: default for n in names}, **given}
 
 
 def from_dict(raw: dict, src: str, default_name: str = "scenario") -> Scenario:
     """Validate a parsed scenario table (see the module docstring for the schema)."""
-    check_keys(raw, SCHEMA, src, "")
-    mode = raw.get("mode", "reconfigure")
-    if mode not in MODES:
-        raise ReconfsimError.at(src, "mode", f"must be one of {', '.join(MODES)}, mechanism; "
-                                f"got {mode!r}")
-    name = raw.get("name", default_name)
-    text(src, "name", name, MAX_NAME)
-    text(src, "description", raw.get("description", ""), 2000)
-    unlock = raw.get("unlock", ["cyl1", "cyl2"])
-    if not unlock:
-        raise ReconfsimError.at(src, "unlock", "must name at least one cylinder (there is "
-                                "nothing to move otherwise); allowed: " + ", ".join(CYLINDERS))
-    for c in unlock:
-        if c not in CYLINDERS:
-            raise ReconfsimError.at(src, "unlock", f"unknown cylinder {c!r}; allowed: "
-                                    + ", ".join(CYLINDERS))
-    if len(set(unlock)) != len(unlock):
-        raise ReconfsimError.at(src, "unlock", f"cylinders must be distinct, got {unlock}")
-    unlocked = tuple(n for c in CYLINDERS if c in unlock for n, _ in CYLINDERS[c])
-    on_collision = raw.get("on_collision", "warn")
-    if on_collision not in ON_COLLISION:
-        raise ReconfsimError.at(src, "on_collision", f"must be one of {', '.join(ON_COLLISION)}"
-                                f", got {on_collision!r}")
+    # the mode says what the file is: read first, so that another kind's file is refused there
+    mode = SCHEMA.fields["mode"].read(src, "mode", raw.get("mode", "reconfigure"))
+    SCHEMA.check(src, "", raw)
+    top = SCHEMA.open(src, "", raw)
+    name, description = top.read("name", default_name), top.read("description", "")
+    unlock = top.read("unlock", list(CYLINDERS))
+    unlocked = tuple(n for c in unlock for n, _ in CYLINDERS[c])
+    on_collision = top.read("on_collision", "warn")
+    model_args = top.read("model", {}, sorted(xacro_defaults(default_model_path())))
+    initial = top.table("initial")
+    theta0 = initial.read("theta", list(canonical_theta0()))
+    psi0 = {**CANONICAL_PSI0, **initial.read("psi", {}, PSI_NAMES)}
+    target = _target(top, mode, psi0, unlocked)
+    waypoints, speed_limit = _path(top.table("target"), psi0, unlocked)
+    control = top.table("control")
+    est = top.table("estimator")
+    kp, kd = gains(control, "kp", unlocked, 5.0), gains(control, "kd", unlocked, 30.0)
+    damping = control.read("self_motion_damping", SELF_MOTION_DAMPING)
+    gain = est.read("gain", 10.0)
+    initial_error = {**{n: 0.0 for n in unlocked}, **est.read("initial_error", {}, unlocked)}
+    kinetic_energy, psi_rate = _free(top.table("free"), mode, unlocked)
+    sim = _sim(top.table("sim"), mode)
+    rows = direction_rows(top.table("dock").get("directions", list(DIRECTIONS)), src)
+    closures = _closures(top)
+    check_counts(6, len(unlock), len(rows) + sum(len(c["directions"]) for c in closures), src,
+                 "closure" if closures else "dock.directions")
+    return Scenario(
+        name=name, source=src, description=description, mode=mode, unlock=unlock,
+        model_args=model_args, theta0=theta0, psi0=psi0, target=target, kp=kp, kd=kd,
+        printed_sign=control.read("printed_sign", False),
+        saturate=control.read("saturate", True), self_motion_damping=damping,
+        estimator_gain=gain, initial_error=initial_error, kinetic_energy=kinetic_energy,
+        psi_rate=psi_rate, directions=tuple(DIRECTIONS[i] for i in rows),
+        on_collision=on_collision, waypoints=waypoints, speed_limit=speed_limit,
+        closures=closures, **sim)
 
-    model_args = dict(raw.get("model", {}))
-    allowed_args = xacro_defaults(default_model_path())
-    for k, v in model_args.items():
-        if k not in allowed_args:
-            raise ReconfsimError.at(src, f"model.{k}", "unknown model argument; allowed: "
-                                    + ", ".join(sorted(allowed_args)))
-        model_args[k] = _finite(src, f"model.{k}", v, MODEL_BOUNDS.get(k))
 
-    initial = raw.get("initial", {})
-    theta0 = initial.get("theta", list(canonical_theta0()))
-    if len(theta0) != 6:
-        raise ReconfsimError.at(src, "initial.theta", f"must hold 6 angles [rad], got "
-                                f"{len(theta0)}")
-    theta0 = tuple(_finite(src, f"initial.theta[{i}]", x) for i, x in enumerate(theta0))
-    psi0 = dict(CANONICAL_PSI0)
-    psi0.update(_psi_table(src, "initial.psi", initial.get("psi", {}), PSI_NAMES))
+def _target(top: Fields, mode: str, psi0: dict, unlocked: tuple[str, ...]) -> dict:
+    """``target.psi``: required in mode "reconfigure" (the coordinates left out hold psi0),
+    refused in mode "free"."""
+    if mode == "free":
+        if "target" in top:
+            raise ReconfsimError.at(top.src, "target", "not used in mode 'free'")
+        return {}
+    target = top.table("target")
+    if "psi" not in target:
+        raise ReconfsimError.at(top.src, "target.psi", "required: targets of the unlocked "
+                                "coordinates " + ", ".join(unlocked))
+    return {**{n: psi0[n] for n in unlocked}, **target.read("psi", None, unlocked)}
 
-    target: dict = {}
-    if mode == "reconfigure":
-        if "target" not in raw or "psi" not in raw["target"]:
-            raise ReconfsimError.at(src, "target.psi", "required: targets of the unlocked "
-                                    "coordinates " + ", ".join(unlocked))
-        target = {n: psi0[n] for n in unlocked}
-        target.update(_psi_table(src, "target.psi", raw["target"]["psi"], unlocked))
-    elif "target" in raw:
-        raise ReconfsimError.at(src, "target", "not used in mode 'free'")
-    waypoints, speed_limit = _path(raw.get("target", {}), src, psi0, unlocked)
 
-    control = raw.get("control", {})
-    kp = _gains(src, "control.kp", control.get("kp"), unlocked, 5.0)
-    kd = _gains(src, "control.kd", control.get("kd"), unlocked, 30.0)
-    damping = _finite(src, "control.self_motion_damping",
-                      control.get("self_motion_damping", SELF_MOTION_DAMPING))
-    est = raw.get("estimator", {})
-    gain = _finite(src, "estimator.gain", est.get("gain", 10.0))
-    if gain < 0:
-        raise ReconfsimError.at(src, "estimator.gain", f"must be >= 0 [1/s], got {gain:g}")
-    initial_error = {n: 0.0 for n in unlocked}
-    initial_error.update(_psi_table(src, "estimator.initial_error",
-                                    est.get("initial_error", {}), unlocked))
-
-    free = raw.get("free", {})
-    kinetic_energy = _finite(src, "free.kinetic_energy", free.get("kinetic_energy", 0.032))
-    if not kinetic_energy > 0:
-        raise ReconfsimError.at(src, "free.kinetic_energy", f"must be > 0 [J], got "
-                                f"{kinetic_energy:g}")
+def _free(free: Fields, mode: str, unlocked: tuple[str, ...]) -> tuple[float, dict]:
+    """(K0 [J], the direction of psi'(0) scaled to max |.| = 1) of ``[free]``."""
+    kinetic_energy = free.read("kinetic_energy", 0.032)
     psi_rate = {n: 1.0 if n.startswith("L") else 0.1 for n in unlocked}
     if "psi_rate" in free:
-        psi_rate = {n: 0.0 for n in unlocked}
-        psi_rate.update(_psi_table(src, "free.psi_rate", free["psi_rate"], unlocked))
+        psi_rate = {**{n: 0.0 for n in unlocked}, **free.read("psi_rate", None, unlocked)}
     if mode == "free" and not any(psi_rate.values()):
-        raise ReconfsimError.at(src, "free.psi_rate", "must not be all zero")
+        raise ReconfsimError.at(free.src, "free.psi_rate", "must not be all zero")
     if any(psi_rate.values()):  # a direction: scaled to max |.| = 1, so 1e-320 is one too
         largest = max(abs(x) for x in psi_rate.values())
         psi_rate = {n: x / largest for n, x in psi_rate.items()}
+    return kinetic_energy, psi_rate
 
-    sim = raw.get("sim", {})
-    numbers = {}
-    for key, default in (("duration", 80.0), ("dt", 0.005), ("rtol", None), ("atol", None),
-                         ("max_step", None)):
-        if key not in sim and default is None:
-            numbers[key] = None  # the integrator's own default
-            continue
-        value = sim.get(key, default)
-        if key == "max_step" and isinstance(value, float) and value == math.inf:
-            numbers[key] = value  # no limit: Radau's default
-            continue
-        # the usual mistake, said plainly (NaN falls through to "must be finite")
-        if is_number(value) and value == value and not value > 0:
-            raise ReconfsimError.at(src, f"sim.{key}", f"must be > 0, got {show(value)}")
-        numbers[key] = _finite(src, f"sim.{key}", value,
-                               RTOL_RANGE if key == "rtol" else None)
-    if numbers["dt"] > numbers["duration"]:
-        raise ReconfsimError.at(src, "sim.dt", f"must be <= sim.duration = "
-                                f"{numbers['duration']:g} s, got {numbers['dt']:g}")
-    steps = numbers["duration"] / numbers["dt"]
+
+def _sim(sim: Fields, mode: str) -> dict:
+    """The integration fields of a :class:`Scenario` from ``[sim]``: each key's own checks,
+    then those between them (dt <= duration, samples on the duration, their count, the
+    smallest max_step)."""
+    src = sim.src
+    duration, dt = sim.read("duration", 80.0), sim.read("dt", 0.005)
+    # absent: the integrator's own default
+    tols = {k: sim.read(k) if k in sim else None for k in ("rtol", "atol", "max_step")}
+    if dt > duration:
+        raise ReconfsimError.at(src, "sim.dt", f"must be <= sim.duration = {duration:g} s, got "
+                                f"{dt:g}")
+    steps = duration / dt
     if abs(steps - round(steps)) > 1e-9 * max(1.0, steps):
         # samples fall on t = k dt: a duration between two of them would be silently rounded
-        below, above = math.floor(steps) * numbers["dt"], math.ceil(steps) * numbers["dt"]
-        raise ReconfsimError.at(src, "sim.duration", f"{numbers['duration']:g} s is not a "
-                                f"multiple of sim.dt = {numbers['dt']:g} s; nearest allowed: "
-                                f"{below:.12g} s or {above:.12g} s")
-    if numbers["duration"] / numbers["dt"] > MAX_SAMPLES:
-        raise ReconfsimError.at(src, "sim.dt", f"gives {numbers['duration'] / numbers['dt']:.3g} "
-                                f"samples; allowed: at most {MAX_SAMPLES:.0e}, i.e. dt >= "
-                                f"{numbers['duration'] / MAX_SAMPLES:.3g} s")
-    rtol = numbers["rtol"]
-    if rtol is not None and not RTOL_RANGE[0] <= rtol < RTOL_RANGE[1]:
-        raise ReconfsimError.at(src, "sim.rtol", f"must be in [{RTOL_RANGE[0]:g}, "
-                                f"{RTOL_RANGE[1]:g}), got {rtol:g}")
-    max_step = numbers["max_step"]
-    if max_step is not None and max_step < numbers["dt"] / MAX_STEPS_PER_SAMPLE:
-        floor = numbers["dt"] / MAX_STEPS_PER_SAMPLE
+        below, above = math.floor(steps) * dt, math.ceil(steps) * dt
+        raise ReconfsimError.at(src, "sim.duration", f"{duration:g} s is not a multiple of "
+                                f"sim.dt = {dt:g} s; nearest allowed: {below:.12g} s or "
+                                f"{above:.12g} s")
+    if steps > MAX_SAMPLES:
+        raise ReconfsimError.at(src, "sim.dt", f"gives {steps:.3g} samples; allowed: at most "
+                                f"{MAX_SAMPLES:.0e}, i.e. dt >= {duration / MAX_SAMPLES:.3g} s")
+    max_step = tols["max_step"]
+    if max_step is not None and max_step < dt / MAX_STEPS_PER_SAMPLE:
         raise ReconfsimError.at(src, "sim.max_step", f"must be >= sim.dt / "
-                                f"{MAX_STEPS_PER_SAMPLE} = {floor:g} s, got {max_step:g}")
+                                f"{MAX_STEPS_PER_SAMPLE} = {dt / MAX_STEPS_PER_SAMPLE:g} s, got "
+                                f"{max_step:g}")
     # reconfiguration is stiff (PHYSICS.md section 2): Radau; the free system is conservative, and
     # an L-stable method damps its fast modes: RK4, as in the paper's energy test
-    integrator = sim.get("integrator", "radau" if mode == "reconfigure" else "rk4")
-    if integrator not in INTEGRATORS:
-        raise ReconfsimError.at(src, "sim.integrator", f"must be one of "
-                                f"{', '.join(INTEGRATORS)}, got {integrator!r}")
-    gravity = list(sim.get("gravity", [0.0, 0.0, 0.0]))
-    if len(gravity) != 3:
-        raise ReconfsimError.at(src, "sim.gravity", f"must hold 3 numbers [m/s^2], got "
-                                f"{len(gravity)}")
-    gravity = tuple(_finite(src, f"sim.gravity[{i}]", g) for i, g in enumerate(gravity))
-
-    directions = raw.get("dock", {}).get("directions", list(DIRECTIONS))
-    if not all(isinstance(d, str) for d in directions):
-        raise ReconfsimError.at(src, "dock.directions", "must be an array of strings from "
-                                + ", ".join(DIRECTIONS))
-    rows = direction_rows(directions, src)
-    closures = _closures(raw, src)
-    check_counts(6, len(unlock), len(rows) + sum(len(c["directions"]) for c in closures), src,
-                 "closure" if closures else "dock.directions")
-
-    return Scenario(
-        name=name, source=src, description=raw.get("description", ""),
-        mode=mode, unlock=tuple(c for c in CYLINDERS if c in unlock), model_args=model_args,
-        theta0=theta0, psi0=psi0, target=target, kp=kp, kd=kd,
-        printed_sign=bool(control.get("printed_sign", False)),
-        saturate=bool(control.get("saturate", True)), self_motion_damping=damping,
-        estimator_gain=gain,
-        initial_error=initial_error, kinetic_energy=kinetic_energy, psi_rate=psi_rate,
-        integrator=integrator, gravity=gravity,
-        drift_compensation=bool(sim.get("drift_compensation", True)),
-        directions=tuple(DIRECTIONS[i] for i in rows), on_collision=on_collision,
-        waypoints=waypoints, speed_limit=speed_limit, closures=closures, **numbers)
+    integrator = sim.read("integrator", "radau" if mode == "reconfigure" else "rk4")
+    return {"duration": duration, "dt": dt, **tols, "integrator": integrator,
+            "gravity": sim.read("gravity", [0.0, 0.0, 0.0]),
+            "drift_compensation": sim.read("drift_compensation", True)}
 
 
-def _closures(raw: dict, src: str) -> tuple[dict, ...]:
+def _closures(top: Fields) -> tuple[dict, ...]:
     """The [[closure]] tables (structure and kinds; the frames are checked on the model)."""
-    from ..chain.closures import KINDS, POINT_DIRECTIONS, WELD_DIRECTIONS
-
-    items = raw.get("closure", [])
     out = []
-    for i, c in enumerate(items):
-        check_keys(c, CLOSURE_KEYS, src, f"closure[{i}].")
+    entries = SCHEMA.fields["closure"].entries(top.src, "closure", top.get("closure", []))
+    for i, c in enumerate(entries):
         if "frame" not in c:
-            raise ReconfsimError.at(src, f"closure[{i}].frame", "required: a frame of the arm")
-        kind = c.get("kind", "point")
-        if kind not in KINDS:
-            raise ReconfsimError.at(src, f"closure[{i}].kind", f"must be one of "
-                                    f"{', '.join(KINDS)}, got {show(kind)}")
-        for key in ("name", "frame", "to"):
-            if key in c:
-                text(src, f"closure[{i}].{key}", c[key], MAX_NAME)
+            raise ReconfsimError.at(c.src, c.at("frame"), "required: a frame of the arm")
+        kind = c.read("kind", "point")
+        texts = {key: c.read(key) for key in ("name", "frame", "to") if key in c}
         axes = WELD_DIRECTIONS if kind == "weld" else POINT_DIRECTIONS
-        directions = c.get("directions", axes)
+        directions = c.read("directions", list(axes))
         if (not directions or len(set(directions)) != len(directions)
                 or not set(directions) <= set(axes)):
-            raise ReconfsimError.at(src, f"closure[{i}].directions", f"must be distinct, "
-                                    f"non-empty, from {', '.join(axes)}; got {show(directions)}")
-        out.append({"name": c.get("name", f"closure{i}"), "frame": c["frame"],
-                    "to": c.get("to"), "kind": kind, "directions": tuple(directions)})
+            raise ReconfsimError.at(c.src, c.at("directions"), f"must be distinct, non-empty, "
+                                    f"from {', '.join(axes)}; got {show(directions)}")
+        out.append({"name": texts.get("name", f"closure{i}"), "frame": texts["frame"],
+                    "to": texts.get("to"), "kind": kind, "directions": tuple(directions)})
     return tuple(out)
 
 
-def _path(target: dict, src: str, psi0: dict, unlocked: tuple[str, ...]) -> tuple[tuple, dict]:
+def _path(target: Fields, psi0: dict, unlocked: tuple[str, ...]) -> tuple[tuple, dict]:
     """(waypoints, speed_limit) of ``[target]``: each waypoint completed from the previous one
     (the first from psi0); the limits > 0 per unlocked coordinate."""
+    src = target.src
     raw_points = target.get("waypoints", [])
     if raw_points and "speed_limit" not in target:
         raise ReconfsimError.at(src, "target.speed_limit", "required with target.waypoints: "
                                 "a number or a table per coordinate [m/s, rad/s]")
     limits: dict = {}
     if "speed_limit" in target:
-        value = target["speed_limit"]
-        limits = (_psi_table(src, "target.speed_limit", value, unlocked)
-                  if isinstance(value, dict) else
-                  {n: _finite(src, "target.speed_limit", value) for n in unlocked})
+        limits = per_coordinate(target, "speed_limit", unlocked)
         missing = [n for n in unlocked if n not in limits]
         if missing:
             raise ReconfsimError.at(src, "target.speed_limit", "needs every unlocked "
@@ -403,9 +355,6 @@ def _path(target: dict, src: str, psi0: dict, unlocked: tuple[str, ...]) -> tupl
                                         f"{n} = {v:g}")
     points, previous = [], {n: psi0[n] for n in unlocked}
     for i, wp in enumerate(raw_points):
-        if not isinstance(wp, dict):
-            raise ReconfsimError.at(src, f"target.waypoints[{i}]", "must be a table, e.g. "
-                                    "{ L1 = 1.5, alpha1 = 1.0 }")
-        previous = {**previous, **_psi_table(src, f"target.waypoints[{i}]", wp, unlocked)}
+        previous = {**previous, **PSI.read(src, f"target.waypoints[{i}]", wp, unlocked)}
         points.append(previous)
     return tuple(points), limits

@@ -6,13 +6,15 @@ from __future__ import annotations
 
 from importlib import resources
 from pathlib import Path
-from typing import Any
 
 from ..core.errors import ReconfsimError
-from ..core.validation import check_keys, parse_override, read_toml
-from .arm import SCHEMA, Scenario, from_dict
+from ..core.validation import Choice, Table, parse_override, read_toml
+from .arm import MODES, SCHEMA, Scenario, from_dict
 
 SCENARIO_FILES = "reconfsim.scenario_files"
+# The modes a file may say it has: the arm's, or a mechanism's (a mission has none: its
+# [[phase]] list says what it is)
+FILE_MODE = Choice(MODES + ("mechanism",))
 
 
 def builtin_names(package: str = SCENARIO_FILES) -> list[str]:
@@ -47,7 +49,7 @@ def load(name_or_path: str, overrides: list[str] | None = None) -> Scenario:
 
         for item in overrides or []:
             apply_override(raw, item, src, mech.SCHEMA)
-        check_keys(raw, mech.SCHEMA, src, "")
+        mech.SCHEMA.check(src, "", raw)
         sim = dict(raw.get("sim", {}))
         sim.setdefault("integrator", "radau")  # closed chains are stiff in general
         settings = from_dict({"mode": "free", "sim": sim}, src)  # the arm's checks of [sim]
@@ -59,27 +61,27 @@ def load(name_or_path: str, overrides: list[str] | None = None) -> Scenario:
         for item in overrides or []:
             apply_phase_override(raw, item, src)
         return phases.from_dict(raw, src, default_name=path.stem)
+    # a mode of no kind ("Mechanism") is said here, before the arm's keys are checked
+    FILE_MODE.check(src, "mode", raw.get("mode", "reconfigure"))
     for item in overrides or []:
         apply_override(raw, item, src)
     return from_dict(raw, src, default_name=path.stem)
 
 
-def apply_override(raw: dict, item: str, src: str, schema: dict | None = None) -> None:
+def apply_override(raw: dict, item: str, src: str, schema: Table = SCHEMA) -> None:
+    """Apply one ``--set TABLE.KEY=VALUE`` to the parsed file of a single run or a mechanism
+    (``schema``); a key the schema does not have is named with ``--set``, not blamed on the
+    file, and the value is checked with the file's."""
     parts, parsed = parse_override(item, src)
-    key = ".".join(parts)
-    tables, last = parts[:-1], parts[-1]
-    schema: Any = SCHEMA if schema is None else schema
-    for i, part in enumerate(tables + [last]):
-        # a typo on the command line is named there, not blamed on the file
-        if isinstance(schema, dict):
-            if part not in schema:
-                where = ".".join(tables[:i] + [part])
-                raise ReconfsimError.at("--set", where, "unknown key; allowed: "
-                                        + ", ".join(schema))
-            schema = schema[part]
+    kind = schema
+    for i, part in enumerate(parts):
+        if isinstance(kind, Table) and kind.fields is not None:
+            if part not in kind.fields:
+                raise ReconfsimError.at("--set", ".".join(parts[:i + 1]), kind.unknown(part))
+            kind = kind.fields[part]
     node = raw
-    for t in tables:
-        node = node.setdefault(t, {})
+    for table in parts[:-1]:
+        node = node.setdefault(table, {})
         if not isinstance(node, dict):
-            raise ReconfsimError.at(src, key, "is not a table")
-    node[last] = parsed
+            raise ReconfsimError.at(src, ".".join(parts), "is not a table")
+    node[parts[-1]] = parsed

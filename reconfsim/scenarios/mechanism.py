@@ -29,11 +29,10 @@ Schema (every key optional unless noted; unknown keys are errors; SI units, radi
 from __future__ import annotations
 
 import math
-import re
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pinocchio as pin
@@ -44,50 +43,45 @@ from ..chain.forces import JointTorque, Spring
 from ..chain.mechanism import Mechanism, MechanismSystem, initial_state
 from ..chain.stepping import IntegratorSettings
 from ..core.errors import ReconfsimError
-from ..core.validation import (NUMBER, NUMBER_TABLE, NUMBERS, SIM_SCHEMA, STRING, STRINGS, TABLES,
-                               check_keys, number, one_of, show, text)
+from ..core.validation import (Fields, Number, Numbers, NumberTable, Strings, Table, Tables, Text,
+                               one_of, show)
+from .arm import DESCRIPTION, MAX_NAME, NAME, SIM
 
 if TYPE_CHECKING:  # annotations only: scenarios.load imports this module
     from .. import scenarios
 
-CLOSURE_KEYS = {"name": STRING, "frame": STRING, "to": STRING, "kind": STRING,
-                "directions": STRINGS, "position": NUMBERS, "rpy": NUMBERS}
-SPRING_KEYS = {"a": STRING, "b": STRING, "stiffness": NUMBER, "rest_length": NUMBER,
-               "damping": NUMBER}
-TORQUE_KEYS = {"joint": STRING, "value": NUMBER, "amplitude": NUMBER, "frequency": NUMBER,
-               "phase": NUMBER}
-SCHEMA: dict[str, Any] = {
-    "name": STRING, "description": STRING, "mode": STRING,
-    "model": {"file": STRING, "args": NUMBER_TABLE},
-    "closure": TABLES, "spring": TABLES, "torque": TABLES,
-    "initial": {"q": NUMBER_TABLE, "v": NUMBER_TABLE, "testset_q": NUMBERS},
-    "testset": {"names": STRINGS, "joints": STRINGS, "offsets": NUMBERS, "t": NUMBER,
-                "q": NUMBERS, "qdd0": NUMBERS, "lambda0": NUMBERS, "lambda_sign": NUMBER,
-                "source": STRING},
-    "sim": SIM_SCHEMA,
-}
-# Physical bounds (lo, hi) of a mechanism's numbers, SI units, by key without its index: they
-# keep the arithmetic finite (a 1e308 N/m spring overflows its energy) and admit every
-# laboratory mechanism (Andrews': c0 = 4530 N/m, mom = 0.033 N m, q''(0) ~ 1.4e4 rad/s^2).
-BOUNDS: dict[str, tuple[float, float]] = {
-    "closure.position": (-1e3, 1e3), "closure.rpy": (-100.0, 100.0),        # [m], [rad]
-    "spring.stiffness": (0.0, 1e9), "spring.rest_length": (0.0, 1e3),       # [N/m], [m]
-    "spring.damping": (0.0, 1e9),                                           # [N s/m]
-    "torque.value": (-1e6, 1e6), "torque.amplitude": (-1e6, 1e6),           # [N m]
-    "torque.frequency": (0.0, 1e4), "torque.phase": (-100.0, 100.0),        # [Hz], [rad]
-    "initial.q": (-100.0, 100.0), "initial.v": (-1e3, 1e3),                 # [rad or m](/s)
-    "initial.testset_q": (-100.0, 100.0), "testset.offsets": (-100.0, 100.0),
-    "testset.t": (0.0, 1e7), "testset.q": (-1e6, 1e6),                      # [s], reference
-    "testset.qdd0": (-1e12, 1e12), "testset.lambda0": (-1e12, 1e12),
-    "testset.lambda_sign": (-1.0, 1.0),
-}
-MAX_NAME = 100  # characters of a name (it names the result folder), as the arm's
-
-
-def _finite(src: str, key: str, value: Any) -> float:
-    """A finite float within :data:`BOUNDS` of ``key`` (its indices dropped) or of its table."""
-    plain = re.sub(r"\[\d+\]", "", key)
-    return number(src, key, value, BOUNDS.get(plain) or BOUNDS.get(plain.rsplit(".", 1)[0]))
+# The keys of a mechanism, SI units, with bounds that keep the arithmetic finite (a 1e308 N/m
+# spring overflows its energy) and admit every laboratory mechanism (Andrews': c0 = 4530 N/m,
+# mom = 0.033 N m, q''(0) ~ 1.4e4 rad/s^2). A closure's kind and directions, and the frames, are
+# checked on the model (reconfsim.chain.closures).
+LABEL = Text(MAX_NAME)  # the name of a frame, a joint, a closure, a reference's coordinate
+NO_JOINTS = "none (the model has no joints)"
+CLOSURE = Table({"name": LABEL, "frame": LABEL, "to": LABEL, "kind": Text(),
+                 "directions": Strings(),
+                 "position": Numbers(Number((-1e3, 1e3)), 3),                # [m]
+                 "rpy": Numbers(Number((-100.0, 100.0)), 3)})                # [rad]
+SPRING = Table({"a": LABEL, "b": LABEL,
+                "stiffness": Number((0.0, 1e9)), "rest_length": Number((0.0, 1e3)),  # [N/m], [m]
+                "damping": Number((0.0, 1e9))})                                     # [N s/m]
+TORQUE = Table({"joint": Text(),
+                "value": Number((-1e6, 1e6)), "amplitude": Number((-1e6, 1e6)),      # [N m]
+                "frequency": Number((0.0, 1e4)), "phase": Number((-100.0, 100.0))})  # [Hz], [rad]
+SCHEMA = Table({
+    "name": NAME, "description": DESCRIPTION, "mode": Text(),  # from_dict says what it must be
+    "model": Table({"file": Text(), "args": NumberTable(unknown="unknown xacro argument")}),
+    "closure": Tables(CLOSURE), "spring": Tables(SPRING), "torque": Tables(TORQUE),
+    "initial": Table({"q": NumberTable(Number((-100.0, 100.0)), "unknown joint"),  # [rad or m]
+                      "v": NumberTable(Number((-1e3, 1e3)), "unknown joint"),      # per s
+                      "testset_q": Numbers(Number((-100.0, 100.0)))}),
+    "testset": Table({"names": Strings(), "joints": Strings(),
+                      "offsets": Numbers(Number((-100.0, 100.0))),   # [rad or m]
+                      "t": Number((0.0, 1e7)),                       # [s]
+                      "q": Numbers(Number((-1e6, 1e6))),             # the reference's values
+                      "qdd0": Numbers(Number((-1e12, 1e12))),
+                      "lambda0": Numbers(Number((-1e12, 1e12))),
+                      "lambda_sign": Number((-1.0, 1.0)), "source": DESCRIPTION}),
+    "sim": SIM,
+})
 
 
 @dataclass(frozen=True)
@@ -145,26 +139,12 @@ class MechanismScenario:
         return self.sim.integrator
 
 
-def _numbers(src: str, key: str, value: Any, n: int | None = None) -> tuple[float, ...]:
-    if not isinstance(value, list) or (n is not None and len(value) != n):
-        raise ReconfsimError.at(src, key, f"must be an array of {n or 'some'} numbers, got "
-                                f"{show(value)}")
-    return tuple(_finite(src, f"{key}[{i}]", x) for i, x in enumerate(value))
-
-
-def _table_list(raw: dict, key: str, keys: dict, src: str) -> list[dict]:
-    items = raw.get(key, [])
-    if not isinstance(items, list) or not all(isinstance(x, dict) for x in items):
-        raise ReconfsimError.at(src, key, f"must be an array of tables ([[{key}]])")
-    for i, item in enumerate(items):
-        check_keys(item, keys, src, f"{key}[{i}].")
-    return items
-
-
-def _model_urdf(src: str, folder: Path, table: dict) -> tuple[str, str]:
+def _model_urdf(table: Fields, folder: Path) -> tuple[str, str]:
+    """The URDF of ``[model]`` (a xacro expanded with its arguments) and the file's name."""
+    src = table.src
     if "file" not in table:
         raise ReconfsimError.at(src, "model.file", "required: a .urdf or .xacro file")
-    name = table["file"]
+    name = table.get("file")
     shipped = Path(str(resources.files("reconfsim.models") / name))
     path = shipped if shipped.is_file() and "/" not in name else folder / name
     if not path.is_file():
@@ -172,13 +152,10 @@ def _model_urdf(src: str, folder: Path, table: dict) -> tuple[str, str]:
                                 "reconfsim/models nor next to the scenario)")
     args = table.get("args", {})
     if path.name.endswith(".xacro"):
-        declared = xacro_defaults(path)
-        for k, v in args.items():  # named here, by the scenario's key, not by the xacro file
-            if k not in declared:
-                raise ReconfsimError.at(src, f"model.args.{k}", "unknown xacro argument; "
-                                        "allowed: " + one_of(sorted(declared), f"none ({name} "
-                                                             "declares no <xacro:arg>)"))
-            number(src, f"model.args.{k}", v)
+        # named here, by the scenario's key, not by the xacro file; expanded as written (an
+        # integer stays one)
+        table.read("args", {}, sorted(xacro_defaults(path)), f"none ({name} declares no "
+                   "<xacro:arg>)")
         return expand_urdf(args, path), name
     if args:
         raise ReconfsimError.at(src, "model.args", "only a .xacro model takes arguments")
@@ -212,37 +189,36 @@ def _build_model(src: str, urdf: str) -> pin.Model:
     return model
 
 
-def _testset(src: str, table: dict) -> TestSet | None:
-    if not table:
+def _testset(ts: Fields, joints_allowed: list[str]) -> TestSet | None:
+    """The published reference of ``[testset]`` (None without one), its joints the model's."""
+    if not ts.values:
         return None
+    src = ts.src
     for key in ("names", "joints", "offsets"):
-        if key not in table:
+        if key not in ts:
             raise ReconfsimError.at(src, f"testset.{key}", "required with [testset]")
-    names = table["names"]
+    names, joints = ts.get("names"), ts.get("joints")
     n = len(names)
     if not n:
         raise ReconfsimError.at(src, "testset.names", "must name at least one reference "
                                 "coordinate")
-    joints = table["joints"]
-    if not all(isinstance(x, str) for x in names + joints) or len(joints) != n:
+    if len(joints) != n:
         raise ReconfsimError.at(src, "testset.joints", f"must name one joint per reference "
                                 f"coordinate ({n})")
     for key, items in (("names", names), ("joints", joints)):
         for i, x in enumerate(items):
-            text(src, f"testset.{key}[{i}]", x, MAX_NAME)
+            LABEL.read(src, f"testset.{key}[{i}]", x)
             if x in items[:i]:  # two coordinates compared with the same one: meaningless
                 raise ReconfsimError.at(src, f"testset.{key}[{i}]", f"{x!r} is also "
                                         f"testset.{key}[{items.index(x)}]; allowed: distinct "
                                         f"{key}")
-    offsets = _numbers(src, "testset.offsets", table["offsets"], n)
-    if ("t" in table) != ("q" in table):
+    offsets = ts.read("offsets", None, n)
+    if ("t" in ts) != ("q" in ts):
         raise ReconfsimError.at(src, "testset.t", "testset.t and testset.q go together")
-    t = _finite(src, "testset.t", table["t"]) if "t" in table else None
-    vectors = {k: _numbers(src, f"testset.{k}", table[k], n) if k in table else None
-               for k in ("q", "qdd0")}
+    t = ts.read("t") if "t" in ts else None
+    vectors = {k: ts.read(k, None, n) if k in ts else None for k in ("q", "qdd0")}
     # its length is the closures' row count, checked by prepare once they are built
-    vectors["lambda0"] = (_numbers(src, "testset.lambda0", table["lambda0"])
-                          if "lambda0" in table else None)
+    vectors["lambda0"] = ts.read("lambda0") if "lambda0" in ts else None
     for k in ("qdd0", "lambda0"):  # reported relative to the reference's largest entry
         if vectors[k] is not None and max(map(abs, vectors[k]), default=0.0) < 1e-12:
             raise ReconfsimError.at(src, f"testset.{k}", ("is empty" if not vectors[k] else
@@ -250,12 +226,16 @@ def _testset(src: str, table: dict) -> TestSet | None:
                                     "relative to the reference's largest entry; allowed: a "
                                     "reference with an entry of magnitude >= 1e-12, or no "
                                     f"testset.{k}")
-    sign = _finite(src, "testset.lambda_sign", table.get("lambda_sign", 1.0))
+    sign = ts.read("lambda_sign", 1.0)
     if sign not in (1.0, -1.0):
         raise ReconfsimError.at(src, "testset.lambda_sign", f"must be 1 or -1, got {sign:g}")
-    text(src, "testset.source", str(table.get("source", "")), 2000)
+    source = ts.read("source", "")
+    for i, j in enumerate(joints):
+        if j not in joints_allowed:
+            raise ReconfsimError.at(src, f"testset.joints[{i}]", f"no joint {j!r}; allowed: "
+                                    + one_of(joints_allowed, NO_JOINTS))
     return TestSet(tuple(names), tuple(joints), offsets, t, vectors["q"], vectors["qdd0"],
-                   vectors["lambda0"], sign, str(table.get("source", "")))
+                   vectors["lambda0"], sign, source)
 
 
 def from_dict(raw: dict, src: str, folder: Path, default_name: str,
@@ -263,81 +243,19 @@ def from_dict(raw: dict, src: str, folder: Path, default_name: str,
     """Validate a parsed mechanism scenario (see the module docstring) whose keys
     :func:`reconfsim.scenarios.load.load` checked against :data:`SCHEMA` and whose ``[sim]`` it
     validated into ``settings``."""
-    check_keys(raw, SCHEMA, src, "")
+    SCHEMA.check(src, "", raw)
     if raw.get("mode") != "mechanism":  # a --set mode=... after the kind was chosen
         raise ReconfsimError.at(src, "mode", f"must be \"mechanism\" in a mechanism scenario, "
                                 f"got {show(raw.get('mode'))}; allowed: \"mechanism\" (an arm "
                                 "scenario is another file)")
-    name = raw.get("name", default_name)
-    text(src, "name", name, MAX_NAME)
-    text(src, "description", raw.get("description", ""), 2000)
-    urdf, model_file = _model_urdf(src, folder, raw.get("model", {}))
-    model = _build_model(src, urdf)
-    joint_names = list(model.names)[1:]
-    joints_allowed = one_of(joint_names, "none (the model has no joints)")
-
-    closures = []
-    for i, c in enumerate(_table_list(raw, "closure", CLOSURE_KEYS, src)):
-        if "frame" not in c:
-            raise ReconfsimError.at(src, f"closure[{i}].frame", "required")
-        for key in ("name", "frame", "to"):
-            if key in c:
-                text(src, f"closure[{i}].{key}", c[key], MAX_NAME)
-        named, label = [x["name"] for x in closures], c.get("name", f"closure{i}")
-        if label in named:  # rows and results are labelled by name
-            raise ReconfsimError.at(src, f"closure[{i}].name", f"{label!r} is also "
-                                    f"closure[{named.index(label)}]'s; allowed: distinct names")
-        kind = c.get("kind", "point")
-        spec = {"name": c.get("name", f"closure{i}"), "frame": c["frame"], "to": c.get("to"),
-                "kind": kind, "directions": tuple(c.get("directions", WELD_DIRECTIONS if kind
-                                                          == "weld" else POINT_DIRECTIONS)),
-                "position": _numbers(src, f"closure[{i}].position", c["position"], 3)
-                if "position" in c else None,
-                "rpy": _numbers(src, f"closure[{i}].rpy", c["rpy"], 3) if "rpy" in c else None}
-        closures.append(spec)
-    springs = []
-    for i, s in enumerate(_table_list(raw, "spring", SPRING_KEYS, src)):
-        for key in ("a", "b"):
-            if key not in s:
-                raise ReconfsimError.at(src, f"spring[{i}].{key}", "required: a frame name")
-            text(src, f"spring[{i}].{key}", s[key], MAX_NAME)
-        values = {k: _finite(src, f"spring[{i}].{k}", s.get(k, 0.0))
-                  for k in ("stiffness", "rest_length", "damping")}
-        for k, x in values.items():
-            if x < 0:
-                raise ReconfsimError.at(src, f"spring[{i}].{k}", f"must be >= 0, got {x:g}")
-        springs.append(Spring(s["a"], s["b"], **values))
-    torques = []
-    for i, tq in enumerate(_table_list(raw, "torque", TORQUE_KEYS, src)):
-        if tq.get("joint") not in joint_names:
-            raise ReconfsimError.at(src, f"torque[{i}].joint", "required, one of "
-                                    + joints_allowed)
-        values = {k: _finite(src, f"torque[{i}].{k}", tq.get(k, 0.0))
-                  for k in ("value", "amplitude", "frequency", "phase")}
-        torques.append(JointTorque(tq["joint"], **values))
-
-    testset = _testset(src, raw.get("testset", {}))
-    if testset is not None:
-        for i, j in enumerate(testset.joints):
-            if j not in joint_names:
-                raise ReconfsimError.at(src, f"testset.joints[{i}]", f"no joint {j!r}; "
-                                        "allowed: " + joints_allowed)
-    initial = raw.get("initial", {})
-    q0, v0 = {}, {}
-    for key, out in (("q", q0), ("v", v0)):
-        for j, x in initial.get(key, {}).items():
-            if j not in joint_names:
-                raise ReconfsimError.at(src, f"initial.{key}.{j}", "unknown joint; allowed: "
-                                        + joints_allowed)
-            out[j] = _finite(src, f"initial.{key}.{j}", x)
-    testset_q0 = None
-    if "testset_q" in initial:
-        if testset is None or q0:
-            raise ReconfsimError.at(src, "initial.testset_q", "needs [testset] and excludes "
-                                    "initial.q")
-        testset_q0 = _numbers(src, "initial.testset_q", initial["testset_q"],
-                              len(testset.names))
-
+    top = SCHEMA.open(src, "", raw)
+    name, description = top.read("name", default_name), top.read("description", "")
+    urdf, model_file = _model_urdf(top.table("model"), folder)
+    joint_names = list(_build_model(src, urdf).names)[1:]
+    closures, springs = _closures(top), _springs(top)
+    torques = _torques(top, joint_names)
+    testset = _testset(top.table("testset"), joint_names)
+    q0, v0, testset_q0 = _initial(top.table("initial"), joint_names, testset)
     if testset is not None and testset.t is not None:
         k = round(testset.t / settings.dt)
         if not (abs(k * settings.dt - testset.t) <= 1e-9 * testset.t
@@ -345,10 +263,69 @@ def from_dict(raw: dict, src: str, folder: Path, default_name: str,
             raise ReconfsimError.at(src, "testset.t", f"{testset.t:g} s must be a sample time "
                                     f"(a multiple of sim.dt) within sim.duration")
     return MechanismScenario(
-        name=name, source=src, description=raw.get("description", ""),
-        urdf=urdf, closures=tuple(closures), springs=tuple(springs), torques=tuple(torques),
+        name=name, source=src, description=description,
+        urdf=urdf, closures=closures, springs=springs, torques=torques,
         q0=q0, v0=v0, testset_q0=testset_q0, testset=testset, sim=settings,
         model_file=model_file)
+
+
+def _closures(top: Fields) -> tuple[dict, ...]:
+    """The [[closure]] tables, by distinct names (their kinds, directions and frames are checked
+    on the model, when the closure set is built)."""
+    out: list[dict] = []
+    entries = SCHEMA.fields["closure"].entries(top.src, "closure", top.get("closure", []))
+    for i, c in enumerate(entries):
+        if "frame" not in c:
+            raise ReconfsimError.at(c.src, c.at("frame"), "required")
+        texts = {key: c.read(key) for key in ("name", "frame", "to") if key in c}
+        named, label = [x["name"] for x in out], texts.get("name", f"closure{i}")
+        if label in named:  # rows and results are labelled by name
+            raise ReconfsimError.at(c.src, c.at("name"), f"{label!r} is also "
+                                    f"closure[{named.index(label)}]'s; allowed: distinct names")
+        kind = c.get("kind", "point")
+        axes = WELD_DIRECTIONS if kind == "weld" else POINT_DIRECTIONS
+        out.append({"name": label, "frame": texts["frame"], "to": texts.get("to"), "kind": kind,
+                    "directions": tuple(c.get("directions", axes)),
+                    "position": c.read("position") if "position" in c else None,
+                    "rpy": c.read("rpy") if "rpy" in c else None})
+    return tuple(out)
+
+
+def _springs(top: Fields) -> tuple[Spring, ...]:
+    """The [[spring]] tables (their frames are checked on the model)."""
+    springs = []
+    for s in SCHEMA.fields["spring"].entries(top.src, "spring", top.get("spring", [])):
+        for key in ("a", "b"):
+            if key not in s:
+                raise ReconfsimError.at(s.src, s.at(key), "required: a frame name")
+            s.read(key)
+        values = {k: s.read(k, 0.0) for k in ("stiffness", "rest_length", "damping")}
+        springs.append(Spring(s.get("a"), s.get("b"), **values))
+    return tuple(springs)
+
+
+def _torques(top: Fields, joint_names: list[str]) -> tuple[JointTorque, ...]:
+    """The [[torque]] tables, each on a joint of the model."""
+    torques = []
+    for tq in SCHEMA.fields["torque"].entries(top.src, "torque", top.get("torque", [])):
+        if tq.get("joint") not in joint_names:
+            raise ReconfsimError.at(tq.src, tq.at("joint"), "required, one of "
+                                    + one_of(joint_names, NO_JOINTS))
+        values = {k: tq.read(k, 0.0) for k in ("value", "amplitude", "frequency", "phase")}
+        torques.append(JointTorque(tq.get("joint"), **values))
+    return tuple(torques)
+
+
+def _initial(initial: Fields, joint_names: list[str], testset: TestSet | None) -> tuple:
+    """(q0, v0 by joint name, the initial coordinates in the reference's or None) of
+    ``[initial]``."""
+    q0, v0 = (initial.read(key, {}, joint_names, NO_JOINTS) for key in ("q", "v"))
+    if "testset_q" not in initial:
+        return q0, v0, None
+    if testset is None or q0:
+        raise ReconfsimError.at(initial.src, "initial.testset_q", "needs [testset] and excludes "
+                                "initial.q")
+    return q0, v0, initial.read("testset_q", None, len(testset.names))
 
 
 @dataclass

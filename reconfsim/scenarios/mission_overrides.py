@@ -6,8 +6,8 @@ from __future__ import annotations
 
 from ..arm.model import default_model_path, xacro_defaults
 from ..core.errors import ReconfsimError
-from ..core.validation import parse_override, show
-from .mission import PHASE_KEYS, TABLE_KEYS, TOP_KEYS
+from ..core.validation import Table, one_of, parse_override, show
+from .mission import MISSION, PHASES
 
 
 def apply_override(raw: dict, item: str, src: str) -> None:
@@ -34,21 +34,25 @@ def apply_override(raw: dict, item: str, src: str) -> None:
         if n >= len(phases) or not isinstance(phases[n], dict):
             raise ReconfsimError.at("--set", head, f"no such phase in {src}; allowed: {indices}")
         kind = phases[n].get("kind")
-        allowed = (PHASE_KEYS.get(kind, set()) if isinstance(kind, str) else set()) | {"name"}
+        table = PHASES.get(kind) if isinstance(kind, str) else None
+        allowed = [k for k in table.fields if k != "kind"] if table else ["name"]
         if len(parts) < 2 or parts[1] not in allowed:
             raise ReconfsimError.at("--set", key, f"phase[{n}] is a {show(kind)} phase: its "
-                                    "keys are " + ", ".join(sorted(allowed)))
+                                    "keys are " + ", ".join(allowed))
         node, rest = phases[n], parts[1:]
     else:
-        top = sorted(TOP_KEYS - {"phase"})
+        top = [k for k in MISSION.fields if k != "phase"]
         if head not in top:
             raise ReconfsimError.at("--set", head, "unknown key; allowed: " + ", ".join(top)
                                     + f", {indices}")
-        inner = (set(xacro_defaults(default_model_path())) if head == "model"
-                 else TABLE_KEYS.get(head))
-        if inner is not None and len(parts) > 1 and parts[1] not in inner:
-            raise ReconfsimError.at("--set", ".".join(parts[:2]), "unknown key; allowed: "
-                                    + ", ".join(sorted(inner)))
+        inner = MISSION.fields[head]
+        if len(parts) > 1 and head == "model":
+            names = sorted(xacro_defaults(default_model_path()))
+            if parts[1] not in names:
+                raise ReconfsimError.at("--set", ".".join(parts[:2]), "unknown key; allowed: "
+                                        + one_of(names))
+        elif len(parts) > 1 and isinstance(inner, Table) and parts[1] not in inner.fields:
+            raise ReconfsimError.at("--set", ".".join(parts[:2]), inner.unknown(parts[1]))
         node, rest = raw, parts
     for part in rest[:-1]:
         node = node.setdefault(part, {})

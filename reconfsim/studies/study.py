@@ -34,14 +34,25 @@ from pathlib import Path
 from typing import Any
 
 from ..core.errors import ReconfsimError
-from ..core.validation import Kind, number, one_of, read_toml, show, text
+from ..core.validation import (Choice, Fields, Integer, Key, Number, NumberTable, Strings, Table,
+                               Tables, Text, one_of, read_toml, show)
 
-SPEC_KEYS = ("name", "description", "scenario", "set", "grid", "random", "mark")
-RANDOM_KEYS = ("low", "high", "scale")
 SCALES = ("linear", "log")
 # A bound that keeps a study's table in memory (a row is ~1 kB) and its resolution quick.
 MAX_POINTS = 1_000_000
 MAX_NAME = 100          # characters of a study's name (it names the default result folder)
+LABEL = Text(MAX_NAME)  # a study's name, its mark's label
+SPEC = Table({
+    "name": LABEL, "description": Text(2000), "scenario": Text(),
+    "set": Strings(label="array of \"TABLE.KEY=VALUE\" strings"),
+    # their keys are the scenario's, checked by its schema
+    "grid": Table(label="table of key = [values]"),
+    "random": Table(label="table of count, seed and key = { low, high, scale }"),
+    "mark": Table(label="table of varied key = value and a label"),
+})
+RANGE = Table({"low": Number(), "high": Number(), "scale": Choice(SCALES)},
+              label="table { low = ..., high = ..., scale = \"linear\" | \"log\" }")
+COUNT, SEED = Integer(1), Integer(0)  # draws, and numpy's seed
 
 
 @dataclass(frozen=True)
@@ -94,11 +105,11 @@ def resolve(name_or_path: str) -> Path:
     return packaged(name_or_path, STUDY_FILES, "spec")
 
 
-def _schema_kind(src: str, where: str, key: str) -> Any:
-    """The scenario schema's type of ``key`` ("table.key"): float for model arguments and for
-    the entries of psi tables (``target.psi.L1``)."""
+def _schema_kind(src: str, where: str, key: str) -> Key:
+    """The scenario schema's key at ``key`` ("table.key"): a number for a model argument and
+    for an entry of a psi table (``target.psi.L1``)."""
     from ..arm.model import default_model_path, xacro_defaults
-    from ..scenarios.arm import PSI_NAMES, SCHEMA
+    from ..scenarios.arm import MODEL, PSI_NAMES, SCHEMA
 
     parts = key.split(".")
     if parts[0] == "model" and len(parts) >= 2:
@@ -108,68 +119,30 @@ def _schema_kind(src: str, where: str, key: str) -> Any:
                 "a model argument is a number, not a table"
             raise ReconfsimError.at(src, where, f"{what}; allowed: model."
                                     + ", model.".join(sorted(allowed)))
-        return float
-    kind: Any = SCHEMA
+        return MODEL.entry(parts[1])
+    kind: Key = SCHEMA
     for i, part in enumerate(parts):
         prefix = ".".join(parts[:i])
-        if kind is dict or kind == (float, dict):  # a table of numbers by psi name
+        by_name = [k for k in getattr(kind, "alternatives", (kind,)) if isinstance(k, NumberTable)]
+        if by_name:  # a table of numbers by psi name
             if i != len(parts) - 1 or part not in PSI_NAMES:
                 raise ReconfsimError.at(src, where, f"unknown key; allowed: {prefix}."
                                         + f", {prefix}.".join(PSI_NAMES))
-            return float
-        if not isinstance(kind, dict):
+            return by_name[0].entry(part)
+        if not isinstance(kind, Table):
             raise ReconfsimError.at(src, where, f"{prefix} is not a table")
-        if part not in kind:
-            names = [f"{prefix}.{k}" if prefix else k for k in kind]
+        if part not in kind.fields:
+            names = [f"{prefix}.{k}" if prefix else k for k in kind.fields]
             raise ReconfsimError.at(src, where, "unknown scenario key; allowed: "
                                     + ", ".join(names))
-        kind = _plain(kind[part])
-    if isinstance(kind, dict):
+        kind = kind.fields[part]
+    if isinstance(kind, Table):
         raise ReconfsimError.at(src, where, f"is a table; name one of its keys, e.g. "
-                                f"{key}.{next(iter(kind))}")
-    if isinstance(kind, Kind):  # the one kind with no plain type: an array of tables
+                                f"{key}.{next(iter(kind.fields))}")
+    if isinstance(kind, Tables) and isinstance(kind.entry, Table):
         raise ReconfsimError.at(src, where, f"{key} is an array of tables ([[{key}]]): its "
                                 "entries cannot be varied; allowed: the scenario's other keys")
     return kind
-
-
-def _plain(kind: Any) -> Any:
-    """The scenario schema's structural kinds (:mod:`reconfsim.core.validation`) as the plain types
-    a study checks its values against."""
-    from ..core import validation as v
-
-    plain = {v.NUMBER: float, v.NUMBER_TABLE: dict, v.NUMBER_OR_TABLE: (float, dict),
-             v.STRING: str, v.BOOLEAN: bool, v.STRINGS: list, v.NUMBERS: list,
-             v.TABLES_OF_NUMBERS: list}
-    return plain.get(kind, kind) if isinstance(kind, v.Kind) else kind
-
-
-def _is_number(value: Any) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool)
-
-
-_KIND_NAMES = {float: "number", dict: "table", list: "array", str: "string", bool: "boolean"}
-
-
-def _check_value(src: str, where: str, kind: Any, value: Any) -> None:
-    """Raise unless ``value`` is of the schema's ``kind`` (numbers finite, booleans not numbers)."""
-    kinds = kind if isinstance(kind, tuple) else (kind,)
-    if float in kinds and _is_number(value):
-        number(src, where, value)  # finite and in the float range (a 400-digit integer is not)
-        return
-    if any(k is not float and isinstance(value, k) for k in kinds):
-        return
-    names = " or ".join(_KIND_NAMES[k] for k in kinds)
-    article = "an" if names[0] in "aeiou" else "a"
-    raise ReconfsimError.at(src, where, f"must be {article} {names}, got {show(value)}")
-
-
-def _table(raw: dict, src: str, key: str, what: str) -> dict:
-    """The spec's table ``key`` (empty if absent), checked to be a table before it is read."""
-    value = raw.get(key, {})
-    if not isinstance(value, dict):
-        raise ReconfsimError.at(src, key, f"must be a table of {what}, got {show(value)}")
-    return dict(value)
 
 
 def load(name_or_path: str) -> Study:
@@ -180,93 +153,11 @@ def load(name_or_path: str) -> Study:
 
 def from_dict(raw: dict, src: str, default_name: str = "study") -> Study:
     """Validate a parsed spec; the base scenario with the fixed overrides must load."""
-    from .. import scenarios
-
-    for key in raw:
-        if key not in SPEC_KEYS:
-            raise ReconfsimError.at(src, key, "unknown key; allowed: " + ", ".join(SPEC_KEYS))
-    for key in ("name", "description", "scenario"):
-        if key in raw and not isinstance(raw[key], str):
-            raise ReconfsimError.at(src, key, f"must be a string, got {show(raw[key])}")
-    text(src, "name", raw.get("name", default_name), MAX_NAME)
-    text(src, "description", raw.get("description", ""), 2000)
-    if "scenario" not in raw:
-        raise ReconfsimError.at(src, "scenario", "required: a built-in scenario name or a path")
-    scenario = raw["scenario"]
-    if scenario not in scenarios.builtin_names() and not Path(scenario).is_file():
-        raise ReconfsimError.at(src, "scenario", f"{scenario!r}: no such file or built-in "
-                                "scenario; built-ins: " + ", ".join(scenarios.builtin_names()))
-    _check_arm(src, scenario)
-    fixed = raw.get("set", [])
-    if not isinstance(fixed, list) or not all(isinstance(s, str) for s in fixed):
-        raise ReconfsimError.at(src, "set", "must be an array of \"TABLE.KEY=VALUE\" strings")
-    for i, item in enumerate(fixed):
-        key, sep, _ = item.partition("=")
-        if not sep:
-            raise ReconfsimError.at(src, f"set[{i}]", f"expected TABLE.KEY=VALUE, got {item!r}")
-        _schema_kind(src, f"set[{i}]", key.strip())
-    try:
-        scenarios.load(scenario, fixed)
-    except ReconfsimError as exc:
-        raise ReconfsimError.at(src, "scenario", f"the base scenario with set does not load: "
-                                f"{exc}") from None
-
-    grid = _table(raw, src, "grid", "key = [values]")
-    for key, values in grid.items():
-        where = f"grid.{key}"
-        kind = _schema_kind(src, where, key)
-        if not isinstance(values, list):
-            raise ReconfsimError.at(src, where, f"must be an array of values, got "
-                                    f"{show(values)}")
-        if not values:
-            raise ReconfsimError.at(src, where, "is empty; give at least one value")
-        for i, value in enumerate(values):
-            _check_value(src, f"{where}[{i}]", kind, value)
-
-    rnd = _table(raw, src, "random", "count, seed and key = { low, high, scale }")
-    count, seed = rnd.pop("count", None), rnd.pop("seed", 0)
-    ranges = {}
-    for key, table in rnd.items():
-        where = f"random.{key}"
-        kind = _schema_kind(src, where, key)
-        if not isinstance(table, dict):
-            raise ReconfsimError.at(src, where, "must be a table { low = ..., high = ..., "
-                                    "scale = \"linear\" | \"log\" }")
-        for k in table:
-            if k not in RANDOM_KEYS:
-                raise ReconfsimError.at(src, f"{where}.{k}", "unknown key; allowed: "
-                                        + ", ".join(RANDOM_KEYS))
-        if float not in (kind if isinstance(kind, tuple) else (kind,)):
-            raise ReconfsimError.at(src, where, "draws numbers: the key must be numeric")
-        for k in ("low", "high"):
-            if k not in table:
-                raise ReconfsimError.at(src, f"{where}.{k}", "required")
-            _check_value(src, f"{where}.{k}", float, table[k])
-        lo, hi, scale = float(table["low"]), float(table["high"]), table.get("scale", "linear")
-        if scale not in SCALES:
-            raise ReconfsimError.at(src, f"{where}.scale", f"must be one of "
-                                    f"{', '.join(SCALES)}, got {scale!r}")
-        if lo > hi:
-            raise ReconfsimError.at(src, where, f"low must be <= high, got low = {lo:g}, "
-                                    f"high = {hi:g}")
-        if scale == "log" and not lo > 0:
-            raise ReconfsimError.at(src, f"{where}.low", f"must be > 0 for scale = \"log\", "
-                                    f"got {lo:g}")
-        if key in grid:
-            raise ReconfsimError.at(src, where, "is also in [grid]; vary a key in one only")
-        ranges[key] = (lo, hi, scale)
-    if ranges and count is None:
-        raise ReconfsimError.at(src, "random.count", "required with random keys: the number "
-                                "of draws, an integer >= 1")
-    if ranges or count is not None:
-        if not (isinstance(count, int) and not isinstance(count, bool) and count >= 1):
-            raise ReconfsimError.at(src, "random.count", f"must be an integer >= 1, got "
-                                    f"{show(count)}")
-        if not ranges:
-            raise ReconfsimError.at(src, "random", "count given but no key to draw")
-    if not (isinstance(seed, int) and not isinstance(seed, bool) and seed >= 0):
-        raise ReconfsimError.at(src, "random.seed", f"must be an integer >= 0, got "
-                                f"{show(seed)}")
+    spec = SPEC.open(src, "", raw)
+    name, description = spec.read("name", default_name), spec.read("description", "")
+    scenario, fixed = _base(spec)
+    grid = _grid(spec.table("grid"))
+    count, seed, ranges = _random(spec.table("random"), grid)
     if not grid and not ranges:
         raise ReconfsimError.at(src, "grid", "nothing to sweep: give [grid] values or "
                                 "[random] ranges")
@@ -278,22 +169,107 @@ def from_dict(raw: dict, src: str, default_name: str = "study") -> Study:
     if n > MAX_POINTS:
         raise ReconfsimError.at(src, "grid", f"gives {show(n)} points; allowed: at most "
                                 f"{MAX_POINTS}")
+    mark, label = _mark(spec.table("mark"), grid, ranges)
+    return Study(name=name, source=src, description=description, scenario=scenario,
+                 fixed=tuple(fixed), grid=grid, random=ranges, count=count or 0, seed=seed,
+                 mark=mark, mark_label=label, raw=copy.deepcopy(raw))
 
-    mark = _table(raw, src, "mark", "varied key = value and a label")
-    label = mark.pop("label", "")
-    if not isinstance(label, str):
-        raise ReconfsimError.at(src, "mark.label", f"must be a string, got {show(label)}")
-    text(src, "mark.label", label, MAX_NAME)
-    for key, value in mark.items():
+
+def _base(spec: Fields) -> tuple[str, list[str]]:
+    """(the base scenario, the fixed overrides of ``set``): an arm scenario that loads with
+    them."""
+    from .. import scenarios
+
+    src = spec.src
+    if "scenario" not in spec:
+        raise ReconfsimError.at(src, "scenario", "required: a built-in scenario name or a path")
+    scenario = spec.read("scenario")
+    if scenario not in scenarios.builtin_names() and not Path(scenario).is_file():
+        raise ReconfsimError.at(src, "scenario", f"{scenario!r}: no such file or built-in "
+                                "scenario; built-ins: " + ", ".join(scenarios.builtin_names()))
+    _check_arm(src, scenario)
+    fixed = spec.read("set", [])
+    for i, item in enumerate(fixed):
+        key, sep, _ = item.partition("=")
+        if not sep:
+            raise ReconfsimError.at(src, f"set[{i}]", f"expected TABLE.KEY=VALUE, got {item!r}")
+        _schema_kind(src, f"set[{i}]", key.strip())
+    try:
+        scenarios.load(scenario, fixed)
+    except ReconfsimError as exc:
+        raise ReconfsimError.at(src, "scenario", f"the base scenario with set does not load: "
+                                f"{exc}") from None
+    return scenario, fixed
+
+
+def _grid(grid: Fields) -> dict:
+    """``[grid]``: key -> its values, each of the scenario key's TOML type."""
+    for key, values in grid.values.items():
+        where = f"grid.{key}"
+        kind = _schema_kind(grid.src, where, key)
+        if not isinstance(values, list):
+            raise ReconfsimError.at(grid.src, where, f"must be an array of values, got "
+                                    f"{show(values)}")
+        if not values:
+            raise ReconfsimError.at(grid.src, where, "is empty; give at least one value")
+        for i, value in enumerate(values):
+            kind.check_type(grid.src, f"{where}[{i}]", value)
+    return dict(grid.values)
+
+
+def _random(rnd: Fields, grid: dict) -> tuple[int | None, int, dict]:
+    """(count, seed, key -> (low, high, scale)) of ``[random]``."""
+    src, ranges = rnd.src, {}
+    for key, table in rnd.values.items():
+        if key in ("count", "seed"):
+            continue
+        where = f"random.{key}"
+        kind = _schema_kind(src, where, key)
+        drawn = RANGE.open(src, where, table)
+        if float not in kind.types:
+            raise ReconfsimError.at(src, where, "draws numbers: the key must be numeric")
+        lo, hi = (_required(drawn, k) for k in ("low", "high"))
+        scale = drawn.read("scale", "linear")
+        if lo > hi:
+            raise ReconfsimError.at(src, where, f"low must be <= high, got low = {lo:g}, "
+                                    f"high = {hi:g}")
+        if scale == "log" and not lo > 0:
+            raise ReconfsimError.at(src, f"{where}.low", f"must be > 0 for scale = \"log\", "
+                                    f"got {lo:g}")
+        if key in grid:
+            raise ReconfsimError.at(src, where, "is also in [grid]; vary a key in one only")
+        ranges[key] = (lo, hi, scale)
+    count = rnd.get("count")
+    if ranges and count is None:
+        raise ReconfsimError.at(src, "random.count", "required with random keys: the number "
+                                "of draws, an integer >= 1")
+    if ranges or count is not None:
+        COUNT.check(src, "random.count", count)
+        if not ranges:
+            raise ReconfsimError.at(src, "random", "count given but no key to draw")
+    seed = rnd.get("seed", 0)
+    SEED.check(src, "random.seed", seed)
+    return count, seed, ranges
+
+
+def _required(table: Fields, key: str) -> float:
+    if key not in table:
+        raise ReconfsimError.at(table.src, table.at(key), "required")
+    return table.read(key)
+
+
+def _mark(mark: Fields, grid: dict, ranges: dict) -> tuple[dict, str]:
+    """(key -> value, label) of ``[mark]``: a point of the varied keys, in the swept ones."""
+    src = mark.src
+    label = LABEL.read(src, "mark.label", mark.get("label", ""))
+    point = {k: v for k, v in mark.values.items() if k != "label"}
+    for key, value in point.items():
         if key not in grid and key not in ranges:
             raise ReconfsimError.at(src, f"mark.{key}", "not a varied key; allowed: "
                                     + ", ".join(list(grid) + list(ranges)))
-        _check_value(src, f"mark.{key}", _schema_kind(src, f"mark.{key}", key), value)
+        _schema_kind(src, f"mark.{key}", key).check_type(src, f"mark.{key}", value)
         _check_marked(src, key, value, grid, ranges)
-    return Study(name=raw.get("name", default_name), source=src,
-                 description=raw.get("description", ""), scenario=scenario,
-                 fixed=tuple(fixed), grid=grid, random=ranges, count=count or 0, seed=seed,
-                 mark=mark, mark_label=label, raw=copy.deepcopy(raw))
+    return point, label
 
 
 def _check_arm(src: str, scenario: str) -> None:
