@@ -110,6 +110,30 @@ def test_a_varied_key_is_checked_for_its_toml_type_only():
         SCHEMA.fields["n"].check_type("s.toml", "grid.n[0]", 10**400)
 
 
+def verdict(scenario: str, overrides: list[str]) -> str | None:
+    """None if ``scenario`` loads with ``overrides``, else its refusal after the file's name."""
+    try:
+        load(scenario, overrides)
+    except ReconfsimError as exc:
+        return str(exc).split(": ", 1)[1]
+    return None
+
+
+@pytest.mark.parametrize("item, refused", [
+    ("sim.rtol=1.0", "sim.rtol: must be in [2.22045e-14, 1), got 1"),  # it controls nothing
+    ("sim.max_step=inf", None),                                          # no limit
+    ("sim.dt=-0.005", "sim.dt: must be > 0, got -0.005"),
+    ("sim.atol=1e-16", "sim.atol: must be in [1e-15, 1], got 1e-16"),
+    ("sim.integrator=RK4", "sim.integrator: must be one of rk4, adaptive, radau, got 'RK4'"),
+    ("sim.gravity=[0.0, 0.0]", "sim.gravity: must hold 3 numbers [m/s^2], got 2"),
+])
+def test_the_sim_table_is_read_alike_in_every_kind(item, refused):
+    """[sim] is declared once: a mission accepted rtol = 1 and refused max_step = inf, which a
+    single run refuses and accepts."""
+    assert {name: verdict(name, [item]) for name in ("unfold", "mission", "andrews")} == \
+        dict.fromkeys(("unfold", "mission", "andrews"), refused)
+
+
 def test_the_mode_of_a_file_decides_its_kind():
     """A mode of no kind is refused at mode, with the modes a file may have."""
     with pytest.raises(ReconfsimError, match=r"^unfold\.toml: mode: must be one of reconfigure, "

@@ -36,7 +36,6 @@ cylinder unlocked, ``lock`` right after a ``reconfigure``, ``undock`` docked and
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -47,8 +46,7 @@ from ..arm.model import CANONICAL_PSI0, CYLINDERS, default_model_path, xacro_def
 from ..core.errors import ReconfsimError
 from ..core.validation import (Choice, Either, Fields, Flag, Number, Numbers, Strings, Subset,
                                Table, Tables, Text)
-from .arm import (ANGLES, GAIN, GAINS, MAX_NAME, MODEL, NAME, ON_COLLISION, PSI, PSI_NAMES,
-                  RTOL_RANGE)
+from .arm import ANGLES, GAIN, GAINS, MAX_NAME, MODEL, NAME, ON_COLLISION, PSI, PSI_NAMES
 from .arm import SCHEMA as ARM_SCHEMA
 from .arm import SIM, gains
 
@@ -75,9 +73,8 @@ MISSION = Table({
     "initial": Table({"theta": ANGLES, "psi": PSI,
                       "psi_hat_error": ARM_SCHEMA.fields["estimator"].fields["initial_error"],
                       "docked": Flag()}),
-    "sim": Table({**{k: SIM.fields[k] for k in ("dt", "gravity", "integrator", "atol")},
-                  "rtol": Number(RTOL_RANGE, positive=True),
-                  "max_step": Number((1e-9, math.inf), positive=True)}),
+    "sim": Table({k: SIM.fields[k] for k in ("dt", "gravity", "integrator", "rtol", "atol",
+                                             "max_step")}),
     "dock": Table({"position": POSITION, "rpy": RPY, "directions": Strings(DIRECTIONS),
                    "capture": Table({k: CAPTURE for k in ("position", "angle", "speed",
                                                           "angular_speed")})}),
