@@ -375,6 +375,9 @@ SPEC_REFUSED = [
     ("mark_outside_the_range", SPEC + '[random]\ncount = 2\n"control.kp" = { low = 1.0, high = '
      '2.0 }\n[mark]\n"control.kp" = 3.0\n', "allowed: [1, 2]"),
     ("mark_an_array", "mark = []\n" + SPEC + GRID, "mark: must be a table"),
+    # a drawn key's mark was compared with the range as given: a table raised TypeError
+    ("mark_a_table_for_a_drawn_key", SPEC + '[random]\ncount = 2\n"control.kp" = { low = 1.0, '
+     'high = 2.0 }\n[mark]\n"control.kp" = { L1 = 1.5 }\n', "mark.control.kp: must be a number"),
     ("every_point_refused", SPEC + '[grid]\n"control.kd" = [-1.0, -2.0]\n',
      "grid: no point loads (all 2 are refused); the first: unfold.toml: control.kd"),
     ("every_draw_refused", SPEC + '[random]\ncount = 3\n"control.kp" = { low = -5.0, high = '

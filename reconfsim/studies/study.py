@@ -267,7 +267,9 @@ def _mark(mark: Fields, grid: dict, ranges: dict) -> tuple[dict, str]:
         if key not in grid and key not in ranges:
             raise ReconfsimError.at(src, f"mark.{key}", "not a varied key; allowed: "
                                     + ", ".join(list(grid) + list(ranges)))
-        _schema_kind(src, f"mark.{key}", key).check_type(src, f"mark.{key}", value)
+        kind = _schema_kind(src, f"mark.{key}", key)
+        # a drawn key's mark is a number within the drawn range (a table per coordinate is not)
+        (RANGE.fields["low"] if key in ranges else kind).check_type(src, f"mark.{key}", value)
         _check_marked(src, key, value, grid, ranges)
     return point, label
 
