@@ -46,14 +46,13 @@ from ..arm.model import CANONICAL_PSI0, CYLINDERS, default_model_path, xacro_def
 from ..core.errors import ReconfsimError
 from ..core.validation import (Choice, Either, Fields, Flag, Number, Numbers, Strings, Subset,
                                Table, Tables, Text)
-from .arm import ANGLES, GAIN, GAINS, MAX_NAME, MODEL, NAME, ON_COLLISION, PSI, PSI_NAMES
+from .arm import ANGLES, GAIN, GAINS, MAX_NAME, MAX_SAMPLES, MODEL, NAME, PSI, PSI_NAMES
 from .arm import SCHEMA as ARM_SCHEMA
 from .arm import SIM, gains
 
 PHASE_KINDS = ("move", "dock", "unlock", "reconfigure", "lock", "undock", "hold")
 # Computed-torque gains: double pole at -sqrt(kp) = -10 1/s (critically damped with kd = 20).
 MOVE_KP, MOVE_KD, MOVE_SETTLE = 100.0, 20.0, 1.0
-MAX_SAMPLES = 2e7
 # RK4 (the motion phases) is stable for a real pole s with |s| dt < 2.78 and along the
 # imaginary axis up to 2.83; computed torque's poles are the roots of s^2 + kd s + kp
 RK4_REACH = 2.5
@@ -68,8 +67,7 @@ GOAL = Table({"theta": ANGLES, "position": POSITION, "rpy": RPY, "seed": ANGLES,
               "dock": Flag()})
 MISSION = Table({
     "name": NAME, "description": ARM_SCHEMA.fields["description"],
-    "on_collision": Choice(ON_COLLISION),
-    "model": MODEL,
+    "on_collision": ARM_SCHEMA.fields["on_collision"], "model": MODEL,
     "initial": Table({"theta": ANGLES, "psi": PSI,
                       "psi_hat_error": ARM_SCHEMA.fields["estimator"].fields["initial_error"],
                       "docked": Flag()}),
