@@ -189,7 +189,7 @@ def _build_model(src: str, urdf: str) -> pin.Model:
     return model
 
 
-def _testset(ts: Fields, joints_allowed: list[str]) -> TestSet | None:
+def _testset(ts: Fields, joint_names: list[str]) -> TestSet | None:
     """The published reference of ``[testset]`` (None without one), its joints the model's."""
     if not ts.values:
         return None
@@ -231,9 +231,9 @@ def _testset(ts: Fields, joints_allowed: list[str]) -> TestSet | None:
         raise ReconfsimError.at(src, "testset.lambda_sign", f"must be 1 or -1, got {sign:g}")
     source = ts.read("source", "")
     for i, j in enumerate(joints):
-        if j not in joints_allowed:
+        if j not in joint_names:
             raise ReconfsimError.at(src, f"testset.joints[{i}]", f"no joint {j!r}; allowed: "
-                                    + one_of(joints_allowed, NO_JOINTS))
+                                    + one_of(joint_names, NO_JOINTS))
     return TestSet(tuple(names), tuple(joints), offsets, t, vectors["q"], vectors["qdd0"],
                    vectors["lambda0"], sign, source)
 
