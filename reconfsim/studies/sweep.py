@@ -20,7 +20,6 @@ one thread everywhere a point's metrics are bit-identical in a sweep, on any wor
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 import hashlib
 import ipaddress
@@ -29,7 +28,6 @@ import os
 import re
 import sys
 import time
-import tomllib
 from pathlib import Path
 from typing import Any
 
@@ -102,20 +100,16 @@ class Point:
 
 
 def resolve_points(study: studies.Study) -> list[Point]:
-    """Load every point's scenario as ``run --set`` would; a point that does not load is kept
-    with its one-line error (it becomes a failed row, not the end of the sweep)."""
+    """Load every point's scenario as ``run --set`` would, through the one loader
+    (:func:`reconfsim.scenarios.load`); a point that does not load is kept with its one-line
+    error (it becomes a failed row, not the end of the sweep)."""
     from .. import scenarios
 
-    path = scenarios.resolve(study.scenario)
-    raw = tomllib.loads(path.read_text(encoding="utf-8"))
     out = []
     for i, params in enumerate(studies.points(study)):
         sets = studies.overrides(params)
         try:
-            data = copy.deepcopy(raw)
-            for item in list(study.fixed) + sets:  # scenarios.load, without re-reading the file
-                scenarios.apply_override(data, item, path.name)
-            sc = scenarios.from_dict(data, path.name, default_name=path.stem)
+            sc = scenarios.load(study.scenario, list(study.fixed) + sets)
             out.append(Point(i, params, point_key(sc), sc))
         except ReconfsimError as exc:
             out.append(Point(i, params, _failed_key(study, sets), error=str(exc)))
