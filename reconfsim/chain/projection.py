@@ -14,7 +14,7 @@ import numpy as np
 from numba import njit
 
 from ..core.dense import (cholesky, cholesky_solve, cholesky_solve_vector, gram, lower_solve,
-                          lu_solve, matmul, matvec, rank_revealing, robust_svd,
+                          lu_solve, matmul, matvec, numerical_rank, rank_revealing, robust_svd,
                           spd_solve_vector, symmetric, tmatvec, upper_solve_matrix)
 
 
@@ -122,11 +122,7 @@ def closure_basis(A, rtol, soft):
         return (np.zeros((nv, 0)), np.zeros((0, 0)), np.zeros(0), np.zeros(0), np.eye(nv), 0,
                 np.zeros(0))
     U, s, Vt = robust_svd(A)
-    rank = 0
-    if s[0] > 0:
-        for sigma in s:
-            if sigma > rtol * s[0]:
-                rank += 1
+    rank = numerical_rank(s, rtol)
     w = np.ones(rank)
     for i in range(rank):
         r = s[i] / (soft * s[0]) - 1.0

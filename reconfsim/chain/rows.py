@@ -185,18 +185,7 @@ def stack_motion(J, acc, R, p, v, kind, a, t, start, axes):
 @njit(cache=True)
 def stack_jacobian(J, R, p, kind, a, t, start, axes):
     """A (m x nv), Eq. (8) per closure, from the slots' LOCAL Jacobians and poses."""
-    K = kind.shape[0]
-    nv = J.shape[2]
-    A = np.empty((axes.shape[0], nv))
-    rel = np.empty((6, nv))
-    for k in range(K):
-        if kind[k] == KIND_WELD:
-            _weld_jacobian(J, R, p, a[k], t[k], rel)
-        else:
-            _point_jacobian(J, R, a[k], t[k], rel)
-        for r in range(start[k], start[k + 1]):
-            A[r] = rel[axes[r]]
-    return A
+    return _stacked_jacobian(J, R, p, np.zeros((0, 6, 6)), False, kind, a, t, start, axes)
 
 
 @njit(cache=True)
@@ -221,6 +210,13 @@ def stack_residual(p, logs, kind, a, t, ref_p, start, axes):
 def stack_residual_jacobian(J, R, p, jlogs, kind, a, t, start, axes):
     """dg/dq (m x nv), exact off the manifold: S Jlog6(t_M_a) J_rel for welds (``jlogs``,
     (K, 6, 6)); the point rows' Jacobian is exact everywhere."""
+    return _stacked_jacobian(J, R, p, jlogs, True, kind, a, t, start, axes)
+
+
+@njit(cache=True)
+def _stacked_jacobian(J, R, p, jlogs, with_jlog, kind, a, t, start, axes):
+    """The rows of every closure's relative Jacobian, the welds' times their Jlog6 with
+    ``with_jlog``."""
     K = kind.shape[0]
     nv = J.shape[2]
     G = np.empty((axes.shape[0], nv))
@@ -228,7 +224,7 @@ def stack_residual_jacobian(J, R, p, jlogs, kind, a, t, start, axes):
     for k in range(K):
         if kind[k] == KIND_WELD:
             _weld_jacobian(J, R, p, a[k], t[k], rel)
-            full = jlogs[k] @ rel
+            full = jlogs[k] @ rel if with_jlog else rel
         else:
             _point_jacobian(J, R, a[k], t[k], rel)
             full = rel

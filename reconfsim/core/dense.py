@@ -260,6 +260,17 @@ def robust_svd(A):
 
 
 @njit(cache=True)
+def numerical_rank(s, rtol):
+    """How many singular values s (descending) are above ``rtol * s[0]``."""
+    rank = 0
+    if s.shape[0] and s[0] > 0:
+        for sigma in s:
+            if sigma > rtol * s[0]:
+                rank += 1
+    return rank
+
+
+@njit(cache=True)
 def rank_revealing(A, rtol):
     """(A^+ (nv x m), N (nv x (nv - rank)), rank, singular values (min(m, nv),)) of A by SVD:
     singular values at or below ``rtol * sigma_max`` count as zero.
@@ -270,10 +281,6 @@ def rank_revealing(A, rtol):
     if A.shape[0] == 0:
         return np.zeros((nv, 0)), np.eye(nv), 0, np.zeros(0)
     U, s, Vt = robust_svd(A)
-    rank = 0
-    if s[0] > 0:
-        for sigma in s:
-            if sigma > rtol * s[0]:
-                rank += 1
+    rank = numerical_rank(s, rtol)
     pinv = (Vt[:rank].T / s[:rank]) @ np.ascontiguousarray(U[:, :rank].T)
     return pinv, np.ascontiguousarray(Vt[rank:].T), rank, s
