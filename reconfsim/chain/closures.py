@@ -28,7 +28,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..core.errors import ReconfsimError, SingularConfigurationError
-from .projection import correction, mass_correction, velocity_projection
+from .projection import gauss_newton_iteration, mass_correction
 from .rows import (KIND_POINT, KIND_WELD, stack_jacobian, stack_motion, stack_residual,
                    stack_residual_jacobian)
 
@@ -371,21 +371,38 @@ class ClosureSet:
         """
         if mass is not None:
             return self._solve_in_q(q, tol, max_iter, rank_rtol, soft, mass)
+        q, it, norm, _ = self._iterate(q, None, tol, max_iter, columns, rank_rtol, damping,
+                                       max_step, lower, upper, strict)
+        return q, it, norm
+
+    def _iterate(self, q, v, tol, max_iter, columns=None, rank_rtol=None, damping=None,
+                 max_step=None, lower=None, upper=None, strict=True):
+        """:meth:`solve`'s Gauss-Newton (full-rank, rank-revealing or damped), each iteration
+        one Pinocchio pass and one kernel (:func:`reconfsim.chain.projection.
+        gauss_newton_iteration`), which also projects ``v`` (Eq. 19) once converged. Returns
+        (q, iterations, |g|, P v or None)."""
         q = np.array(q, dtype=float)
-        cols = np.arange(self.model.nv) if columns is None else np.asarray(columns)
+        nv = self.model.nv
+        cols = np.arange(nv) if columns is None else np.asarray(columns, dtype=np.intp)
+        rtol, damp = (-1.0 if rank_rtol is None else rank_rtol,
+                      -1.0 if damping is None else damping)
+        v_in = np.zeros(nv) if v is None else np.ascontiguousarray(v, dtype=float)
+        model, data, b = self.model, self.data, self._own
         norm = math.inf
         for it in range(max_iter + 1):
-            g, G = self.residual_terms(q)
-            norm = math.sqrt(g @ g)
-            if norm < tol or it == max_iter:
-                break
-            G = np.ascontiguousarray(G[:, cols]) if columns is not None else G
+            pin.computeJointJacobians(model, data, q)
+            self.pose_into(data, b.J, b.R, b.p, b.logs, b.jlogs)
             try:
-                dq = correction(G, g, -1.0 if rank_rtol is None else rank_rtol,
-                                -1.0 if damping is None else damping)
+                norm, dq, v_out = gauss_newton_iteration(b.J, b.R, b.p, b.logs, b.jlogs,
+                                                         self.layout, self.ref_p, cols, rtol,
+                                                         damp, v_in, tol, v is not None)
             except np.linalg.LinAlgError:
                 if strict:
                     raise SingularConfigurationError("the closures' Jacobian lost rank") from None
+                break
+            if norm < tol:
+                return q, it, norm, (None if v is None else v_out)
+            if it == max_iter:
                 break
             if max_step is not None:
                 largest = np.abs(dq).max()
@@ -395,10 +412,10 @@ class ClosureSet:
             q[cols] -= dq
             if lower is not None:
                 q[cols] = np.clip(q[cols], lower, upper)
-        if norm >= tol and strict:
+        if strict:
             raise SingularConfigurationError(
                 f"drift compensation did not converge: |Phi| = {norm:.3e}")
-        return q, it, norm
+        return q, it, norm, None
 
     def _solve_in_q(self, q, tol, max_iter, rank_rtol, soft, mass):
         """:meth:`solve`'s mechanisms' mode (see its ``mass``)."""
@@ -439,13 +456,7 @@ class ClosureSet:
         Raises:
             SingularConfigurationError: A lost rank or no convergence.
         """
-        q, it, _ = self.solve(q, tol)
-        b = self._own  # the last iterate's Jacobians and poses: at q
-        A = stack_jacobian(b.J, b.R, b.p, *self.layout)
-        try:
-            v = velocity_projection(A, np.ascontiguousarray(v, dtype=float))
-        except np.linalg.LinAlgError:
-            raise SingularConfigurationError("the closures' Jacobian lost rank") from None
+        q, it, _, v = self._iterate(q, v, tol, PROJECTION_MAX_ITER)
         return q, v, it
 
     def labels(self) -> list[str]:

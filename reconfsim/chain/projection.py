@@ -15,7 +15,8 @@ from numba import njit
 
 from ..core.dense import (cholesky, cholesky_solve, cholesky_solve_vector, gram, lower_solve,
                           lu_solve, matmul, matvec, numerical_rank, rank_revealing, robust_svd,
-                          spd_solve_vector, symmetric, tmatvec, upper_solve_matrix)
+                          symmetric, tmatvec, upper_solve_matrix)
+from .rows import stack_jacobian, stack_residual, stack_residual_jacobian
 
 
 @njit(cache=True)
@@ -90,13 +91,15 @@ def correction(G, g, rtol, damping):
         return G.T @ np.linalg.solve(H, g)
     if rtol > 0:
         return rank_revealing(G, rtol)[0] @ g
-    return G.T @ spd_solve_vector(G @ G.T, g)
+    return tmatvec(G, cholesky_solve_vector(cholesky(gram(G)), g))
 
 
 @njit(cache=True)
 def velocity_projection(A, v):
-    """P v, Eq. (19): v moved onto null(A), the tangent space (A of full row rank)."""
-    return v - A.T @ spd_solve_vector(A @ A.T, A @ v)
+    """P v, Eq. (19): v moved onto null(A), the tangent space (A of full row rank):
+    v - A^T (A A^T)^-1 A v."""
+    w = cholesky_solve_vector(cholesky(gram(A)), matvec(A, v))
+    return v - tmatvec(A, w)
 
 
 # --- closures whose rank drops at isolated configurations (a mechanism's singular positions) ---
@@ -256,3 +259,30 @@ def mass_correction(M, G, g, rtol, soft, mass):
     c = Vr @ ((UrT @ g) / s)  # the least-squares step; then its M-orthogonal shift along N
     MN = M @ N
     return c - N @ np.linalg.solve(N.T @ MN, np.ascontiguousarray(MN.T) @ c)
+
+
+@njit(cache=True)
+def gauss_newton_iteration(J, R, p, logs, jlogs, layout, ref_p, cols, rtol, damping, v, tol,
+                           project):
+    """One iteration of drift compensation, Eqs. (15)-(19), from the closures' gathered slots
+    at q, in one dispatch: (|g|, dq, v'). dq is :func:`correction`'s step on the columns
+    ``cols``; v' = P v (Eq. 19) when ``project`` and |g| < tol (the iteration has converged and
+    q stays), else v: a plain solve never factors A, which may be singular where it converges.
+    """
+    kind, a, t, start, axes = layout
+    g = stack_residual(p, logs, kind, a, t, ref_p, start, axes)
+    norm = 0.0
+    for i in range(g.shape[0]):
+        norm += g[i] * g[i]
+    norm = np.sqrt(norm)
+    if norm < tol:
+        if not project:
+            return norm, np.zeros(cols.shape[0]), v
+        A = stack_jacobian(J, R, p, kind, a, t, start, axes)
+        return norm, np.zeros(cols.shape[0]), velocity_projection(A, v)
+    G = stack_residual_jacobian(J, R, p, jlogs, kind, a, t, start, axes)
+    Gc = np.empty((G.shape[0], cols.shape[0]))
+    for i in range(G.shape[0]):
+        for j in range(cols.shape[0]):
+            Gc[i, j] = G[i, cols[j]]
+    return norm, correction(Gc, g, rtol, damping), v
