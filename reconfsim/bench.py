@@ -14,26 +14,26 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from .constraint import DockConstraint
-from .dynamics import ClosedChainDynamics
-from .experiment import diagnose, prepare
-from .model import EE_FRAME, Arm, expand_urdf
-from .oracles import ProximalWeld, kkt_acceleration
-from .results import summarize
-from .scenarios import load
-from .simulate import INTEGRATORS, IntegratorSettings, simulate
+from .arm.dock import DockConstraint
+from .arm.model import EE_FRAME, Arm, expand_urdf
+from .chain.dynamics import ClosedChainDynamics
+from .chain.oracles import ProximalWeld, kkt_acceleration
+from .chain.stepping import INTEGRATORS, IntegratorSettings, simulate
+from .docked.experiment import diagnose, prepare
+from .docked.summary import summarize
+from .scenarios.load import load
 
 N_STATES = 50
 REPEATS = 40
 SCALING_MODULES = (0, 1, 2, 4, 8)
 UNFOLD_S = 80.0
 UNFOLD_REPEATS = 3
-# The issue's targets (Speed): ratios to (c) and the unfold's wall time and accuracy.
+# The speed targets: ratios to (c) and the unfold's wall time and accuracy.
 TARGETS = {"a/c": 2.0, "b/c": 3.0, "unfold_wall_s": 1.0, "max_phi": 1e-10,
            "final_state_diff": 1e-6, "mission_wall_s": 5.0, "clearance_us": 50.0,
            "clearance_run_fraction": 0.3}
 MISSION_REPEATS = 3
-# Sweeps (issue 14): the unfold over a 4 x 4 grid of gains on a 2-worker LocalCluster against
+# Sweeps: the unfold over a 4 x 4 grid of gains on a 2-worker LocalCluster against
 # the same points one after another here; `run --scenario unfold` end to end, figures included.
 SWEEP_GRID = {"control.kp": [2.0, 5.0, 10.0, 20.0], "control.kd": [20.0, 30.0, 50.0, 80.0]}
 SWEEP_SET: list[str] = []  # the built-in unfold as it is: 80 s, samples every 5 ms
@@ -142,10 +142,10 @@ def unfold_runs() -> dict[str, dict[str, float]]:
 
 
 def clearance_cost(seed: int = 2) -> dict[str, float]:
-    """Clearance (reconfsim.collision) per sample on the canonical pair set [us, median over
+    """Clearance (reconfsim.arm.collision) per sample on the canonical pair set [us, median over
     consistent states], and what it adds to the unfold run (Radau, 16 001 samples): its time over
     the run's own (integration plus diagnostics without clearance)."""
-    from .experiment import diagnose
+    from .docked.experiment import diagnose
 
     exp = prepare(load("unfold"))
     clearance, exp.clearance = exp.clearance, None
@@ -171,7 +171,7 @@ def sweep_speed() -> dict[str, float]:
     import sys
     import tempfile
 
-    from . import study, sweep
+    from .studies import study, sweep
 
     with tempfile.TemporaryDirectory() as tmp:
         spec = Path(tmp) / "bench-gains.toml"
@@ -263,9 +263,35 @@ def bench_command(json_path: Path | None = None, check: bool = False) -> int:
     Returns:
         0, or 1 when ``check`` is set and a target is missed.
     """
-    from .results import write_json
+    from .output.store import write_json
 
     start = time.perf_counter()
+    result = measure()
+    print_dynamics(result)
+    print_runs(result)
+    print("targets")
+    for key, t in result["targets"].items():
+        extra = f" ({t['integrator']})" if "integrator" in t else ""
+        print(f"  {key:<16} {t['value']:8.3f} {'>=' if t.get('at_least') else '<='} "
+              f"{t['limit']:g}{extra}: {'met' if met(t) else 'MISSED'}")
+    m = result["machine"]
+    print(f"machine: {m['cpu']}, {m['cpus']} CPUs, Python {m['python']}, pin {m['pin']}; "
+          f"bench took {time.perf_counter() - start:.1f} s")
+    if json_path is not None:
+        write_json(Path(json_path), result)
+    missed = [key for key, t in result["targets"].items() if not met(t)]
+    return 1 if check and missed else 0
+
+
+def met(target: dict) -> bool:
+    """Whether a target's value is within its limit (at or above it for an ``at_least``)."""
+    if target.get("at_least", False):
+        return target["value"] >= target["limit"]
+    return target["value"] <= target["limit"]
+
+
+def measure() -> dict:
+    """Every measurement of the bench and its targets, as written to ``--json``."""
     calls = per_call()
     ratios = {"a/c": calls["closed_chain"] / calls["kkt_forward_dynamics"],
               "a/d": calls["closed_chain"] / calls["constraint_dynamics"],
@@ -275,7 +301,7 @@ def bench_command(json_path: Path | None = None, check: bool = False) -> int:
     clear = clearance_cost()
     studies = sweep_speed()
     targets = _targets(calls, ratios, runs, clear)
-    from .mission_results import bench_mission  # the whole cycle of Fig. 1 (issue 13)
+    from .mission.run import bench_mission  # the whole cycle of Fig. 1
 
     mission = bench_mission(repeats=MISSION_REPEATS)
     targets["mission_wall_s"] = {"value": mission["wall_s"], "limit": TARGETS["mission_wall_s"]}
@@ -286,10 +312,14 @@ def bench_command(json_path: Path | None = None, check: bool = False) -> int:
                              "limit": SWEEP_TARGETS["sweep_overhead_s"]},
         "run_unfold_s": {"value": studies["run_unfold_s"],
                          "limit": SWEEP_TARGETS["run_unfold_s"]}})
-    result = {"per_call_us": calls, "ratios": ratios, "unfold": runs, "scaling": sizes,
-              "clearance": clear, "mission": mission, "sweep": studies, "targets": targets,
-              "machine": machine()}
+    return {"per_call_us": calls, "ratios": ratios, "unfold": runs, "scaling": sizes,
+            "clearance": clear, "mission": mission, "sweep": studies, "targets": targets,
+            "machine": machine()}
 
+
+def print_dynamics(result: dict) -> None:
+    """The dynamics' cost per call, the unfold per integrator and the cost against the size."""
+    calls = result["per_call_us"]
     labels = {"closed_chain": "(a) closed-chain q'', Eq. (9)",
               "closed_loop": "(b) closed-loop rhs (dynamics, controller, estimator)",
               "kkt_forward_dynamics": "(c) KKT, pin.forwardDynamics from Python",
@@ -297,30 +327,34 @@ def bench_command(json_path: Path | None = None, check: bool = False) -> int:
     print(f"per call [us, median of {N_STATES} consistent states x {REPEATS} calls]")
     for key, label in labels.items():
         print(f"  {label:<56} {calls[key]:8.1f}")
-    for key, value in ratios.items():
+    for key, value in result["ratios"].items():
         print(f"  ratio {key:<50} {value:8.2f}")
     print(f"unfold, {UNFOLD_S:g} s simulated, samples every 5 ms; wall: median of "
           f"{UNFOLD_REPEATS} runs")
     print(f"  {'integrator':<10} {'wall [s]':>9} {'evals':>8} {'steps':>7} {'x real time':>12} "
           f"{'|x - x_rk4|':>12} {'max |Phi|':>10}")
-    for method, r in runs.items():
+    for method, r in result["unfold"].items():
         print(f"  {method:<10} {r['wall_s']:9.3f} {r['rhs_evals']:8d} {r['steps']:7d} "
               f"{r['realtime_factor']:12.1f} {r['final_state_diff']:12.2e} {r['max_phi']:10.1e}"
               + ("" if r["complete"] else "  (stopped early)"))
     print("model size: the arm with k extra modules, EE welded in 6-D [us per call]")
     print(f"  {'k':>3} {'nv':>4} {'(a) Eq. 9':>10} {'(c) KKT':>9} {'(d) prox':>9} {'(e) aba':>8} "
           f"{'a/c':>6}")
-    for row in sizes:
+    for row in result["scaling"]:
         print(f"  {row['extra_modules']:3d} {row['nv']:4d} {row['closed_chain']:10.1f} "
               f"{row['kkt_forward_dynamics']:9.1f} {row['constraint_dynamics']:9.1f} "
               f"{row['aba']:8.1f} {row['closed_chain'] / row['kkt_forward_dynamics']:6.2f}")
+
+
+def print_runs(result: dict) -> None:
+    """The whole runs: the mission, the clearance's share of the unfold, the sweeps."""
+    mission, clear, w = result["mission"], result["clearance"], result["sweep"]
     print(f"mission: {mission['simulated_s']:.1f} s simulated, {mission['samples']} samples, "
           f"wall {mission['wall_s']:.2f} s (median of {MISSION_REPEATS}), final EE error "
           f"{mission['final_ee_error_m']:.1e} m")
     print(f"clearance (coal, {clear['pairs']} pairs): {clear['per_sample_us']:.1f} us per sample; "
           f"on the unfold's {clear['samples']} samples {clear['added_s']:.2f} s added to a run "
           f"of {clear['run_s']:.2f} s ({100 * clear['run_fraction']:.0f} %)")
-    w = studies
     print(f"sweep: the unfold over a {' x '.join(str(len(v)) for v in SWEEP_GRID.values())} "
           f"grid of {', '.join(SWEEP_GRID)} ({w['points']} points, {w['failed']} failed)")
     print(f"  one after another, one process   {w['serial_s']:8.2f} s ({w['serial_point_s']:.3f} "
@@ -335,18 +369,3 @@ def bench_command(json_path: Path | None = None, check: bool = False) -> int:
           f"{RUN_REPEATS}, figures included; CPU {w['run_unfold_cpu_s']:.2f} s)")
     print(f"  load average during the sweep bench: {w['load_average']:.2f} on {os.cpu_count()} "
           "CPUs (above 0 the others' work shares the cores: walls grow, ratios shrink)")
-    print("targets")
-    for key, t in targets.items():
-        above = t.get("at_least", False)
-        ok = t["value"] >= t["limit"] if above else t["value"] <= t["limit"]
-        extra = f" ({t['integrator']})" if "integrator" in t else ""
-        print(f"  {key:<16} {t['value']:8.3f} {'>=' if above else '<='} {t['limit']:g}{extra}: "
-              f"{'met' if ok else 'MISSED'}")
-    m = result["machine"]
-    print(f"machine: {m['cpu']}, {m['cpus']} CPUs, Python {m['python']}, pin {m['pin']}; "
-          f"bench took {time.perf_counter() - start:.1f} s")
-    if json_path is not None:
-        write_json(Path(json_path), result)
-    missed = [key for key, t in targets.items() if not (
-        t["value"] >= t["limit"] if t.get("at_least") else t["value"] <= t["limit"])]
-    return 1 if check and missed else 0

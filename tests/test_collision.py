@@ -1,4 +1,4 @@
-"""Clearance (reconfsim.collision): coal's signed distances against analytic ones, the pair rule,
+"""Clearance (reconfsim.arm.collision): coal's signed distances against analytic ones, the pair rule,
 and the unfold's contacts in a run's summary."""
 
 from __future__ import annotations
@@ -12,9 +12,10 @@ import sys
 import numpy as np
 import pinocchio as pin
 import pytest
+from coal_reference import CONSTANT_TOL, random_configurations, reference
 
 import reconfsim as rs
-from reconfsim.collision import Clearance, contact_intervals, reference_q
+from reconfsim.arm.collision import Clearance, contact_intervals, reference_q
 
 # coal's GJK/EPA tolerance is 1e-6 (relative to the shapes' sizes of ~1 m): 1e-5 m covers it.
 DIST_TOL = 1e-5
@@ -109,9 +110,54 @@ def test_pair_rule_keeps_contacts_a_motion_makes(arm):
     assert (np.ptp(d, axis=0) > 1e-4).all()
 
 
+# Clearance's coal calls keep coal's default GJK tolerance (1e-6): against the reference's GJK run
+# to 1e-10 they stop up to 4.1e-6 m short (measured over 900 random configurations): 1e-5 m.
+REFERENCE_TOL = 1e-5
+# EPA's depth between two curved shapes stops on a polytope of their Minkowski difference: two
+# calls with different starting guesses gave depths up to 3.5e-4 of the depth apart (3.8e-5 m at
+# 0.109 m, a tube through a drum); penetrations get 1e-3 of their depth on top.
+EPA_REL = 1e-3
+RESAMPLED = 300  # random configurations (the pair rule itself samples 48)
+
+
+def test_every_constant_distance_exclusion_is_constant(arm):
+    """Each pair the rule drops as "constant distance" keeps its distance, to coal's GJK scatter
+    (CONSTANT_TOL, 1e-6 m), over 300 fresh configurations uniform in the full URDF ranges (the
+    rule samples 48 in [-pi, pi]); a real dependence moves a distance by centimetres."""
+    ref = reference(arm.urdf)
+    index = {ref.names(p): p for p in itertools.combinations(range(len(ref.body)), 2)}
+    constant = [label for label, why in Clearance(arm).excluded.items()
+                if why == "constant distance"]
+    assert len(constant) >= 5  # the drums on their mounts and the wrist's drums
+    pairs = [index[frozenset(label.split(" / "))] for label in constant]
+    d = np.array([ref.distances(q, pairs)
+                  for q in random_configurations(ref.model, RESAMPLED, seed=271)])
+    varying = {k: v for k, v in zip(constant, np.ptp(d, axis=0)) if not v < CONSTANT_TOL}
+    assert not varying, varying
+
+
+def test_clearance_minima_equal_an_all_pairs_coal_reference(arm):
+    """Clearance's satellite and self minima at 300 random configurations (full URDF ranges)
+    equal those of every pair kept by the tests' own rule (tests/coal_reference.py: rigid groups
+    from the URDF tree, the joints' design contacts written out, constant pairs found by its own
+    sampling), each distance a fresh coal call. A pair the module drops that the rule keeps
+    shows as a minimum the module misses."""
+    ref = reference(arm.urdf)
+    cl = Clearance(arm)
+    Q = random_configurations(ref.model, RESAMPLED, seed=272)
+    expected = ref.minima_along(Q)
+    got = np.array([cl.minima(q) for q in Q])
+    missing = {ref.names(p) for p in ref.pairs} - {frozenset(p.names) for p in cl.pairs}
+    excess = np.abs(got - expected) - (REFERENCE_TOL + EPA_REL * np.maximum(-expected, 0.0))
+    worst = excess.max(axis=0)  # satellite, self [m] beyond the tolerance
+    assert worst.max() <= 0.0, (worst, missing)
+    # the sample is not vacuous: contacts of both kinds, and clear configurations
+    assert (expected < 0).any(axis=0).all() and (expected > 0).any(axis=0).all()
+
+
 def test_contact_intervals_from_distances():
     """Runs of d < 0 become intervals with their deepest point."""
-    from reconfsim.collision import ClearanceSamples, Pair
+    from reconfsim.arm.collision import ClearanceSamples, Pair
 
     t = np.arange(8) * 0.5
     d = np.array([[0.1, 1], [-0.1, 1], [-0.3, 1], [0.2, 1], [0.1, -0.2], [-0.05, -0.1],
@@ -201,7 +247,7 @@ def test_lever_bound_holds_and_is_tight(arm):
     """|d_k(q + dq) - d_k(q)| <= levers[k] . |dq| (what along() relies on) at random q and
     steps; the largest ratio is near 1, so the bound is not vacuous. GJK's 1e-6 m scatter over
     steps of ~1e-2 m allows ratios up to 1 + 1e-3."""
-    from reconfsim.collision import _sample_configurations
+    from reconfsim.arm.collision import _sample_configurations
 
     cl = Clearance(arm)
     W = cl._levers()
@@ -217,14 +263,14 @@ def test_lever_bound_holds_and_is_tight(arm):
 
 def test_replay_draws_bodies_in_contact_red(tmp_path):
     """The replay's keyframes swap a part for its red copy exactly while it is in contact."""
-    from reconfsim import viz
+    from reconfsim.output.replay import viewer as viz
 
     r, out = _run(tmp_path, "--set", "sim.duration=7")
     assert r.returncode == 0, r.stderr
     run = viz.load_run(out)
     server = viz.MeshcatServer()
     try:
-        scene = viz._Scene(server.vis, run.arm, run.dock, run.q_hat is not None)
+        scene = viz.Scene(server.vis, run.arm, run.dock, run.q_hat is not None)
         idx = viz.replay_frames(run.t)
         anim = scene.animation(run, idx, 1.0)
     finally:

@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 
 import reconfsim as rs
-from reconfsim.simulate import INTEGRATORS, METHOD_DEFAULTS, IntegratorSettings
-from reconfsim.stability import (StepSizeMonitor, rhs_eigenvalues, rk4_amplification,
-                                 stable_step, step_bound)
+from reconfsim.chain.stability import (StepSizeMonitor, rhs_eigenvalues, rk4_amplification,
+                                       stable_step, step_bound)
+from reconfsim.chain.stepping import INTEGRATORS, METHOD_DEFAULTS, IntegratorSettings
 
 # The criterion: final state within 1e-6 of RK4 at 5 ms. The final state is the
 # equilibrium the controller converges to, so integration errors made early decay with it.
@@ -92,7 +92,7 @@ def test_radau_at_loose_tolerances_completes(rtol, atol):
 
 
 def test_unbounded_max_step_runs():
-    r = rs.run_scenario("unfold", ["sim.max_step=inf", "sim.duration=1"])
+    r = rs.run("unfold", ["sim.max_step=inf", "sim.duration=1"])
     assert r.experiment.settings.resolved("max_step") == float("inf")
     assert not r.trajectory.partial and r.summary["max_phi"] <= PHI_TOL
 

@@ -1,0 +1,360 @@
+"""Scenario files: TOML -> a frozen :class:`Scenario`, validated once at load.
+
+Every table and key is optional unless noted; unknown keys are errors. SI units, radians.
+``--scenario`` takes a built-in name (a ``.toml`` shipped in ``reconfsim/scenario_files``) or a path.
+Schema (see README.md for the full example)::
+
+    name, description, mode = "reconfigure" | "free", unlock = ["cyl1", "cyl2"],
+    on_collision = "warn" | "stop"
+    [model]      xacro argument overrides, e.g. tube_density = 2.0
+    [initial]    theta = [6 x rad], psi = {L1, alpha1, L2, alpha2}
+    [target]     psi = {...}  (reconfigure: required, the unlocked coordinates only),
+                 waypoints = [{...}, ...] (passed in order before psi), speed_limit = number or
+                 {...} [m/s, rad/s] (a quintic setpoint path; without it: a step to psi)
+    [control]    kp, kd: a number or a table per coordinate; printed_sign = false;
+                 saturate = true (clip each motor at its URDF effort),
+                 self_motion_damping = 3.0 [N m s/rad] (when the dock and closures leave the
+                 arm a self-motion, r < n: the joint damping of the motions that keep psi still)
+    [estimator]  gain [1/s] (K_omega = gain I_r), initial_error = {...}
+    [free]       kinetic_energy [J], psi_rate = {...} (the direction of the initial rates)
+    [sim]        duration [s], integrator = "rk4" | "adaptive" | "radau", dt [s], rtol, atol,
+                 max_step [s],
+                 gravity = [3 x m/s^2], drift_compensation = true
+    [dock]       directions = subset of ["x", "y", "z", "rx", "ry", "rz"]
+    [[closure]]  further loop closures after the dock, each held where it is at the initial
+                 configuration: frame (a frame of the arm), to (a frame, or none: the world),
+                 kind = "point" | "weld", directions, name (see reconfsim.chain.closures)
+
+Every value is checked here, once, against :data:`SCHEMA` (typed keys of
+:mod:`reconfsim.core.validation`): its structure (a number, an array of strings, a table of
+numbers, ...), finiteness and physical bounds (each key's; :data:`MODEL_BOUNDS` for the xacro
+arguments), so that any malformed value becomes one :class:`ReconfsimError` naming the file, the
+key and what is allowed. The joint ranges and the initial singularity test need the model:
+``experiment.prepare``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Sequence
+
+from ..arm.control import SELF_MOTION_DAMPING
+from ..arm.dock import DIRECTIONS, check_counts, direction_rows
+from ..arm.model import (CANONICAL_PSI0, CYLINDERS, canonical_theta0, default_model_path,
+                         xacro_defaults)
+from ..chain.closures import KINDS, POINT_DIRECTIONS, WELD_DIRECTIONS
+from ..chain.stepping import INTEGRATORS
+from ..core.errors import ReconfsimError
+from ..core.validation import (Choice, Either, Fields, Flag, Number, Numbers, NumberTable,
+                               Strings, Subset, Table, Tables, Text, show)
+
+PSI_NAMES = tuple(name for pairs in CYLINDERS.values() for name, _ in pairs)  # L1 alpha1 L2 alpha2
+MODES = ("reconfigure", "free")
+# on_collision: a contact is reported; or it also stops the run there (partial, exit 3)
+ON_COLLISION = ("warn", "stop")
+MAX_NAME = 100          # characters of a scenario name (it names the result folder)
+
+# Physical bounds of the values, SI units, declared with their keys below. They keep every
+# run's arithmetic finite and its meaning physical: gains and rates 1e5 times the paper's
+# (Kp = 5, Kd = 30, K_omega = 10 1/s) are still allowed; a step below 1 us resolves nothing the
+# closed loop has (its fastest pole is about -214 1/s); an absolute tolerance below 1e-15 is
+# below the round-off of the O(1) m, rad, m/s states; relative tolerances below 100 eps see only
+# round-off, and at 1 or above they control nothing.
+RTOL_RANGE = (100 * 2.220446049250313e-16, 1.0)
+# Bounds of the xacro arguments ([m], [kg/m], [kg], [kg m^2], [rad]): below them the inertia
+# matrix loses its digits (a 1e-300 kg joint makes K = NaN), above them nothing is an arm.
+# ``model.check_model_args`` then checks the construction (length_max reachable, ...).
+MODEL_BOUNDS: dict[str, tuple[float, float]] = {
+    **{k: (0.0, 100.0) for k in ("d1", "d4", "d5", "d6")},
+    **{k: (1e-3, 100.0) for k in ("outer_length", "inner_length", "housing_length",
+                                  "length_min", "length_max", "satellite_size")},
+    "tube_radius": (1e-4, 10.0), "tube_density": (1e-3, 1e5), "joint_mass": (1e-3, 1e5),
+    "joint_inertia": (1e-9, 1e5), "angle_limit": (1e-3, 100.0), "extra_modules": (0, 64),
+}
+
+
+class PsiTable(NumberTable):
+    """Values by psi name (``L1`` ...): a name of a locked cylinder is said to be one."""
+
+    def refusal(self, name: str, names: Sequence[str], none: str) -> str:
+        if name not in PSI_NAMES:
+            return super().refusal(name, names, none)
+        return (f"not allowed here; {name} belongs to a locked cylinder; allowed: "
+                + ", ".join(names))
+
+
+ANGLES = Numbers(Number((-100.0, 100.0)), 6, "angles [rad]")  # prepare checks joint ranges
+PSI = PsiTable(Number((-100.0, 100.0)))                       # [m, rad]; likewise
+GAIN = Number((0.0, 1e6))                 # kp [N/m, N m/rad], kd [N s/m, N m s/rad], [1/s]
+GAINS = Either(GAIN, PsiTable(GAIN))      # one for every unlocked coordinate, or by name
+# The [sim] table of every kind of scenario (a mission's has no duration and no
+# drift_compensation)
+SIM = Table({
+    "duration": Number((1e-6, 1e7), positive=True),                    # [s]
+    "integrator": Choice(INTEGRATORS),
+    "dt": Number((1e-6, 1e3), positive=True),                          # [s]; and <= duration
+    "rtol": Number(RTOL_RANGE, positive=True, open_above=True),
+    "atol": Number((1e-15, 1.0), positive=True),
+    "max_step": Number((1e-9, math.inf), positive=True, unlimited=True),  # [s]; >= dt / 1000
+    "gravity": Numbers(Number((-1e3, 1e3)), 3, "numbers [m/s^2]"),   # ~100 g per component
+    "drift_compensation": Flag(),
+})
+NAME, DESCRIPTION = Text(MAX_NAME), Text(2000)
+MODEL = NumberTable({k: Number(b) for k, b in MODEL_BOUNDS.items()}, "unknown model argument")
+CLOSURE = Table({"name": Text(MAX_NAME), "frame": Text(MAX_NAME), "to": Text(MAX_NAME),
+                 "kind": Choice(KINDS), "directions": Strings()})
+SCHEMA = Table({
+    "name": NAME, "description": DESCRIPTION,
+    "mode": Choice(MODES, note=" (an arm scenario's modes; a mechanism is a file of its own, "
+                   "with mode = \"mechanism\")"),
+    "unlock": Subset(CYLINDERS, "cylinder", "there is nothing to move otherwise"),
+    "on_collision": Choice(ON_COLLISION),
+    "model": MODEL,
+    "initial": Table({"theta": ANGLES, "psi": PSI}),
+    "target": Table({"psi": PSI, "waypoints": Tables(PSI, "array of tables of numbers"),
+                     "speed_limit": Either(Number((0.0, 1e3)),                 # [m/s, rad/s]
+                                           PsiTable(Number((0.0, 1e3))))}),   # and > 0
+    "control": Table({"kp": GAINS, "kd": GAINS, "printed_sign": Flag(), "saturate": Flag(),
+                      "self_motion_damping": Number((0.0, 1e6))}),         # [N m s/rad]
+    "estimator": Table({"gain": GAIN,
+                        "initial_error": PsiTable(Number((-10.0, 10.0)))}),   # [m, rad]
+    "free": Table({"kinetic_energy": Number((1e-12, 1e3)),   # [J]; the paper's K0 = 3.2e-2 J
+                   "psi_rate": PsiTable(Number((-1e6, 1e6)))}),  # a direction: only ratios
+    "sim": SIM,
+    "dock": Table({"directions": Strings(DIRECTIONS)}),
+    "closure": Tables(CLOSURE),
+})
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A validated scenario. psi-valued fields map psi names (``L1`` ...) to values.
+
+    Attributes:
+        source: the file it came from (named in every error message).
+        theta0: initial active angles th1..th6 [rad].
+        psi0: initial passive coordinates, all four [m, rad] (locked ones stay there).
+        target: targets of the unlocked coordinates [m, rad].
+        kp, kd: PD gains per unlocked coordinate [N/m, N m/rad], [N s/m, N m s/rad].
+        saturate: clip each motor torque at its URDF ``effort`` [N m].
+        self_motion_damping: d of the law's -d N_theta theta' when r < n [N m s/rad].
+        estimator_gain: K_omega = gain * I_r [1/s].
+        initial_error: psi_hat(0) - psi(0) per unlocked coordinate [m, rad].
+        kinetic_energy: free mode: K0 [J]; psi_rate: the direction of psi'(0) (scaled to K0).
+        duration, dt [s]; integrator in :data:`INTEGRATORS`; rtol, atol, max_step [s] (None:
+            the method's default, :data:`METHOD_DEFAULTS`).
+        gravity: [m/s^2] in B; directions: the constrained EE directions.
+        closures: further closures after the dock, each a dict (name, frame, to, kind,
+            directions), held where they are at the initial configuration.
+        on_collision: "warn" (contacts are reported) or "stop" (the run also stops, partial).
+        waypoints: intermediate setpoints, each a full psi dict of the unlocked coordinates
+            (a coordinate left out holds its previous value); speed_limit: per unlocked
+            coordinate [m/s, rad/s]; empty: a step to ``target``.
+    """
+
+    name: str
+    source: str
+    description: str = ""
+    mode: str = "reconfigure"
+    unlock: tuple[str, ...] = ("cyl1", "cyl2")
+    model_args: dict = field(default_factory=dict)
+    theta0: tuple[float, ...] = tuple(canonical_theta0())
+    psi0: dict = field(default_factory=lambda: dict(CANONICAL_PSI0))
+    target: dict = field(default_factory=dict)
+    kp: dict = field(default_factory=dict)
+    kd: dict = field(default_factory=dict)
+    printed_sign: bool = False
+    saturate: bool = True
+    self_motion_damping: float = SELF_MOTION_DAMPING
+    estimator_gain: float = 10.0
+    initial_error: dict = field(default_factory=dict)
+    kinetic_energy: float = 0.032
+    psi_rate: dict = field(default_factory=dict)
+    duration: float = 80.0
+    integrator: str = "radau"
+    dt: float = 0.005
+    rtol: float | None = None
+    atol: float | None = None
+    max_step: float | None = None
+    drift_compensation: bool = True
+    gravity: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    directions: tuple[str, ...] = DIRECTIONS
+    on_collision: str = "warn"
+    waypoints: tuple = ()
+    speed_limit: dict = field(default_factory=dict)
+    closures: tuple = ()
+
+    @property
+    def unlocked_names(self) -> tuple[str, ...]:
+        """The psi names of the unlocked cylinders, in psi order."""
+        return tuple(n for c in CYLINDERS if c in self.unlock for n, _ in CYLINDERS[c])
+
+
+# Bounds that keep a run finite in memory and time: samples held in memory (states and
+# diagnostics take ~0.5 kB each) and integrator steps between two samples.
+MAX_SAMPLES = 2e7
+MAX_STEPS_PER_SAMPLE = 1000
+
+
+def per_coordinate(fields: Fields, key: str, names: tuple[str, ...]) -> dict:
+    """The value of ``key`` by psi name: one number for every name in ``names``, or a table of
+    some of them."""
+    if isinstance(fields.get(key), dict):
+        return fields.read(key, None, names)
+    value = fields.read(key)
+    return {n: value for n in names}
+
+
+def gains(fields: Fields, key: str, names: tuple[str, ...], default: float) -> dict:
+    """A gain ``key`` (kp, kd) by unlocked coordinate; a coordinate not given keeps
+    ``default``."""
+    given = per_coordinate(fields, key, names) if key in fields else {}
+    return {**{n: default for n in names}, **given}
+
+
+def from_dict(raw: dict, src: str, default_name: str = "scenario") -> Scenario:
+    """Validate a parsed scenario table (see the module docstring for the schema)."""
+    # the mode says what the file is: read first, so that another kind's file is refused there
+    mode = SCHEMA.fields["mode"].read(src, "mode", raw.get("mode", "reconfigure"))
+    SCHEMA.check(src, "", raw)
+    top = SCHEMA.open(src, "", raw)
+    name, description = top.read("name", default_name), top.read("description", "")
+    unlock = top.read("unlock", list(CYLINDERS))
+    unlocked = tuple(n for c in unlock for n, _ in CYLINDERS[c])
+    on_collision = top.read("on_collision", "warn")
+    model_args = top.read("model", {}, sorted(xacro_defaults(default_model_path())))
+    initial = top.table("initial")
+    theta0 = initial.read("theta", list(canonical_theta0()))
+    psi0 = {**CANONICAL_PSI0, **initial.read("psi", {}, PSI_NAMES)}
+    target = _target(top, mode, psi0, unlocked)
+    waypoints, speed_limit = _path(top.table("target"), psi0, unlocked)
+    control = top.table("control")
+    est = top.table("estimator")
+    kp, kd = gains(control, "kp", unlocked, 5.0), gains(control, "kd", unlocked, 30.0)
+    damping = control.read("self_motion_damping", SELF_MOTION_DAMPING)
+    gain = est.read("gain", 10.0)
+    initial_error = {**{n: 0.0 for n in unlocked}, **est.read("initial_error", {}, unlocked)}
+    kinetic_energy, psi_rate = _free(top.table("free"), mode, unlocked)
+    sim = _sim(top.table("sim"), mode)
+    rows = direction_rows(top.table("dock").get("directions", list(DIRECTIONS)), src)
+    closures = _closures(top)
+    check_counts(6, len(unlock), len(rows) + sum(len(c["directions"]) for c in closures), src,
+                 "closure" if closures else "dock.directions")
+    return Scenario(
+        name=name, source=src, description=description, mode=mode, unlock=unlock,
+        model_args=model_args, theta0=theta0, psi0=psi0, target=target, kp=kp, kd=kd,
+        printed_sign=control.read("printed_sign", False),
+        saturate=control.read("saturate", True), self_motion_damping=damping,
+        estimator_gain=gain, initial_error=initial_error, kinetic_energy=kinetic_energy,
+        psi_rate=psi_rate, directions=tuple(DIRECTIONS[i] for i in rows),
+        on_collision=on_collision, waypoints=waypoints, speed_limit=speed_limit,
+        closures=closures, **sim)
+
+
+def _target(top: Fields, mode: str, psi0: dict, unlocked: tuple[str, ...]) -> dict:
+    """``target.psi``: required in mode "reconfigure" (the coordinates left out hold psi0),
+    refused in mode "free"."""
+    if mode == "free":
+        if "target" in top:
+            raise ReconfsimError.at(top.src, "target", "not used in mode 'free'")
+        return {}
+    target = top.table("target")
+    if "psi" not in target:
+        raise ReconfsimError.at(top.src, "target.psi", "required: targets of the unlocked "
+                                "coordinates " + ", ".join(unlocked))
+    return {**{n: psi0[n] for n in unlocked}, **target.read("psi", None, unlocked)}
+
+
+def _free(free: Fields, mode: str, unlocked: tuple[str, ...]) -> tuple[float, dict]:
+    """(K0 [J], the direction of psi'(0) scaled to max |.| = 1) of ``[free]``."""
+    kinetic_energy = free.read("kinetic_energy", 0.032)
+    psi_rate = {n: 1.0 if n.startswith("L") else 0.1 for n in unlocked}
+    if "psi_rate" in free:
+        psi_rate = {**{n: 0.0 for n in unlocked}, **free.read("psi_rate", None, unlocked)}
+    if mode == "free" and not any(psi_rate.values()):
+        raise ReconfsimError.at(free.src, "free.psi_rate", "must not be all zero")
+    if any(psi_rate.values()):  # a direction: scaled to max |.| = 1, so 1e-320 is one too
+        largest = max(abs(x) for x in psi_rate.values())
+        psi_rate = {n: x / largest for n, x in psi_rate.items()}
+    return kinetic_energy, psi_rate
+
+
+def _sim(sim: Fields, mode: str) -> dict:
+    """The integration fields of a :class:`Scenario` from ``[sim]``: each key's own checks,
+    then those between them (dt <= duration, samples on the duration, their count, the
+    smallest max_step)."""
+    src = sim.src
+    duration, dt = sim.read("duration", 80.0), sim.read("dt", 0.005)
+    # absent: the integrator's own default
+    tols = {k: sim.read(k) if k in sim else None for k in ("rtol", "atol", "max_step")}
+    if dt > duration:
+        raise ReconfsimError.at(src, "sim.dt", f"must be <= sim.duration = {duration:g} s, got "
+                                f"{dt:g}")
+    steps = duration / dt
+    if abs(steps - round(steps)) > 1e-9 * max(1.0, steps):
+        # samples fall on t = k dt: a duration between two of them would be silently rounded
+        below, above = math.floor(steps) * dt, math.ceil(steps) * dt
+        raise ReconfsimError.at(src, "sim.duration", f"{duration:g} s is not a multiple of "
+                                f"sim.dt = {dt:g} s; nearest allowed: {below:.12g} s or "
+                                f"{above:.12g} s")
+    if steps > MAX_SAMPLES:
+        raise ReconfsimError.at(src, "sim.dt", f"gives {steps:.3g} samples; allowed: at most "
+                                f"{MAX_SAMPLES:.0e}, i.e. dt >= {duration / MAX_SAMPLES:.3g} s")
+    max_step = tols["max_step"]
+    if max_step is not None and max_step < dt / MAX_STEPS_PER_SAMPLE:
+        raise ReconfsimError.at(src, "sim.max_step", f"must be >= sim.dt / "
+                                f"{MAX_STEPS_PER_SAMPLE} = {dt / MAX_STEPS_PER_SAMPLE:g} s, got "
+                                f"{max_step:g}")
+    # reconfiguration is stiff (PHYSICS.md section 2): Radau; the free system is conservative, and
+    # an L-stable method damps its fast modes: RK4, as in the paper's energy test
+    integrator = sim.read("integrator", "radau" if mode == "reconfigure" else "rk4")
+    return {"duration": duration, "dt": dt, **tols, "integrator": integrator,
+            "gravity": sim.read("gravity", [0.0, 0.0, 0.0]),
+            "drift_compensation": sim.read("drift_compensation", True)}
+
+
+def _closures(top: Fields) -> tuple[dict, ...]:
+    """The [[closure]] tables (structure and kinds; the frames are checked on the model)."""
+    out = []
+    entries = SCHEMA.fields["closure"].entries(top.src, "closure", top.get("closure", []))
+    for i, c in enumerate(entries):
+        if "frame" not in c:
+            raise ReconfsimError.at(c.src, c.at("frame"), "required: a frame of the arm")
+        kind = c.read("kind", "point")
+        texts = {key: c.read(key) for key in ("name", "frame", "to") if key in c}
+        axes = WELD_DIRECTIONS if kind == "weld" else POINT_DIRECTIONS
+        directions = c.read("directions", list(axes))
+        if (not directions or len(set(directions)) != len(directions)
+                or not set(directions) <= set(axes)):
+            raise ReconfsimError.at(c.src, c.at("directions"), f"must be distinct, non-empty, "
+                                    f"from {', '.join(axes)}; got {show(directions)}")
+        out.append({"name": texts.get("name", f"closure{i}"), "frame": texts["frame"],
+                    "to": texts.get("to"), "kind": kind, "directions": tuple(directions)})
+    return tuple(out)
+
+
+def _path(target: Fields, psi0: dict, unlocked: tuple[str, ...]) -> tuple[tuple, dict]:
+    """(waypoints, speed_limit) of ``[target]``: each waypoint completed from the previous one
+    (the first from psi0); the limits > 0 per unlocked coordinate."""
+    src = target.src
+    raw_points = target.get("waypoints", [])
+    if raw_points and "speed_limit" not in target:
+        raise ReconfsimError.at(src, "target.speed_limit", "required with target.waypoints: "
+                                "a number or a table per coordinate [m/s, rad/s]")
+    limits: dict = {}
+    if "speed_limit" in target:
+        limits = per_coordinate(target, "speed_limit", unlocked)
+        missing = [n for n in unlocked if n not in limits]
+        if missing:
+            raise ReconfsimError.at(src, "target.speed_limit", "needs every unlocked "
+                                    "coordinate; missing " + ", ".join(missing))
+        for n, v in limits.items():
+            if not v > 0:
+                raise ReconfsimError.at(src, "target.speed_limit", f"must be > 0, got "
+                                        f"{n} = {v:g}")
+    points, previous = [], {n: psi0[n] for n in unlocked}
+    for i, wp in enumerate(raw_points):
+        previous = {**previous, **PSI.read(src, f"target.waypoints[{i}]", wp, unlocked)}
+        points.append(previous)
+    return tuple(points), limits
