@@ -20,7 +20,7 @@ reconfigurable arm: model, dock, controller, estimator, closed loop, clearance, 
 
 # name -> the module that defines it (and, after a colon, its name there)
 _EXPORTS = {
-    "ACTIVE_JOINTS": "arm.model", "CYLINDERS": "arm.model", "Arm": "arm.model",
+    "ArmDescription": "arm.description", "CANONICAL": "arm.description", "Arm": "arm.model",
     "canonical_theta0": "arm.model", "expand_urdf": "arm.model", "load_arm": "arm.model",
     "DIRECTIONS": "arm.dock", "DockConstraint": "arm.dock",
     "ClosedLoop": "arm.closed_loop", "ControlLaw": "arm.closed_loop",

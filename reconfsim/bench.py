@@ -15,7 +15,8 @@ import numpy as np
 import pinocchio as pin
 
 from .arm.dock import DockConstraint
-from .arm.model import EE_FRAME, Arm, expand_urdf
+from .arm.description import CANONICAL
+from .arm.model import Arm, expand_urdf
 from .chain.dynamics import ClosedChainDynamics
 from .chain.oracles import ProximalWeld, kkt_acceleration
 from .chain.stepping import INTEGRATORS, IntegratorSettings, simulate
@@ -103,7 +104,7 @@ def scaling(seed: int = 1) -> list[dict[str, float]]:
     for k in SCALING_MODULES:
         model = pin.buildModelFromXML(expand_urdf({"extra_modules": k}))
         model.gravity = pin.Motion.Zero()
-        frame = model.getFrameId(EE_FRAME)
+        frame = model.getFrameId(CANONICAL.ee)
         rng = np.random.default_rng(seed)
         q_dock = np.clip(pin.neutral(model) + 0.4 * rng.normal(size=model.nq),
                          model.lowerPositionLimit, model.upperPositionLimit)

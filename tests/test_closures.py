@@ -304,7 +304,8 @@ def test_arm_scenario_declares_a_closure(tmp_path):
     (('directions = ["x", "y", "z"]\n[[closure]]', 'directions = ["x", "y", "z", "rx"]\n'
       '[[closure]]'), "dock.directions: [x y z rx] is not a lower pair"),
     (('directions = ["x", "y"]\n[sim]', 'directions = ["x", "y", "z", "rx"]\nkind = "weld"\n'
-      '[sim]'), "closure: Eq. (3) needs 2m <= r <= n; got m = 2 unlocked cylinders, r = 7"),
+      '[sim]'), "closure: Eq. (3) needs m <= r <= n_a; got m = 4 unlocked passive joints, "
+     "r = 7"),
     (('directions = ["x", "y"]\n[sim]', 'directions = ["x", "x", "y"]\n[sim]'),
      "closure[0].directions: must be distinct, non-empty, from x, y, z"),
 ])

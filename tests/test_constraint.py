@@ -112,5 +112,5 @@ def test_direction_names_and_eq3_are_checked():
     with pytest.raises(rs.ReconfsimError, match="unknown direction"):
         direction_rows(["x", "yaw"])
     with pytest.raises(rs.ReconfsimError, match="Eq. \\(3\\)"):
-        check_counts(6, 2, 3)  # 2m = 4 > r = 3: under-actuated
-    check_counts(6, 2, 4)
+        check_counts(6, 4, 3)  # m = 4 > r = 3: under-actuated
+    check_counts(6, 4, 4)

@@ -131,3 +131,46 @@ def test_no_module_is_long_without_a_reason():
     long = {str(p.relative_to(PACKAGE)): n for p in PACKAGE.rglob("*.py")
             if (n := len(p.read_text(encoding="utf-8").splitlines())) > 600}
     assert not long, long
+
+
+# The canonical arm's names (its joints, cylinders and psi labels) are data of its description
+# (arm/description.py), its model and its scenario files. Missions and planning still take the
+# canonical arm only (both refuse an [arm] table in one line), so their modules may name it.
+CANONICAL_NAME = __import__("re").compile(
+    r"\b(th[1-6]|cyl[12](_twist|_length|_housing)?|L[12]|alpha[12])\b")
+CANONICAL_ONLY = ("arm/description.py", "planning/", "mission/", "scenarios/mission.py",
+                  "scenarios/mission_overrides.py", "arm/motion.py")
+
+
+def _code_names(tree: ast.AST) -> list[tuple[int, str]]:
+    """(line, text) of every string literal that is not a docstring, and every identifier."""
+    docstrings = {id(node.body[0].value) for node in ast.walk(tree)
+                  if isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef,
+                                       ast.AsyncFunctionDef))
+                  and node.body and isinstance(node.body[0], ast.Expr)
+                  and isinstance(node.body[0].value, ast.Constant)}
+    out = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Constant) and isinstance(node.value, str) \
+                and id(node) not in docstrings:
+            out.append((node.lineno, node.value))
+        elif isinstance(node, ast.Name):
+            out.append((node.lineno, node.id))
+        elif isinstance(node, ast.Attribute):
+            out.append((node.lineno, node.attr))
+    return out
+
+
+def test_no_code_path_names_the_canonical_arm():
+    """Every code path takes the roles from the arm's description: no joint name, cylinder or
+    psi label of the canonical arm in a string or an identifier (docstrings and comments may
+    give them as examples)."""
+    found = []
+    for path in sorted(PACKAGE.rglob("*.py")):
+        rel = path.relative_to(PACKAGE).as_posix()
+        if rel.startswith(CANONICAL_ONLY):
+            continue
+        for line, text in _code_names(ast.parse(path.read_text(encoding="utf-8"))):
+            if CANONICAL_NAME.search(text):
+                found.append(f"{rel}:{line}: {text[:60]!r}")
+    assert found == []

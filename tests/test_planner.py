@@ -176,7 +176,7 @@ def _link_of_joint(model) -> list[int]:
     inside it."""
     out = [0] * model.njoints
     for j in range(1, model.njoints):
-        out[j] = j if model.names[j] in rs.ACTIVE_JOINTS else out[model.parents[j]]
+        out[j] = j if model.names[j] in rs.CANONICAL.active else out[model.parents[j]]
     return out
 
 
@@ -200,7 +200,7 @@ def _run_keeps_margins(scenario: str, res) -> None:
     model = pin.buildModelFromXML(urdf)
     data = model.createData()
     names = [str(n) for n in d["joint_names"]]
-    active = [names.index(n) for n in rs.ACTIVE_JOINTS]
+    active = [names.index(n) for n in rs.CANONICAL.active]
     passive = [names.index(n) for n in CYLINDER_JOINTS]
     ee = model.getFrameId(str(d["ee_frame"]))
     t, q, psi = d["t"], d["q"], d["psi"]

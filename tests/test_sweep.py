@@ -1,6 +1,7 @@
 """Sweeps: a real Dask scheduler and workers, a LocalCluster, SIGKILL and resume, bit-identical
 points against ``run``, and every class of bad spec."""
 
+import dataclasses
 import json
 import math
 import os
@@ -391,6 +392,11 @@ def _perturbed(value, rng):
             return type(value)([{"L1": float(rng.uniform(0.9, 2.0))}])
         i = int(rng.integers(len(value)))
         return type(value)([_perturbed(v, rng) if j == i else v for j, v in enumerate(value)])
+    if isinstance(value, frozenset):
+        return value | {"abcdefgh"[int(rng.integers(8))] * 3}
+    if dataclasses.is_dataclass(value):  # the arm's description: one of its fields
+        name = [f.name for f in dataclasses.fields(value)][int(rng.integers(5))]
+        return dataclasses.replace(value, **{name: _perturbed(getattr(value, name), rng)})
     raise TypeError(f"no perturbation for {value!r}")
 
 

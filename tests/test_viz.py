@@ -129,8 +129,40 @@ def _track_poses(page, path: list[str]) -> tuple[np.ndarray, np.ndarray]:
 
 def test_html_keyframes_match_forward_kinematics(page, run_dir):
     """Every arm geometry's keyframed pose at the first and last frames equals oMg(q)."""
+    _check_keyframes(page, run_dir)
+
+
+@pytest.fixture(scope="module")
+def boom7_dir(tmp_path_factory) -> Path:
+    """The second shipped arm's reconfiguration, 2 s, and its HTML replay."""
+    out = tmp_path_factory.mktemp("viz") / "boom7"
+    r = _cli("run", "--scenario", "boom7-extend", "--set", f"sim.duration={DURATION:g}",
+             "--no-plots", "--out", str(out), "--html", str(out / "replay.html"))
+    assert r.returncode == 0, r.stderr
+    return out
+
+
+def test_html_replays_any_arm(browser, boom7_dir):
+    """boom7 (7 motors, its own names and geometry): its replay draws its own bodies where
+    Pinocchio's forward kinematics of the stored q puts them."""
+    page = browser.new_page()
+    try:
+        page.goto((boom7_dir / "replay.html").as_uri())
+        page.wait_for_function("window.viewer && viewer.animator.actions.length > 0",
+                               timeout=30_000)
+        names = _check_keyframes(page, boom7_dir)
+        assert any(n.startswith("boom1_outer_tube") for n in names), names
+    finally:
+        page.close()
+
+
+def _check_keyframes(page, run_dir: Path) -> list[str]:
+    """Assert the keyframed poses of every visual geometry at the first and last frames equal
+    oMg(q) of the stored q, on the arm the result describes; returns the geometries' names."""
+    from reconfsim.arm.description import from_json
+
     d = _npz(run_dir)
-    arm = rs.load_arm(urdf=str(d["model_urdf"]))
+    arm = rs.load_arm(urdf=str(d["model_urdf"]), description=from_json(str(d["arm_description"])))
     assert list(arm.joint_names) == [str(n) for n in d["joint_names"]]
     data, gdata = arm.model.createData(), arm.visual_model.createData()
     worst, moved = 0.0, 0.0
@@ -151,6 +183,7 @@ def test_html_keyframes_match_forward_kinematics(page, run_dir):
     # the dock triad sits at the dock pose D
     dock = page.evaluate("viewer.scene_tree.find(['meshcat', 'dock']).object.matrix.elements")
     np.testing.assert_allclose(np.reshape(dock, (4, 4)).T, d["dock_pose"], atol=1e-6)
+    return [g.name for g in arm.visual_model.geometryObjects]
 
 
 def test_html_page_pose_after_seek(page, run_dir):

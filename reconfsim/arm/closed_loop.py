@@ -191,7 +191,7 @@ class ClosedLoop:
         index, lower, upper = self.end_stops()
         k = int(outside_range(x, index, lower, upper))
         name, value = self.arm.passive_joints[k], float(x[index[k]])
-        unit = "m" if name.endswith("length") else "rad"
+        unit = self.arm.description.unit(self.arm.passive_names[k])
         side, limit = ("upper", upper[k]) if value > upper[k] else ("lower", lower[k])
         return EndStopError(
             f"end stop: {name} reached its {side} limit {limit:g} {unit} at t = {t:g} s "

@@ -34,7 +34,7 @@ from numba import njit
 
 from ..core import checkpoints
 from ..core.errors import SingularConfigurationError
-from .model import ACTIVE_JOINTS, CANONICAL_PSI0, Arm, canonical_theta0
+from .model import Arm
 
 # Configurations sampled to find pairs whose distance is constant, and the spread below which
 # it is (coal's GJK between curved shapes scatters by ~4e-7 m; a real dependence moves
@@ -70,11 +70,12 @@ class Pair:
         return " / ".join(self.names)
 
 
-def _link_of(model: pin.Model) -> list[int]:
-    """For each joint, the active joint (or 0, the universe) its body's link starts at."""
+def _link_of(model: pin.Model, active: tuple[str, ...]) -> list[int]:
+    """For each joint, the active joint (a motor of ``active``, or 0, the universe) its body's
+    link starts at."""
     out = [0] * model.njoints
     for j in range(1, model.njoints):
-        out[j] = j if model.names[j] in ACTIVE_JOINTS else out[model.parents[j]]
+        out[j] = j if model.names[j] in active else out[model.parents[j]]
     return out
 
 
@@ -83,8 +84,9 @@ def _body_name(model: pin.Model, geom: pin.GeometryObject) -> str:
 
 
 def reference_q(arm: Arm) -> np.ndarray:
-    """The stowed reference configuration: theta0 and psi0 of PHYSICS.md section 2."""
-    return arm.q_from(canonical_theta0(), [CANONICAL_PSI0[n] for n in arm.passive_names])
+    """The reference configuration of the pair rule: the arm's default start (canonical: the
+    stowed theta0 and psi0 of PHYSICS.md section 2)."""
+    return arm.reference_q()
 
 
 def _sample_configurations(model: pin.Model, n: int, seed: int) -> np.ndarray:
@@ -112,7 +114,7 @@ def pair_rule(arm: Arm, seed: int = 0) -> tuple[list[Pair], dict[str, str]]:
         ``"constant distance"`` or ``"meet at <joint>"``.
     """
     model, objs = arm.model, arm.collision_model.geometryObjects
-    link = _link_of(model)
+    link = _link_of(model, arm.description.active)
     candidates, excluded = [], {}
     for a in range(len(objs)):
         for b in range(a + 1, len(objs)):

@@ -53,14 +53,15 @@ def direction_rows(directions: Sequence[str], source: str = "dock") -> np.ndarra
     return rows
 
 
-def check_counts(n_active: int, m_unlocked: int, r: int, source: str = "scenario",
+def check_counts(n_active: int, m_passive: int, r: int, source: str = "scenario",
                  key: str = "dock.directions") -> None:
-    """Eq. (3), with r the closures' stacked rows: 2m <= r <= n (one weld has r <= 6), so the
+    """Eq. (3) for any arm, with r the closures' stacked rows: m <= r <= n_a, m the unlocked
+    passive joints (the paper's 2 per cylinder), n_a the motors (one weld has r <= 6), so the
     passive coordinates are observable and drivable and the chain not over-constrained."""
-    if not 2 * m_unlocked <= r <= n_active:
-        raise ReconfsimError.at(source, key, f"Eq. (3) needs 2m <= r <= n; got m = "
-                                f"{m_unlocked} unlocked cylinders, r = {r} constrained rows "
-                                f"(the dock's and the closures'), n = {n_active}")
+    if not m_passive <= r <= n_active:
+        raise ReconfsimError.at(source, key, f"Eq. (3) needs m <= r <= n_a; got m = "
+                                f"{m_passive} unlocked passive joints, r = {r} constrained rows "
+                                f"(the dock's and the closures'), n_a = {n_active} motors")
 
 
 class DockConstraint(ClosureSet):

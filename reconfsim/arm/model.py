@@ -1,10 +1,11 @@
 """The arm model: xacro expansion, URDF check, Pinocchio models, joint index arrays, locking.
 
-Frames: B = Pinocchio's universe (the satellite), EE = frame ``ee``. Joint order is Pinocchio's
-(depth first): ``th1, th2, cyl1_twist, cyl1_length, th3, cyl2_twist, cyl2_length, th4, th5, th6``.
-The paper's q = [theta; psi] (Eq. 2) is a view through :attr:`Arm.active` and :attr:`Arm.passive`;
-q itself is never reordered. psi is ordered ``[L1, alpha1, L2, alpha2]`` over the unlocked
-cylinders.
+Frames: B = Pinocchio's universe (the satellite or platform), EE = the description's ``ee``
+frame. Joint order is Pinocchio's (depth first; the canonical arm's: ``th1, th2, cyl1_twist,
+cyl1_length, th3, cyl2_twist, cyl2_length, th4, th5, th6``). The paper's q = [theta; psi]
+(Eq. 2) is a view through :attr:`Arm.active` and :attr:`Arm.passive`; q itself is never
+reordered. psi is ordered as the unlocked lock groups of the arm's description
+(:mod:`reconfsim.arm.description`; canonical: ``[L1, alpha1, L2, alpha2]``).
 """
 
 from __future__ import annotations
@@ -13,7 +14,6 @@ import io
 import math
 import xml.dom.minidom
 from dataclasses import dataclass, field
-from importlib import resources
 from pathlib import Path
 from typing import Mapping, Sequence
 
@@ -23,19 +23,13 @@ import pinocchio as pin
 from ..core.cache import cache_dir  # expanded URDFs go to cache_dir() / "urdf"
 from ..core.errors import ReconfsimError
 from ..core.validation import one_of
+from .description import CANONICAL, ArmDescription, check_roles
 
-ACTIVE_JOINTS = ("th1", "th2", "th3", "th4", "th5", "th6")
-# cylinder -> ((psi name, joint name) for its length, then its twist): the paper's psi order
-CYLINDERS: dict[str, tuple[tuple[str, str], tuple[str, str]]] = {
-    "cyl1": (("L1", "cyl1_length"), ("alpha1", "cyl1_twist")),
-    "cyl2": (("L2", "cyl2_length"), ("alpha2", "cyl2_twist")),
-}
-EE_FRAME = "ee"
 
 
 def default_model_path() -> Path:
     """The canonical ``models/reconf6.urdf.xacro`` shipped with the package."""
-    return Path(str(resources.files("reconfsim.models") / "reconf6.urdf.xacro"))
+    return CANONICAL.model_path
 
 
 def xacro_defaults(path: Path) -> dict[str, str]:
@@ -311,19 +305,20 @@ def _check_with_yourdfpy(urdf: str, refuse) -> None:
 
 @dataclass(frozen=True)
 class Arm:
-    """A loaded arm: Pinocchio model (locked cylinders removed), geometry and index arrays.
+    """A loaded arm: Pinocchio model (locked groups removed), geometry and index arrays.
 
     Attributes:
         urdf: the exact expanded URDF the full model was built from.
-        model: Pinocchio model of the unlocked system, nq = nv = 6 + 2m.
+        model: Pinocchio model of the unlocked system, nq = nv = n_a + m.
         visual_model, collision_model: geometry of ``model``.
-        unlocked: names of the unlocked cylinders, e.g. ``("cyl1", "cyl2")``.
+        unlocked: names of the unlocked lock groups, e.g. ``("cyl1", "cyl2")``.
         locked_q: values [m, rad] at which locked passive joints were frozen, by joint name.
-        ee_frame: frame id of ``ee`` in ``model``.
-        active: indices into v (= into q) of th1..th6.
+        ee_frame: frame id of the description's ``ee`` in ``model``.
+        active: indices into v (= into q) of the motors, in theta order.
         passive: indices into v of psi, in psi order.
-        passive_names: the psi names, e.g. ``("L1", "alpha1", "L2", "alpha2")``.
+        passive_names: the psi labels, e.g. ``("L1", "alpha1", "L2", "alpha2")``.
         passive_joints: the joint names behind ``passive_names``.
+        description: the roles (:class:`reconfsim.arm.description.ArmDescription`).
     """
 
     urdf: str
@@ -337,6 +332,7 @@ class Arm:
     passive: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
     passive_names: tuple[str, ...] = ()
     passive_joints: tuple[str, ...] = ()
+    description: ArmDescription = CANONICAL
 
     @property
     def joint_names(self) -> tuple[str, ...]:
@@ -350,86 +346,103 @@ class Arm:
         q[self.passive] = psi
         return q
 
+    def reference_q(self) -> np.ndarray:
+        """q at the description's default start (theta0, psi0): the canonical arm's stowed,
+        docked configuration of PHYSICS.md section 2."""
+        d = self.description
+        return self.q_from(d.theta0, [d.psi0[n] for n in self.passive_names])
+
+
+def arm_urdf(description: ArmDescription = CANONICAL,
+             model_args: Mapping[str, float] | None = None) -> str:
+    """The checked URDF text of ``description``'s model file: a xacro expanded with
+    ``model_args`` (:func:`expand_urdf`), or a URDF read as it is."""
+    path = description.model_path
+    if path.suffix != ".xacro":
+        src = str(path)
+        try:
+            urdf = path.read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ReconfsimError.at(src, "arm.file", f"cannot read the URDF ({exc})") from None
+        if model_args:
+            raise ReconfsimError.at(src, "arm.args", "a URDF takes no arguments (a .xacro does)")
+        check_urdf(urdf, src, "arm.file")
+        return urdf
+    return expand_urdf(model_args, path)
+
 
 def load_arm(model_args: Mapping[str, float] | None = None,
-             unlocked: Sequence[str] = ("cyl1", "cyl2"),
+             unlocked: Sequence[str] | None = None,
              locked_psi: Mapping[str, float] | None = None,
              path: Path | None = None,
              urdf: str | None = None,
-             gravity: Sequence[float] = (0.0, 0.0, 0.0)) -> Arm:
-    """Build the arm with the given cylinders unlocked; the others are locked (reduced model).
+             gravity: Sequence[float] = (0.0, 0.0, 0.0),
+             description: ArmDescription = CANONICAL) -> Arm:
+    """Build the arm with the given lock groups unlocked; the others are locked (Pinocchio's
+    reduced model, ``buildReducedModel``).
 
     Args:
         model_args: xacro argument overrides (ignored when ``urdf`` is given).
-        unlocked: cylinders left free, a subset of ``("cyl1", "cyl2")``.
-        locked_psi: values of the locked cylinders' coordinates by psi name, e.g.
-            ``{"L2": 1.0, "alpha2": 0.0}``; default the canonical stowed 1 m, 0 rad.
-        path: the xacro file (default: the canonical model).
+        unlocked: lock groups left free, a subset of ``description.groups`` (None: all).
+        locked_psi: values of the locked joints by psi label, e.g. ``{"L2": 1.0,
+            "alpha2": 0.0}``; default the description's ``psi0`` (canonical: stowed 1 m, 0 rad).
+        path: the xacro file (default: the description's).
         urdf: an already expanded URDF (e.g. read back from a result file).
         gravity: gravitational acceleration in B [m/s^2]; zero on orbit (Pinocchio's own
             default is -9.81 z, so it is always set here).
+        description: the roles of the joints (default: the canonical arm).
     """
-    source = str(path or default_model_path())
+    d = description
+    source = str(path or d.model_path)
+    unlocked = d.groups if unlocked is None else tuple(unlocked)
     for name in unlocked:
-        if name not in CYLINDERS:
-            raise ReconfsimError.at(source, "unlock", f"unknown cylinder {name!r}; allowed: "
-                                    + ", ".join(CYLINDERS))
-    if dict(model_args or {}).get("extra_modules", 0) != 0:
+        if name not in d.locks:
+            raise ReconfsimError.at(source, "unlock", f"unknown lock group {name!r}; allowed: "
+                                    + ", ".join(d.groups))
+    if d.canonical and dict(model_args or {}).get("extra_modules", 0) != 0:
         raise ReconfsimError.at(source, "extra_modules", "the reconfigurable arm has exactly six "
                                 "motors and two cylinders; extra modules are for the bench's "
                                 "model-size study (allowed: 0)")
     if urdf is None:
-        urdf = expand_urdf(model_args, path)
+        urdf = expand_urdf(model_args, path) if path is not None else arm_urdf(d, model_args)
     full = pin.buildModelFromXML(urdf)
-    known = set(ACTIVE_JOINTS) | {j for pairs in CYLINDERS.values() for _, j in pairs}
-    unknown = [n for n in full.names[1:] if n not in known]
-    if unknown:
-        raise ReconfsimError.at(source, "model", f"joints {unknown} are neither active "
-                                f"({', '.join(ACTIVE_JOINTS)}) nor a cylinder's")
+    check_roles(d, full, source)
     full.gravity = pin.Motion(np.asarray(gravity, dtype=float), np.zeros(3))
     visual = pin.buildGeomFromUrdfString(full, urdf, pin.GeometryType.VISUAL)
     collision = pin.buildGeomFromUrdfString(full, urdf, pin.GeometryType.COLLISION)
 
-    canonical = {"L1": 1.0, "alpha1": 0.0, "L2": 1.0, "alpha2": 0.0}
-    locked_values = {**canonical, **dict(locked_psi or {})}
+    locked_values = {**d.psi0, **dict(locked_psi or {})}
     q_ref = pin.neutral(full)
     lock_ids, locked_q = [], {}
-    for cyl, pairs in CYLINDERS.items():
-        if cyl in unlocked:
+    for group, pairs in d.locks.items():
+        if group in unlocked:
             continue
-        for psi_name, joint in pairs:
+        for label, joint in pairs:
             jid = full.getJointId(joint)
-            q_ref[full.joints[jid].idx_q] = locked_values[psi_name]
+            q_ref[full.joints[jid].idx_q] = locked_values[label]
             lock_ids.append(jid)
-            locked_q[joint] = float(locked_values[psi_name])
+            locked_q[joint] = float(locked_values[label])
     if lock_ids:
         model, (visual, collision) = pin.buildReducedModel(full, [visual, collision],
                                                            sorted(lock_ids), q_ref)
     else:
         model = full
-    if model.nq != model.nv:
-        raise ReconfsimError.at(source, "model", "every joint must be 1-DOF (revolute or "
-                                "prismatic, not continuous or floating)")
 
     def v_index(joint: str) -> int:
         return model.joints[model.getJointId(joint)].idx_v
 
-    psi_pairs = [pair for cyl in CYLINDERS if cyl in unlocked for pair in CYLINDERS[cyl]]
+    pairs = [pair for g in d.locks if g in unlocked for pair in d.locks[g]]
     return Arm(
         urdf=urdf, model=model, visual_model=visual, collision_model=collision,
-        unlocked=tuple(c for c in CYLINDERS if c in unlocked), locked_q=locked_q,
-        ee_frame=model.getFrameId(EE_FRAME),
-        active=np.array([v_index(j) for j in ACTIVE_JOINTS], dtype=np.intp),
-        passive=np.array([v_index(j) for _, j in psi_pairs], dtype=np.intp),
-        passive_names=tuple(n for n, _ in psi_pairs),
-        passive_joints=tuple(j for _, j in psi_pairs),
+        unlocked=tuple(g for g in d.locks if g in unlocked), locked_q=locked_q,
+        ee_frame=model.getFrameId(d.ee),
+        active=np.array([v_index(j) for j in d.active], dtype=np.intp),
+        passive=np.array([v_index(j) for _, j in pairs], dtype=np.intp),
+        passive_names=tuple(n for n, _ in pairs),
+        passive_joints=tuple(j for _, j in pairs), description=d,
     )
 
 
 def canonical_theta0() -> np.ndarray:
     """The canonical docked start theta0 = [0, -phi, 2 phi, -phi, 0, 0], phi = acos(0.75) [rad]."""
-    phi = math.acos(0.75)
-    return np.array([0.0, -phi, 2 * phi, -phi, 0.0, 0.0])
-
-
-CANONICAL_PSI0 = {"L1": 1.0, "alpha1": 0.0, "L2": 1.0, "alpha2": 0.0}
+    return np.array(CANONICAL.theta0)

@@ -25,7 +25,8 @@ import pinocchio as pin
 from ..chain.closures import WELD_DIRECTIONS, Closure, ClosureSet
 from ..core.errors import ReconfsimError, SingularConfigurationError
 from ..core.integrate import rk4_step
-from .model import CYLINDERS, Arm, load_arm
+from .description import CANONICAL, ArmDescription
+from .model import Arm, load_arm
 from .setpoint import QuinticPath
 
 # IK stops when |S log6(goal^-1 oM_ee)| is below this [m, rad]: log6 round-off is ~1e-15.
@@ -40,21 +41,24 @@ SHOULDER_JOINT = "th2"
 POSITION = ("x", "y", "z")  # a position-only goal: the translation rows of the weld
 
 
-def locked_arm(urdf: str, psi: Mapping[str, float], gravity: Sequence[float]) -> Arm:
-    """The 6-DOF arm with both cylinders locked at ``psi`` (by psi name) [m, rad].
+def locked_arm(urdf: str, psi: Mapping[str, float], gravity: Sequence[float],
+               description: ArmDescription = CANONICAL) -> Arm:
+    """The arm with every lock group locked at ``psi`` (by psi label) [m, rad]: its motors only.
 
     Args:
         urdf: the expanded URDF of the full arm (``Arm.urdf``).
-        psi: all four of L1, alpha1, L2, alpha2.
+        psi: every passive joint's value (canonical: L1, alpha1, L2, alpha2).
         gravity: gravitational acceleration in B [m/s^2].
+        description: the arm's roles.
     """
-    return load_arm(urdf=urdf, unlocked=(), locked_psi=dict(psi), gravity=gravity)
+    return load_arm(urdf=urdf, unlocked=(), locked_psi=dict(psi), gravity=gravity,
+                    description=description)
 
 
-def psi_dict(values: Sequence[float]) -> dict[str, float]:
-    """{L1, alpha1, L2, alpha2} from a 4-vector in psi order."""
-    names = [n for pairs in CYLINDERS.values() for n, _ in pairs]
-    return dict(zip(names, (float(x) for x in values)))
+def psi_dict(values: Sequence[float], description: ArmDescription = CANONICAL
+             ) -> dict[str, float]:
+    """Every passive joint's value by psi label from a vector in psi order."""
+    return dict(zip(description.labels, (float(x) for x in values)))
 
 
 def ee_pose(arm: Arm, q: np.ndarray) -> pin.SE3:

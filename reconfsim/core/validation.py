@@ -383,6 +383,30 @@ class NumberTable(Key):
         return out
 
 
+class Groups(Key):
+    """A table of arrays of strings by name (an arm's lock groups: a name -> its joints)."""
+
+    label = "table of arrays of strings"
+    types = (dict,)
+
+    def accepts(self, value: Any) -> bool:
+        return isinstance(value, dict) and all(
+            isinstance(v, list) and all(isinstance(x, str) for x in v) for v in value.values())
+
+    def read(self, src: str, where: str, value: Any) -> dict[str, tuple[str, ...]]:
+        """Each entry an array of strings, named ``WHERE.NAME``; at least one entry."""
+        if not isinstance(value, dict) or not value:
+            raise ReconfsimError.at(src, where, f"must be a non-empty {self.label}, got "
+                                    f"{show(value)}")
+        out = {}
+        for name, items in value.items():
+            if not isinstance(items, list) or not all(isinstance(x, str) for x in items):
+                raise ReconfsimError.at(src, f"{where}.{name}", "must be an array of strings, "
+                                        f"got {show(items)}")
+            out[name] = tuple(items)
+        return out
+
+
 class Either(Key):
     """One of ``alternatives`` (a number or a table of numbers per coordinate), read as the
     first whose TOML type the value has (else as the first)."""

@@ -61,24 +61,24 @@ def prepare(sc: Scenario) -> Experiment:
     """Build the model and the closed loop; check ranges and the initial configuration."""
     src = sc.source
     locked = {n: v for n, v in sc.psi0.items() if n not in sc.unlocked_names}
-    arm = load_arm(sc.model_args, sc.unlock, locked_psi=locked, gravity=sc.gravity)
+    arm = load_arm(sc.model_args, sc.unlock, locked_psi=locked, gravity=sc.gravity,
+                   urdf=sc.arm_urdf, description=sc.arm)
+    unit = sc.arm.unit
     model = arm.model
     lo, hi = model.lowerPositionLimit, model.upperPositionLimit
     for i, (j, th) in enumerate(zip(arm.active, sc.theta0)):
         _in_range(src, f"initial.theta[{i}]", th, lo[j], hi[j], "rad")
     full_limits = _passive_limits(arm)
     for name, value in sc.psi0.items():
-        unit = "m" if name.startswith("L") else "rad"
-        _in_range(src, f"initial.psi.{name}", value, *full_limits[name], unit)
+        _in_range(src, f"initial.psi.{name}", value, *full_limits[name], unit(name))
     for name, value in sc.target.items():
-        unit = "m" if name.startswith("L") else "rad"
-        _in_range(src, f"target.psi.{name}", value, *full_limits[name], unit)
+        _in_range(src, f"target.psi.{name}", value, *full_limits[name], unit(name))
         est = sc.psi0[name] + sc.initial_error.get(name, 0.0)
-        _in_range(src, f"estimator.initial_error.{name}", est, *full_limits[name], unit)
+        _in_range(src, f"estimator.initial_error.{name}", est, *full_limits[name], unit(name))
     for i, point in enumerate(sc.waypoints):
         for name, value in point.items():
-            unit = "m" if name.startswith("L") else "rad"
-            _in_range(src, f"target.waypoints[{i}].{name}", value, *full_limits[name], unit)
+            _in_range(src, f"target.waypoints[{i}].{name}", value, *full_limits[name],
+                      unit(name))
 
     q0 = arm.q_from(sc.theta0, [sc.psi0[n] for n in arm.passive_names])
     data = model.createData()
@@ -149,12 +149,10 @@ def _closures_at(sc: Scenario, model: pin.Model, data: pin.Data) -> list[Closure
 
 
 def _passive_limits(arm: Arm) -> dict[str, tuple[float, float]]:
-    """Joint ranges of all four passive coordinates, read from the full (unlocked) model."""
-    from ..arm.model import CYLINDERS
-
+    """Joint ranges of every passive joint by psi label, read from the full (unlocked) model."""
     full = pin.buildModelFromXML(arm.urdf)
     out = {}
-    for pairs in CYLINDERS.values():
+    for pairs in arm.description.locks.values():
         for name, joint in pairs:
             idx = full.joints[full.getJointId(joint)].idx_q
             out[name] = (float(full.lowerPositionLimit[idx]), float(full.upperPositionLimit[idx]))

@@ -68,14 +68,16 @@ def reconfiguration_figures(run: dict, folder: Path) -> list[Path]:
     t, names = run["t"], [str(n) for n in run["passive_names"]]
     psi, psi_hat, psi_d = run["psi"], run["psi_hat"], run["psi_target"]
     joints = [str(n) for n in run["joint_names"]]
-    active = [i for i, n in enumerate(joints) if n.startswith("th")]
+    active = [joints.index(str(n)) for n in run["active_joints"]]
+    units = [str(u) for u in run["passive_units"]]
     paths = []
     figure = Reused()  # one Figure per row count, cleared between the plots
 
     def coord_figure(kind: str, fname: str, title: str, unit: str):
-        idx = [i for i, n in enumerate(names) if n.startswith(kind)]
+        idx = [i for i, u in enumerate(units) if u == kind]
         if not idx:
             return
+        title = title.format(", ".join(names[i] for i in idx))
         fig, (ax,) = figure(1)
         for i in idx:
             line, = plot(ax, t, psi[:, i], label=names[i])
@@ -87,10 +89,11 @@ def reconfiguration_figures(run: dict, folder: Path) -> list[Path]:
         paths.append(folder / fname)
         save(fig, paths[-1])
 
-    coord_figure("L", "fig4_lengths.png", "Fig. 4: link lengths L1, L2 (dotted: targets)",
-                 "L [m]")
-    coord_figure("alpha", "fig5_twists.png", "Fig. 5: link twists alpha1, alpha2 (dotted: "
-                 "targets)", "alpha [rad]")
+    # Figs. 4 and 5: the prismatic and the revolute passive joints (canonical: L, alpha)
+    coord_figure("m", "fig4_lengths.png", "Fig. 4: passive lengths {} (dotted: targets)",
+                 "length [m]")
+    coord_figure("rad", "fig5_twists.png", "Fig. 5: passive angles {} (dotted: targets)",
+                 "angle [rad]")
     for fname, key, title, unit in (
             ("fig6_active_angles.png", "q", "Fig. 6: active joint angles", "theta [rad]"),
             ("fig8_velocities.png", "v", "Fig. 8: active joint velocities", "theta' [rad/s]")):

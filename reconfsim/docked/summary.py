@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ..arm.model import EE_FRAME
+from ..arm.description import to_json
 from ..output.report import clearance_rows, motor_saturation, package_versions, saturation_text
 
 if TYPE_CHECKING:  # annotations only: experiment.py does not import this module either
@@ -31,7 +31,7 @@ def trajectory_arrays(exp: Experiment, traj: Trajectory, diag: dict) -> dict[str
         "t": traj.t, "q": traj.x[:, :system.nq], "v": traj.x[:, system.nq:system.nq + system.nv],
         "tau": diag["tau"], "joint_names": np.array(arm.joint_names),
         "passive_names": np.array(arm.passive_names), "psi": diag["psi"],
-        "ee_frame": np.array(EE_FRAME), "dock_pose": exp.constraint.oM_dock.homogeneous,
+        "ee_frame": np.array(arm.description.ee), "dock_pose": exp.constraint.oM_dock.homogeneous,
         "gravity": np.array(exp.scenario.gravity, dtype=float), "model_urdf": np.array(arm.urdf),
         "phi": diag["phi"], "dock_wrench": diag["wrench"],
         "sigma_min_A_theta": diag["sigma_min_A_theta"],
@@ -39,6 +39,9 @@ def trajectory_arrays(exp: Experiment, traj: Trajectory, diag: dict) -> dict[str
         "constrained_directions": np.array(exp.constraint.rows),
         "locked_joints": np.array(list(arm.locked_q)),
         "locked_values": np.array(list(arm.locked_q.values()), dtype=float),
+        "arm_description": np.array(to_json(arm.description)),
+        "active_joints": np.array(arm.description.active),
+        "passive_units": np.array([arm.description.unit(n) for n in arm.passive_names]),
     }
     if "closure_residual" in diag:  # closures besides the dock: their stacked rows after its
         c = exp.constraint

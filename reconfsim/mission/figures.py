@@ -30,7 +30,7 @@ def timeline(arrays: dict, summary: dict, folder: Path) -> list[Path]:
     folder.mkdir(parents=True, exist_ok=True)
     t = arrays["t"]
     names = [str(n) for n in arrays["joint_names"]]
-    active = [i for i, n in enumerate(names) if n.startswith("th")]
+    active = [names.index(str(n)) for n in arrays["active_joints"]]
     psi_names = [str(n) for n in arrays["passive_names"]]
     fig, axes = figure(4)
     fig.set_size_inches(9.0, 10.0)

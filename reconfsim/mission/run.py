@@ -15,14 +15,14 @@ import numpy as np
 import pinocchio as pin
 
 from ..arm.collision import along_or_stop, clearance_arrays, clearance_summary
-from ..arm.model import CYLINDERS, EE_FRAME
+from ..arm.description import CANONICAL, to_json
 from ..chain.stepping import Trajectory
 from ..core import checkpoints
 from ..core.errors import ReconfsimError
 from ..output.report import clearance_rows, motor_saturation, package_versions, saturation_text
 from ..runs.kind import RunKind
 from ..scenarios.mission import Mission
-from .runner import PSI_NAMES, Runner
+from .runner import CYLINDERS, PSI_NAMES, Runner
 
 # How often (in samples) the diagnostics pass their checkpoint (reconfsim.core.checkpoints).
 CHECKPOINT_EVERY = 256
@@ -136,7 +136,9 @@ class MissionRun(RunKind):
             "goal_distance": diag["goal_distance"][:n],
             "dock_pose": (runner.oM_dock.homogeneous if runner.oM_dock is not None
                           else np.full((4, 4), np.nan)),
-            "ee_frame": np.array(EE_FRAME), "gravity": np.array(m.gravity, dtype=float),
+            "ee_frame": np.array(CANONICAL.ee), "gravity": np.array(m.gravity, dtype=float),
+            "active_joints": np.array(CANONICAL.active),
+            "arm_description": np.array(to_json(CANONICAL)),
             "model_urdf": np.array(full.urdf),
             # q is in the full order: no joint is removed for the whole run (viz.load_run)
             "locked_joints": np.zeros(0, dtype="<U16"), "locked_values": np.zeros(0),

@@ -33,15 +33,18 @@ from ..arm.closed_loop import ClosedLoop, ControlLaw
 from ..arm.collision import Clearance
 from ..arm.dock import DockConstraint
 from ..arm.estimator import estimator_gain
-from ..arm.model import CYLINDERS, Arm, load_arm
+from ..arm.description import CANONICAL
+from ..arm.model import Arm, load_arm
 from ..arm.setpoint import QuinticPath
 from ..chain.stepping import IntegratorSettings, simulate
 from ..core import checkpoints
 from ..core.errors import ReconfsimError
 from ..scenarios.mission import Mission, Phase
 
-PSI_NAMES = tuple(n for pairs in CYLINDERS.values() for n, _ in pairs)
-PSI_JOINTS = tuple(j for pairs in CYLINDERS.values() for _, j in pairs)
+# a mission flies the canonical arm (its lock groups: the two cylinders)
+CYLINDERS = CANONICAL.locks
+PSI_NAMES = CANONICAL.labels
+PSI_JOINTS = CANONICAL.passive_joints
 LOCK_CHUNK = 10.0  # [s] the lock phase simulates this long, then checks the settle test
 
 

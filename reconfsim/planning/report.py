@@ -219,6 +219,9 @@ def plan_scenario(scenario, overrides: Sequence[str] = (), margins=None,
                 "[[phase]] list)", "mechanism": "a mechanism scenario"}.get(sc.mode, sc.mode)
         raise ReconfsimError.at(sc.source, "mode", f"plan needs a reconfiguration scenario, "
                                 f"got {kind}; allowed: mode = \"reconfigure\" (e.g. unfold)")
+    if not sc.arm.canonical:  # its continuation and margins name the canonical L and alpha
+        raise ReconfsimError.at(sc.source, "arm", "plan takes the canonical arm in this "
+                                "version; allowed: a scenario without [arm] (run takes any arm)")
     if sc.closures and search_docks:  # they are held where the arm starts, at this dock
         raise ReconfsimError.at(sc.source, "closure", "the dock search moves the arm's start, "
                                 "and the [[closure]] tables hold their frames where it starts: "

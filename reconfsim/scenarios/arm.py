@@ -4,10 +4,16 @@ Every table and key is optional unless noted; unknown keys are errors. SI units,
 ``--scenario`` takes a built-in name (a ``.toml`` shipped in ``reconfsim/scenario_files``) or a path.
 Schema (see README.md for the full example)::
 
-    name, description, mode = "reconfigure" | "free", unlock = ["cyl1", "cyl2"],
-    on_collision = "warn" | "stop"
-    [model]      xacro argument overrides, e.g. tube_density = 2.0
-    [initial]    theta = [6 x rad], psi = {L1, alpha1, L2, alpha2}
+    name, description, mode = "reconfigure" | "free", unlock = [lock groups] (default: all;
+    the canonical arm's: "cyl1", "cyl2"), on_collision = "warn" | "stop"
+    [arm]        the arm (default: the canonical arm of PHYSICS.md section 2): file (a URDF or
+                 xacro, relative to the scenario file), args = {xacro arguments}, active =
+                 [the motors, in theta order], ee = the docking frame, [arm.locks] a lock group
+                 -> [its passive 1-DOF joints] (see reconfsim.arm.description)
+    [model]      the canonical arm's xacro argument overrides, e.g. tube_density = 2.0
+    [initial]    theta = [n_a x rad] (arm.active order) or {joint = rad}, psi = {label = m or
+                 rad} (the canonical arm's labels: L1, alpha1, L2, alpha2; any other arm's:
+                 its passive joints' names)
     [target]     psi = {...}  (reconfigure: required, the unlocked coordinates only),
                  waypoints = [{...}, ...] (passed in order before psi), speed_limit = number or
                  {...} [m/s, rad/s] (a quintic setpoint path; without it: a step to psi)
@@ -36,20 +42,22 @@ key and what is allowed. The joint ranges and the initial singularity test need 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+from pathlib import Path
 from typing import Sequence
 
 from ..arm.control import SELF_MOTION_DAMPING
 from ..arm.dock import DIRECTIONS, check_counts, direction_rows
-from ..arm.model import (CANONICAL_PSI0, CYLINDERS, canonical_theta0, default_model_path,
-                         xacro_defaults)
+from ..arm.description import CANONICAL, ArmDescription, check_roles, defaults_from
+from ..arm.model import default_model_path, xacro_defaults
 from ..chain.closures import KINDS, POINT_DIRECTIONS, WELD_DIRECTIONS
 from ..chain.stepping import INTEGRATORS
 from ..core.errors import ReconfsimError
-from ..core.validation import (Choice, Either, Fields, Flag, Number, Numbers, NumberTable,
-                               Strings, Subset, Table, Tables, Text, show)
+from ..core.validation import (Choice, Either, Fields, Flag, Groups, Number, Numbers,
+                               NumberTable, Strings, Subset, Table, Tables, Text, show)
+from .model_file import read_model_file
 
-PSI_NAMES = tuple(name for pairs in CYLINDERS.values() for name, _ in pairs)  # L1 alpha1 L2 alpha2
+PSI_NAMES = CANONICAL.labels  # the canonical arm's: L1 alpha1 L2 alpha2
 MODES = ("reconfigure", "free")
 # on_collision: a contact is reported; or it also stops the run there (partial, exit 3)
 ON_COLLISION = ("warn", "stop")
@@ -74,17 +82,32 @@ MODEL_BOUNDS: dict[str, tuple[float, float]] = {
 }
 
 
+class Labels(tuple):
+    """The psi labels allowed in a table, with ``every`` label of the arm (a label of a locked
+    group is said to be one)."""
+
+    every: tuple[str, ...] = ()
+
+    @classmethod
+    def of(cls, names, every) -> "Labels":
+        out = cls(names)
+        out.every = tuple(every)
+        return out
+
+
 class PsiTable(NumberTable):
-    """Values by psi name (``L1`` ...): a name of a locked cylinder is said to be one."""
+    """Values by psi label (``L1`` ...): a label of a locked group is said to be one."""
 
     def refusal(self, name: str, names: Sequence[str], none: str) -> str:
-        if name not in PSI_NAMES:
+        if name not in getattr(names, "every", ()):
             return super().refusal(name, names, none)
-        return (f"not allowed here; {name} belongs to a locked cylinder; allowed: "
+        return (f"not allowed here; {name} belongs to a locked group; allowed: "
                 + ", ".join(names))
 
 
 ANGLES = Numbers(Number((-100.0, 100.0)), 6, "angles [rad]")  # prepare checks joint ranges
+THETA = Either(Numbers(Number((-100.0, 100.0))), NumberTable(Number((-100.0, 100.0)),
+                                                             "unknown motor"))
 PSI = PsiTable(Number((-100.0, 100.0)))                       # [m, rad]; likewise
 GAIN = Number((0.0, 1e6))                 # kp [N/m, N m/rad], kd [N s/m, N m s/rad], [1/s]
 GAINS = Either(GAIN, PsiTable(GAIN))      # one for every unlocked coordinate, or by name
@@ -108,10 +131,12 @@ SCHEMA = Table({
     "name": NAME, "description": DESCRIPTION,
     "mode": Choice(MODES, note=" (an arm scenario's modes; a mechanism is a file of its own, "
                    "with mode = \"mechanism\")"),
-    "unlock": Subset(CYLINDERS, "cylinder", "there is nothing to move otherwise"),
+    "unlock": Strings(),   # lock groups of the arm (read with it)
     "on_collision": Choice(ON_COLLISION),
+    "arm": Table({"file": Text(1000), "args": NumberTable(unknown="unknown xacro argument"),
+                  "active": Strings(), "ee": Text(MAX_NAME), "locks": Groups()}),
     "model": MODEL,
-    "initial": Table({"theta": ANGLES, "psi": PSI}),
+    "initial": Table({"theta": THETA, "psi": PSI}),
     "target": Table({"psi": PSI, "waypoints": Tables(PSI, "array of tables of numbers"),
                      "speed_limit": Either(Number((0.0, 1e3)),                 # [m/s, rad/s]
                                            PsiTable(Number((0.0, 1e3))))}),   # and > 0
@@ -129,12 +154,16 @@ SCHEMA = Table({
 
 @dataclass(frozen=True)
 class Scenario:
-    """A validated scenario. psi-valued fields map psi names (``L1`` ...) to values.
+    """A validated scenario. psi-valued fields map psi labels (``L1`` ...) to values.
 
     Attributes:
         source: the file it came from (named in every error message).
-        theta0: initial active angles th1..th6 [rad].
-        psi0: initial passive coordinates, all four [m, rad] (locked ones stay there).
+        arm: the arm's roles (``[arm]``; default the canonical arm); arm_urdf: its checked
+            URDF when ``[arm]`` gives one (None: the canonical xacro with ``model_args``).
+        unlock: the lock groups unlocked.
+        model_args: the xacro arguments (``[model]`` or ``arm.args``).
+        theta0: initial motor angles in ``arm.active`` order [rad].
+        psi0: initial passive coordinates, every one [m, rad] (locked ones stay there).
         target: targets of the unlocked coordinates [m, rad].
         kp, kd: PD gains per unlocked coordinate [N/m, N m/rad], [N s/m, N m s/rad].
         saturate: clip each motor torque at its URDF ``effort`` [N m].
@@ -157,10 +186,10 @@ class Scenario:
     source: str
     description: str = ""
     mode: str = "reconfigure"
-    unlock: tuple[str, ...] = ("cyl1", "cyl2")
+    unlock: tuple[str, ...] = CANONICAL.groups
     model_args: dict = field(default_factory=dict)
-    theta0: tuple[float, ...] = tuple(canonical_theta0())
-    psi0: dict = field(default_factory=lambda: dict(CANONICAL_PSI0))
+    theta0: tuple[float, ...] = CANONICAL.theta0
+    psi0: dict = field(default_factory=lambda: dict(CANONICAL.psi0))
     target: dict = field(default_factory=dict)
     kp: dict = field(default_factory=dict)
     kd: dict = field(default_factory=dict)
@@ -184,11 +213,13 @@ class Scenario:
     waypoints: tuple = ()
     speed_limit: dict = field(default_factory=dict)
     closures: tuple = ()
+    arm: ArmDescription = CANONICAL
+    arm_urdf: str | None = field(default=None, repr=False)
 
     @property
     def unlocked_names(self) -> tuple[str, ...]:
-        """The psi names of the unlocked cylinders, in psi order."""
-        return tuple(n for c in CYLINDERS if c in self.unlock for n, _ in CYLINDERS[c])
+        """The psi labels of the unlocked groups, in psi order."""
+        return self.arm.unlocked_labels(self.unlock)
 
 
 # Bounds that keep a run finite in memory and time: samples held in memory (states and
@@ -213,20 +244,23 @@ def gains(fields: Fields, key: str, names: tuple[str, ...], default: float) -> d
     return {**{n: default for n in names}, **given}
 
 
-def from_dict(raw: dict, src: str, default_name: str = "scenario") -> Scenario:
-    """Validate a parsed scenario table (see the module docstring for the schema)."""
+def from_dict(raw: dict, src: str, default_name: str = "scenario",
+              folder: Path | None = None) -> Scenario:
+    """Validate a parsed scenario table (see the module docstring for the schema); ``folder``:
+    the scenario file's, where ``arm.file`` is found (default: the working directory)."""
     # the mode says what the file is: read first, so that another kind's file is refused there
     mode = SCHEMA.fields["mode"].read(src, "mode", raw.get("mode", "reconfigure"))
     SCHEMA.check(src, "", raw)
     top = SCHEMA.open(src, "", raw)
     name, description = top.read("name", default_name), top.read("description", "")
-    unlock = top.read("unlock", list(CYLINDERS))
-    unlocked = tuple(n for c in unlock for n, _ in CYLINDERS[c])
+    arm, arm_urdf, model_args = read_arm(top, Path(".") if folder is None else folder)
+    unlock = Subset(arm.groups, "lock group", "there is nothing to move otherwise").read(
+        src, "unlock", top.get("unlock", list(arm.groups)))
+    unlocked = Labels.of(arm.unlocked_labels(unlock), arm.labels)
     on_collision = top.read("on_collision", "warn")
-    model_args = top.read("model", {}, sorted(xacro_defaults(default_model_path())))
     initial = top.table("initial")
-    theta0 = initial.read("theta", list(canonical_theta0()))
-    psi0 = {**CANONICAL_PSI0, **initial.read("psi", {}, PSI_NAMES)}
+    theta0 = _theta(initial, arm)
+    psi0 = {**arm.psi0, **initial.read("psi", {}, arm.labels)}
     target = _target(top, mode, psi0, unlocked)
     waypoints, speed_limit = _path(top.table("target"), psi0, unlocked)
     control = top.table("control")
@@ -235,11 +269,12 @@ def from_dict(raw: dict, src: str, default_name: str = "scenario") -> Scenario:
     damping = control.read("self_motion_damping", SELF_MOTION_DAMPING)
     gain = est.read("gain", 10.0)
     initial_error = {**{n: 0.0 for n in unlocked}, **est.read("initial_error", {}, unlocked)}
-    kinetic_energy, psi_rate = _free(top.table("free"), mode, unlocked)
+    kinetic_energy, psi_rate = _free(top.table("free"), mode, unlocked, arm)
     sim = _sim(top.table("sim"), mode)
     rows = direction_rows(top.table("dock").get("directions", list(DIRECTIONS)), src)
     closures = _closures(top)
-    check_counts(6, len(unlock), len(rows) + sum(len(c["directions"]) for c in closures), src,
+    check_counts(len(arm.active), len(unlocked),
+                 len(rows) + sum(len(c["directions"]) for c in closures), src,
                  "closure" if closures else "dock.directions")
     return Scenario(
         name=name, source=src, description=description, mode=mode, unlock=unlock,
@@ -249,7 +284,55 @@ def from_dict(raw: dict, src: str, default_name: str = "scenario") -> Scenario:
         estimator_gain=gain, initial_error=initial_error, kinetic_energy=kinetic_energy,
         psi_rate=psi_rate, directions=tuple(DIRECTIONS[i] for i in rows),
         on_collision=on_collision, waypoints=waypoints, speed_limit=speed_limit,
-        closures=closures, **sim)
+        closures=closures, arm=arm, arm_urdf=arm_urdf, **sim)
+
+
+def read_arm(top: Fields, folder: Path) -> tuple[ArmDescription, str | None, dict]:
+    """(the roles, the checked URDF or None, the xacro arguments) of ``[arm]`` and ``[model]``:
+    without ``[arm]`` the canonical arm with ``[model]``'s arguments; with it, the roles checked
+    on the model (:func:`reconfsim.arm.description.check_roles`) and ``[model]`` refused."""
+    if "arm" not in top:
+        return CANONICAL, None, top.read("model", {}, sorted(xacro_defaults(default_model_path())))
+    src, table = top.src, top.table("arm")
+    if "model" in top:
+        raise ReconfsimError.at(src, "model", "the canonical arm's xacro arguments; with [arm], "
+                                "give the arm's own as arm.args")
+    for key in ("active", "ee", "locks"):
+        if key not in table:
+            raise ReconfsimError.at(src, f"arm.{key}", "required with [arm]: "
+                                    + {"active": "the motors' joint names, in theta order",
+                                       "ee": "the docking frame (a link or frame name)",
+                                       "locks": "lock groups, e.g. seg1 = [\"ext1\"]"}[key])
+    urdf, path, args = read_model_file(table, folder)
+    locks = {g: tuple((j, j) for j in joints) for g, joints in table.read("locks").items()}
+    desc = ArmDescription(path=path.resolve(), active=tuple(table.read("active")),
+                          ee=table.read("ee"), locks=locks)
+    try:
+        import pinocchio as pin
+
+        full = pin.buildModelFromXML(urdf)
+    except (ValueError, RuntimeError) as exc:
+        raise ReconfsimError.at(src, "arm.file", f"Pinocchio cannot build a model from it "
+                                f"({exc})") from None
+    check_roles(desc, full, src)
+    theta0, psi0, prismatic = defaults_from(full, desc.active, locks)
+    return replace(desc, theta0=theta0, psi0=psi0, prismatic=prismatic), urdf, args
+
+
+def _theta(initial: Fields, arm: ArmDescription) -> tuple[float, ...]:
+    """``initial.theta``: an array in ``arm.active`` order or a table by motor (the others at
+    the arm's default)."""
+    if "theta" not in initial:
+        return tuple(arm.theta0)
+    if isinstance(initial.get("theta"), dict):
+        given = initial.read("theta", None, arm.active)
+        return tuple(given.get(j, x) for j, x in zip(arm.active, arm.theta0))
+    theta = initial.read("theta")
+    if len(theta) != len(arm.active):
+        raise ReconfsimError.at(initial.src, "initial.theta", f"must be {len(arm.active)} angles "
+                                f"[rad] (one per motor of arm.active: {', '.join(arm.active)}), "
+                                f"got {len(theta)}")
+    return tuple(theta)
 
 
 def _target(top: Fields, mode: str, psi0: dict, unlocked: tuple[str, ...]) -> dict:
@@ -266,10 +349,12 @@ def _target(top: Fields, mode: str, psi0: dict, unlocked: tuple[str, ...]) -> di
     return {**{n: psi0[n] for n in unlocked}, **target.read("psi", None, unlocked)}
 
 
-def _free(free: Fields, mode: str, unlocked: tuple[str, ...]) -> tuple[float, dict]:
-    """(K0 [J], the direction of psi'(0) scaled to max |.| = 1) of ``[free]``."""
+def _free(free: Fields, mode: str, unlocked: tuple[str, ...], arm: ArmDescription
+          ) -> tuple[float, dict]:
+    """(K0 [J], the direction of psi'(0) scaled to max |.| = 1) of ``[free]``; by default
+    1 m/s on each prismatic joint, 0.1 rad/s on each revolute one."""
     kinetic_energy = free.read("kinetic_energy", 0.032)
-    psi_rate = {n: 1.0 if n.startswith("L") else 0.1 for n in unlocked}
+    psi_rate = {n: 1.0 if arm.unit(n) == "m" else 0.1 for n in unlocked}
     if "psi_rate" in free:
         psi_rate = {**{n: 0.0 for n in unlocked}, **free.read("psi_rate", None, unlocked)}
     if mode == "free" and not any(psi_rate.values()):

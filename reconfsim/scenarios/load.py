@@ -65,7 +65,7 @@ def load(name_or_path: str, overrides: list[str] | None = None) -> Scenario:
     FILE_MODE.check(src, "mode", raw.get("mode", "reconfigure"))
     for item in overrides or []:
         apply_override(raw, item, src)
-    return from_dict(raw, src, default_name=path.stem)
+    return from_dict(raw, src, default_name=path.stem, folder=path.parent)
 
 
 def apply_override(raw: dict, item: str, src: str, schema: Table = SCHEMA) -> None:

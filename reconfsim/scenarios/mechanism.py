@@ -37,14 +37,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from importlib import resources
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 import pinocchio as pin
 
-from ..arm.model import check_urdf, expand_urdf, xacro_defaults
 from ..chain.closures import POINT_DIRECTIONS, WELD_DIRECTIONS, Closure
 from ..chain.forces import JointTorque, Spring
 from ..chain.mechanism import Mechanism, MechanismSystem, initial_state
@@ -53,6 +51,7 @@ from ..core.errors import ReconfsimError
 from ..core.validation import (Fields, Number, Numbers, NumberTable, Strings, Table, Tables, Text,
                                one_of, show)
 from .arm import DESCRIPTION, MAX_NAME, NAME, SIM
+from .model_file import read_model_file
 
 if TYPE_CHECKING:  # annotations only: scenarios.load imports this module
     from .. import scenarios
@@ -160,34 +159,6 @@ class MechanismScenario:
         return self.sim.integrator
 
 
-def _model_urdf(table: Fields, folder: Path) -> tuple[str, str]:
-    """The URDF of ``[model]`` (a xacro expanded with its arguments) and the file's name."""
-    src = table.src
-    if "file" not in table:
-        raise ReconfsimError.at(src, "model.file", "required: a .urdf or .xacro file")
-    name = table.get("file")
-    shipped = Path(str(resources.files("reconfsim.models") / name))
-    path = shipped if shipped.is_file() and "/" not in name else folder / name
-    if not path.is_file():
-        raise ReconfsimError.at(src, "model.file", f"no such file {name!r} (neither in "
-                                "reconfsim/models nor next to the scenario)")
-    args = table.get("args", {})
-    if path.name.endswith(".xacro"):
-        # named here, by the scenario's key, not by the xacro file; expanded as written (an
-        # integer stays one)
-        table.read("args", {}, sorted(xacro_defaults(path)), f"none ({name} declares no "
-                   "<xacro:arg>)")
-        return expand_urdf(args, path), name
-    if args:
-        raise ReconfsimError.at(src, "model.args", "only a .xacro model takes arguments")
-    try:
-        urdf = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ReconfsimError.at(src, "model.file", f"cannot read: {exc}") from None
-    check_urdf(urdf, src, "model.file")
-    return urdf, name
-
-
 def _build_model(src: str, urdf: str) -> pin.Model:
     """Pinocchio's model of a checked URDF, with a mass matrix that is positive definite at
     q = 0 (a joint that moves no mass or inertia leaves q'' undetermined)."""
@@ -271,7 +242,8 @@ def from_dict(raw: dict, src: str, folder: Path, default_name: str,
                                 "scenario is another file)")
     top = SCHEMA.open(src, "", raw)
     name, description = top.read("name", default_name), top.read("description", "")
-    urdf, model_file = _model_urdf(top.table("model"), folder)
+    urdf, _, _ = read_model_file(top.table("model"), folder)
+    model_file = str(top.table("model").get("file"))
     joint_names = list(_build_model(src, urdf).names)[1:]
     closures, springs = _closures(top), _springs(top)
     torques = _torques(top, joint_names)

@@ -42,7 +42,8 @@ from typing import Any
 from ..arm.control import SELF_MOTION_DAMPING
 from ..arm.dock import DIRECTIONS, check_counts, direction_rows
 from ..arm.events import Envelope
-from ..arm.model import CANONICAL_PSI0, CYLINDERS, default_model_path, xacro_defaults
+from ..arm.description import CANONICAL
+from ..arm.model import default_model_path, xacro_defaults
 from ..core.errors import ReconfsimError
 from ..core.validation import (Choice, Either, Fields, Flag, Number, Numbers, Strings, Subset,
                                Table, Tables, Text)
@@ -50,6 +51,7 @@ from .arm import ANGLES, GAIN, GAINS, MAX_NAME, MAX_SAMPLES, MODEL, NAME, PSI, P
 from .arm import SCHEMA as ARM_SCHEMA
 from .arm import SIM, gains
 
+CYLINDERS = CANONICAL.locks  # a mission flies the canonical arm
 PHASE_KINDS = ("move", "dock", "unlock", "reconfigure", "lock", "undock", "hold")
 # Computed-torque gains: double pole at -sqrt(kp) = -10 1/s (critically damped with kd = 20).
 MOVE_KP, MOVE_KD, MOVE_SETTLE = 100.0, 20.0, 1.0
@@ -164,13 +166,17 @@ class Mission:
 
 def from_dict(raw: dict, src: str, default_name: str = "mission") -> Mission:
     """Validate a parsed multi-phase scenario (see the module docstring)."""
+    if "arm" in raw:
+        raise ReconfsimError.at(src, "arm", "a mission flies the canonical arm in this version "
+                                "(its phases name the cylinders); allowed: [arm] in a single "
+                                "run (mode = \"reconfigure\" or \"free\")")
     top = MISSION.open(src, "", raw)
     name, description = top.read("name", default_name), top.read("description", "")
     on_collision = top.read("on_collision", "warn")
     model_args = top.read("model", {}, sorted(xacro_defaults(default_model_path())))
     ini = top.table("initial")
     theta0 = ini.read("theta")
-    psi0 = {**CANONICAL_PSI0, **ini.read("psi", {}, PSI_NAMES)}
+    psi0 = {**CANONICAL.psi0, **ini.read("psi", {}, PSI_NAMES)}
     psi_hat_error = {**{n: 0.0 for n in PSI_NAMES}, **ini.read("psi_hat_error", {}, PSI_NAMES)}
     docked0 = ini.read("docked", False)
     sim = top.table("sim")
@@ -259,7 +265,7 @@ def _unlock(rd: Fields, cycle: _Cycle) -> dict:
     _need(rd, all(c in cycle.locked for c in cylinders),
           f"{', '.join(c for c in cylinders if c not in cycle.locked)} already unlocked")
     cycle.locked -= set(cylinders)
-    check_counts(6, len(CYLINDERS) - len(cycle.locked), cycle.rows, rd.src)
+    check_counts(6, 2 * (len(CYLINDERS) - len(cycle.locked)), cycle.rows, rd.src)
     return {"cylinders": cylinders}
 
 

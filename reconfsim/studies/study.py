@@ -105,11 +105,14 @@ def resolve(name_or_path: str) -> Path:
     return packaged(name_or_path, STUDY_FILES, "spec")
 
 
-def _schema_kind(src: str, where: str, key: str) -> Key:
+def _schema_kind(src: str, where: str, key: str, names) -> Key:
     """The scenario schema's key at ``key`` ("table.key"): a number for a model argument and
-    for an entry of a psi table (``target.psi.L1``)."""
+    for an entry of a table by name (``target.psi.L1``, ``arm.args.ext_max``); ``names``: (the
+    arm's psi labels, its xacro arguments) from :func:`_check_arm`."""
     from ..arm.model import default_model_path, xacro_defaults
-    from ..scenarios.arm import MODEL, PSI_NAMES, SCHEMA
+    from ..scenarios.arm import MODEL, SCHEMA
+
+    labels, arm_args = names
 
     parts = key.split(".")
     if parts[0] == "model" and len(parts) >= 2:
@@ -124,10 +127,11 @@ def _schema_kind(src: str, where: str, key: str) -> Key:
     for i, part in enumerate(parts):
         prefix = ".".join(parts[:i])
         by_name = [k for k in getattr(kind, "alternatives", (kind,)) if isinstance(k, NumberTable)]
-        if by_name:  # a table of numbers by psi name
-            if i != len(parts) - 1 or part not in PSI_NAMES:
+        if by_name:  # a table of numbers by psi label (or by xacro argument: arm.args)
+            allowed = arm_args if prefix == "arm.args" else labels
+            if i != len(parts) - 1 or part not in allowed:
                 raise ReconfsimError.at(src, where, f"unknown key; allowed: {prefix}."
-                                        + f", {prefix}.".join(PSI_NAMES))
+                                        + f", {prefix}.".join(allowed))
             return by_name[0].entry(part)
         if not isinstance(kind, Table):
             raise ReconfsimError.at(src, where, f"{prefix} is not a table")
@@ -155,9 +159,9 @@ def from_dict(raw: dict, src: str, default_name: str = "study") -> Study:
     """Validate a parsed spec; the base scenario with the fixed overrides must load."""
     spec = SPEC.open(src, "", raw)
     name, description = spec.read("name", default_name), spec.read("description", "")
-    scenario, fixed = _base(spec)
-    grid = _grid(spec.table("grid"))
-    count, seed, ranges = _random(spec.table("random"), grid)
+    scenario, fixed, names = _base(spec)
+    grid = _grid(spec.table("grid"), names)
+    count, seed, ranges = _random(spec.table("random"), grid, names)
     if not grid and not ranges:
         raise ReconfsimError.at(src, "grid", "nothing to sweep: give [grid] values or "
                                 "[random] ranges")
@@ -169,7 +173,7 @@ def from_dict(raw: dict, src: str, default_name: str = "study") -> Study:
     if n > MAX_POINTS:
         raise ReconfsimError.at(src, "grid", f"gives {show(n)} points; allowed: at most "
                                 f"{MAX_POINTS}")
-    mark, label = _mark(spec.table("mark"), grid, ranges)
+    mark, label = _mark(spec.table("mark"), grid, ranges, names)
     return Study(name=name, source=src, description=description, scenario=scenario,
                  fixed=tuple(fixed), grid=grid, random=ranges, count=count or 0, seed=seed,
                  mark=mark, mark_label=label, raw=copy.deepcopy(raw))
@@ -187,26 +191,26 @@ def _base(spec: Fields) -> tuple[str, list[str]]:
     if scenario not in scenarios.builtin_names() and not Path(scenario).is_file():
         raise ReconfsimError.at(src, "scenario", f"{scenario!r}: no such file or built-in "
                                 "scenario; built-ins: " + ", ".join(scenarios.builtin_names()))
-    _check_arm(src, scenario)
+    names = _check_arm(src, scenario)
     fixed = spec.read("set", [])
     for i, item in enumerate(fixed):
         key, sep, _ = item.partition("=")
         if not sep:
             raise ReconfsimError.at(src, f"set[{i}]", f"expected TABLE.KEY=VALUE, got {item!r}")
-        _schema_kind(src, f"set[{i}]", key.strip())
+        _schema_kind(src, f"set[{i}]", key.strip(), names)
     try:
         scenarios.load(scenario, fixed)
     except ReconfsimError as exc:
         raise ReconfsimError.at(src, "scenario", f"the base scenario with set does not load: "
                                 f"{exc}") from None
-    return scenario, fixed
+    return scenario, fixed, names
 
 
-def _grid(grid: Fields) -> dict:
+def _grid(grid: Fields, names) -> dict:
     """``[grid]``: key -> its values, each of the scenario key's TOML type."""
     for key, values in grid.values.items():
         where = f"grid.{key}"
-        kind = _schema_kind(grid.src, where, key)
+        kind = _schema_kind(grid.src, where, key, names)
         if not isinstance(values, list):
             raise ReconfsimError.at(grid.src, where, f"must be an array of values, got "
                                     f"{show(values)}")
@@ -217,14 +221,14 @@ def _grid(grid: Fields) -> dict:
     return dict(grid.values)
 
 
-def _random(rnd: Fields, grid: dict) -> tuple[int | None, int, dict]:
+def _random(rnd: Fields, grid: dict, names) -> tuple[int | None, int, dict]:
     """(count, seed, key -> (low, high, scale)) of ``[random]``."""
     src, ranges = rnd.src, {}
     for key, table in rnd.values.items():
         if key in ("count", "seed"):
             continue
         where = f"random.{key}"
-        kind = _schema_kind(src, where, key)
+        kind = _schema_kind(src, where, key, names)
         drawn = RANGE.open(src, where, table)
         if float not in kind.types:
             raise ReconfsimError.at(src, where, "draws numbers: the key must be numeric")
@@ -258,7 +262,7 @@ def _required(table: Fields, key: str) -> float:
     return table.read(key)
 
 
-def _mark(mark: Fields, grid: dict, ranges: dict) -> tuple[dict, str]:
+def _mark(mark: Fields, grid: dict, ranges: dict, names) -> tuple[dict, str]:
     """(key -> value, label) of ``[mark]``: a point of the varied keys, in the swept ones."""
     src = mark.src
     label = LABEL.read(src, "mark.label", mark.get("label", ""))
@@ -267,26 +271,31 @@ def _mark(mark: Fields, grid: dict, ranges: dict) -> tuple[dict, str]:
         if key not in grid and key not in ranges:
             raise ReconfsimError.at(src, f"mark.{key}", "not a varied key; allowed: "
                                     + ", ".join(list(grid) + list(ranges)))
-        kind = _schema_kind(src, f"mark.{key}", key)
+        kind = _schema_kind(src, f"mark.{key}", key, names)
         # a drawn key's mark is a number within the drawn range (a table per coordinate is not)
         (RANGE.fields["low"] if key in ranges else kind).check_type(src, f"mark.{key}", value)
         _check_marked(src, key, value, grid, ranges)
     return point, label
 
 
-def _check_arm(src: str, scenario: str) -> None:
+def _check_arm(src: str, scenario: str) -> tuple[tuple[str, ...], tuple[str, ...]]:
     """A sweep's points are arm scenarios (:func:`reconfsim.studies.sweep.resolve_points` loads
-    them as
-    ones, and the worker runs them with the arm's pipeline): refuse a mission or a mechanism
-    in one line, before any point is built."""
+    them as ones, and the worker runs them with the arm's pipeline): refuse a mission or a
+    mechanism in one line, before any point is built. Returns the names its by-name keys take:
+    (the arm's psi labels, the xacro arguments of ``arm.args``)."""
     from .. import scenarios
+    from ..arm.model import xacro_defaults
+    from ..scenarios.arm import PSI_NAMES
 
     try:
         base = scenarios.load(scenario)
     except ReconfsimError:
-        return  # reported by the caller, with the fixed overrides applied
+        return PSI_NAMES, ()  # reported by the caller, with the fixed overrides applied
     if base.mode in scenarios.MODES:
-        return
+        desc = base.arm
+        args = () if desc.canonical or desc.model_path.suffix != ".xacro" else \
+            tuple(sorted(xacro_defaults(desc.model_path)))
+        return desc.labels, args
     kinds = {"mission": "a mission (a [[phase]] list)",
              "mechanism": "a mechanism scenario (mode = \"mechanism\")"}
     arms = [n for n in scenarios.builtin_names() if _is_arm(n)]

@@ -77,8 +77,15 @@ def point_key(sc) -> str:
     """sha256 of the fully resolved scenario (every field, overrides applied) and the code
     (:func:`package_version`)."""
     text = json.dumps({"scenario": dataclasses.asdict(sc), "reconfsim": package_version()},
-                      sort_keys=True, default=list)
+                      sort_keys=True, default=_plain)
     return hashlib.sha256(text.encode()).hexdigest()[:32]
+
+
+def _plain(value):
+    """JSON for what :func:`point_key` meets besides JSON's types: sets (sorted), paths."""
+    if isinstance(value, (set, frozenset)):
+        return sorted(value)
+    return str(value)
 
 
 def _failed_key(study: studies.Study, sets: list[str]) -> str:

@@ -32,7 +32,8 @@ import meshcat
 import numpy as np
 import pinocchio as pin
 
-from ...arm.model import CYLINDERS, Arm, load_arm
+from ...arm.description import CANONICAL, from_json
+from ...arm.model import Arm, load_arm
 from ...core.errors import ReconfsimError
 from ..store import TRAJECTORY, read_result
 from .scene import CAMERA_OFFSET, CONTACT_RGBA, GHOST_RGBA, VIEW_CENTER, Run, Scene  # noqa: F401
@@ -140,13 +141,14 @@ def load_run(run_dir: Path) -> Run:
         urdf = str(d["model_urdf"])
         locked = dict(zip((str(j) for j in d["locked_joints"]),
                           (float(v) for v in d["locked_values"])))
-    except (ValueError, TypeError) as exc:
+        # the roles stored with the run (results written before they were: the canonical arm)
+        desc = (from_json(str(d["arm_description"])) if "arm_description" in d else CANONICAL)
+    except (ValueError, TypeError, KeyError, AttributeError) as exc:
         raise ReconfsimError.at(str(path), "replay", f"unreadable trajectory: {exc}") from None
-    unlocked = [cyl for cyl, ((_, length), _) in CYLINDERS.items() if length in joint_names]
-    psi_of_joint = {joint: name for pairs in CYLINDERS.values() for name, joint in pairs}
-    arm = load_arm(urdf=urdf, unlocked=unlocked,
-                   locked_psi={psi_of_joint[j]: v for j, v in locked.items()
-                               if j in psi_of_joint})
+    unlocked = [g for g, pairs in desc.locks.items() if pairs[0][1] in joint_names]
+    label_of = dict(zip(desc.passive_joints, desc.labels))
+    arm = load_arm(urdf=urdf, unlocked=unlocked, description=desc,
+                   locked_psi={label_of[j]: v for j, v in locked.items() if j in label_of})
     if list(arm.joint_names) != joint_names:
         raise ReconfsimError.at(str(path), "replay", "joint_names do not match the stored URDF")
 
