@@ -86,16 +86,34 @@ def _solver_functions(dynamics: ClosedChainDynamics) -> dict:
     }
 
 
-def per_call(seed: int = 0) -> dict[str, float]:
+def per_call(seed: int = 0, scenario: str = "unfold") -> dict[str, float]:
     """Median us per call of (a) Eq. (9), (b) the closed-loop rhs, (c) KKT, (d) proximal, (e) aba,
-    on the canonical arm at states around the unfold's start (psi_hat 1 cm / 10 mrad off)."""
-    exp = prepare(load("unfold"))
+    on the scenario's arm (default the canonical one) at states around its start (psi_hat 1 cm
+    / 10 mrad off)."""
+    exp = prepare(load(scenario))
     system, arm = exp.system, exp.arm
     states = [(q, v, tau, np.concatenate((q, v, q[arm.passive] + 0.01))) for q, v, tau in
               _states(exp.constraint, exp.x0[:arm.model.nq], np.random.default_rng(seed))]
     rhs = system.rhs
     return _median_us({**_solver_functions(system.dynamics),
                        "closed_loop": lambda q, v, tau, x: rhs(x)}, states)
+
+
+# The shipped arms, each at the start of its reconfiguration
+ARM_SCENARIOS = ("unfold", "boom7-extend")
+
+
+def per_arm(canonical: dict[str, float], seed: int = 0) -> list[dict]:
+    """:func:`per_call` on each shipped arm (``canonical``: the unfold's, measured already),
+    with its motors n_a, passive joints m and nv."""
+    rows = []
+    for name in ARM_SCENARIOS:
+        sc = load(name)
+        costs = canonical if name == "unfold" else per_call(seed, name)
+        rows.append({"scenario": name, "n_a": len(sc.arm.active),
+                     "m": len(sc.unlocked_names), "nv": len(sc.arm.active)
+                     + len(sc.unlocked_names), **costs})
+    return rows
 
 
 def scaling(seed: int = 1) -> list[dict[str, float]]:
@@ -299,6 +317,7 @@ def measure() -> dict:
               "b/c": calls["closed_loop"] / calls["kkt_forward_dynamics"]}
     runs = unfold_runs()
     sizes = scaling()
+    arms = per_arm(calls)
     clear = clearance_cost()
     studies = sweep_speed()
     targets = _targets(calls, ratios, runs, clear)
@@ -313,7 +332,7 @@ def measure() -> dict:
                              "limit": SWEEP_TARGETS["sweep_overhead_s"]},
         "run_unfold_s": {"value": studies["run_unfold_s"],
                          "limit": SWEEP_TARGETS["run_unfold_s"]}})
-    return {"per_call_us": calls, "ratios": ratios, "unfold": runs, "scaling": sizes,
+    return {"per_call_us": calls, "ratios": ratios, "unfold": runs, "scaling": sizes, "arms": arms,
             "clearance": clear, "mission": mission, "sweep": studies, "targets": targets,
             "machine": machine()}
 
@@ -345,6 +364,14 @@ def print_dynamics(result: dict) -> None:
         print(f"  {row['extra_modules']:3d} {row['nv']:4d} {row['closed_chain']:10.1f} "
               f"{row['kkt_forward_dynamics']:9.1f} {row['constraint_dynamics']:9.1f} "
               f"{row['aba']:8.1f} {row['closed_chain'] / row['kkt_forward_dynamics']:6.2f}")
+    print("per arm: each shipped arm docked at its reconfiguration's start [us per call]")
+    print(f"  {'scenario':<14} {'n_a':>3} {'m':>3} {'nv':>4} {'(a) Eq. 9':>10} {'(b) rhs':>8} "
+          f"{'(c) KKT':>8} {'a/c':>6} {'b/c':>6}")
+    for row in result["arms"]:
+        kkt = row["kkt_forward_dynamics"]
+        print(f"  {row['scenario']:<14} {row['n_a']:3d} {row['m']:3d} {row['nv']:4d} "
+              f"{row['closed_chain']:10.1f} {row['closed_loop']:8.1f} {kkt:8.1f} "
+              f"{row['closed_chain'] / kkt:6.2f} {row['closed_loop'] / kkt:6.2f}")
 
 
 def print_runs(result: dict) -> None:

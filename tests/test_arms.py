@@ -231,12 +231,129 @@ def test_bad_roles_are_refused_in_one_line(work, capsys, case):
     assert f"error: arm.toml: {message}" in err, err
 
 
-def test_missions_and_plan_say_they_take_the_canonical_arm(work, capsys):
-    mission = builtin("mission")
-    mission["arm"] = BOOM7["arm"]
-    path = work / "m.toml"
-    path.write_text(toml(mission), encoding="utf-8")
-    rc, _, err = run_main(["run", "--scenario", str(path)], capsys)
-    assert rc == 2 and "m.toml: arm: a mission flies the canonical arm" in err, err
-    rc, _, err = run_main(["plan", "--scenario", str(write(work, BOOM7))], capsys)
-    assert rc == 2 and "arm.toml: arm: plan takes the canonical arm" in err, err
+def test_plan_on_any_arm_finds_a_dock_whose_run_keeps_the_margins(tmp_path):
+    """boom7's commanded extension breaks the self margin (5 cm) from its dock; the search
+    about that dock (the arm's own reach: a 0.8 m box) finds one that keeps every margin, and
+    the written scenario, run, keeps the clearance margins the planner traced (coal's GJK to
+    ~1e-6 m; the run follows the path within its own lag, so 1 cm) and reaches its target."""
+    import tomllib
+
+    out = tmp_path / "planned.toml"
+    planned = rs.plan("boom7-extend", write=out)
+    assert not planned.result.feasible_here and planned.chosen is not None
+    written = tomllib.loads(out.read_text(encoding="utf-8"))
+    assert written["arm"]["locks"] == BOOM7["arm"]["locks"]
+    res = rs.run(str(out), out=tmp_path / "run")
+    s = res.summary
+    assert not res.partial, s["message"]
+    assert s["max_abs_final_error"] <= 1e-5
+    margins = planned.margins
+    assert s["clearance"]["satellite"]["min_m"] >= margins.satellite - 0.01
+    assert s["clearance"]["self"]["min_m"] >= min(margins.self,
+                                                    planned.chosen.best.self_floor) - 0.01
+    assert s["min_sigma_A_theta"] >= margins.sigma_theta - 0.02
+
+
+def _stowed_reach(arm_table: dict) -> float:
+    """An upper bound of the stowed arm's reach from its shoulder [m]: the sum of the distances
+    between consecutive joint origins from the second motor to the docking frame, each fixed
+    by the geometry once the lock groups are locked at their stowed values (the triangle
+    inequality)."""
+    import pinocchio as pin
+
+    sc = rs.load_scenario(str(BOOM7_MISSION_PATH))
+    arm = rs.load_arm(urdf=sc.arm_urdf, unlocked=(), description=sc.arm,
+                      locked_psi=dict(sc.psi0))
+    model, data = arm.model, arm.model.createData()
+    pin.framesForwardKinematics(model, data, pin.neutral(model))
+    chain = list(range(model.getJointId(sc.arm.active[1]), model.njoints))
+    points = [data.oMi[j].translation for j in chain] + [data.oMf[arm.ee_frame].translation]
+    return float(sum(np.linalg.norm(b - a) for a, b in zip(points, points[1:])))
+
+
+BOOM7_MISSION_PATH = Path(rs.__file__).parent / "scenario_files" / "boom7-mission.toml"
+
+
+@pytest.mark.parametrize("merged", [False, True], ids=["boom7", "groups-merged"])
+def test_a_mission_on_any_arm_reaches_beyond_the_stowed_arm(tmp_path, merged):
+    """boom7's cycle (approach, dock, unlock, extend, lock, undock, reach), and the same with
+    two lock groups merged: the last move ends within 1 mm of a goal farther from the shoulder
+    than the stowed arm reaches; no contact on the way."""
+    mission = builtin("boom7-mission")
+    if merged:
+        mission["arm"]["locks"] = {"booms": ["ext1", "roll2", "ext2"], "knuckle": ["knuckle"]}
+        unlock = next(p for p in mission["phase"] if p["kind"] == "unlock")
+        unlock["groups"] = ["booms", "knuckle"]
+    res = rs.run(write(tmp_path, mission, "mission.toml"), out=tmp_path / "out")
+    s = res.summary
+    assert not res.partial, s["message"]
+    reach = s["moves"][-1]
+    assert reach["final_ee_error_m"] <= 1e-3
+    assert reach["goal_distance_from_shoulder_m"] > _stowed_reach(mission["arm"]) + 0.3
+    assert s["max_phi_docked"] <= 1e-10
+    target = next(p for p in mission["phase"] if p["kind"] == "reconfigure")["target"]
+    for name, value in target.items():  # locked at the target it settled to (the lock's 1e-3)
+        assert s["final_psi"][name] == pytest.approx(value, abs=1e-3), name
+    assert s["clearance"]["contacts"] == [] and s["clearance"]["self"]["min_m"] > 0
+
+
+def test_an_obstacle_is_checked_like_the_satellite(tmp_path):
+    """A ball put on the axis of boom7's tool drum (a cylinder of radius 1.8 and length 2.5 tube
+    radii about the tool body's y axis) at a chosen gap from its end cap: the clearance at the
+    start is that gap (coal's GJK to ~1e-6 m), named by the pair; overlapping it, a run with
+    on_collision = "stop" stops at once."""
+    import pinocchio as pin
+
+    rho, gap, half = 0.05, 0.03, 2.5 * 0.035 / 2
+    sc = variant(lambda s: None)
+    sc["sim"] = {"duration": 0.2, "dt": 0.005}
+    exp = prepare(rs.load_scenario(str(write(tmp_path, sc))))
+    model, data = exp.arm.model, exp.arm.model.createData()
+    pin.framesForwardKinematics(model, data, exp.x0[:model.nq])
+    tool = data.oMf[model.getFrameId("tool_body")]
+    for d, expected in ((gap, gap), (-0.02, None)):
+        centre = tool.translation + (half + d + rho) * tool.rotation[:, 1]
+        sc["obstacle"] = [{"name": "ball", "shape": "sphere", "size": [rho],
+                           "position": [float(x) for x in centre]}]
+        if expected is None:
+            sc["on_collision"] = "stop"
+        res = rs.run(write(tmp_path, sc))
+        a = res.arrays
+        pairs = [str(p) for p in a["clearance_pairs"]]
+        if expected is not None:
+            assert not res.partial
+            assert pairs[int(a["clearance_satellite_pair"][0])] == "tool_body / obstacle_ball"
+            assert a["clearance_satellite"][0] == pytest.approx(expected, abs=1e-6)
+        else:
+            assert res.partial and "obstacle_ball" in res.summary["message"], res.summary
+
+
+def test_a_sweep_varies_any_arm_and_its_own_keys(tmp_path):
+    """A sweep over boom7's own xacro argument and one of its passive joints' targets: every
+    point runs, and each row is the run of the same overrides (one loader, one pipeline); a key
+    of another arm is refused in one line."""
+    import pyarrow.parquet as pq
+
+    from reconfsim.studies import sweep as sweeps
+
+    spec = tmp_path / "spec.toml"
+    spec.write_text('scenario = "boom7-extend"\nset = ["sim.duration=10.0", "sim.dt=0.02"]\n'
+                    '[grid]\n"arm.args.tube_density" = [1.2, 2.4]\n'
+                    '"target.psi.ext1" = [1.2, 1.3]\n', encoding="utf-8")
+    summary = sweeps.sweep(str(spec), out=tmp_path / "out", workers=1, progress=False)
+    assert summary["computed"] == 4 and summary["ok"] == 4, summary
+    rows = pq.read_table(tmp_path / "out" / "results.parquet").to_pydict()
+    assert rows["status"] == ["ok"] * 4
+    for density, ext1, err in zip(rows["arm.args.tube_density"], rows["target.psi.ext1"],
+                                  rows["final_error.ext1"]):
+        single = rs.run("boom7-extend", ["sim.duration=10.0", "sim.dt=0.02",
+                                         f"arm.args.tube_density={density!r}",
+                                         f"target.psi.ext1={ext1!r}"])
+        # a worker pins BLAS to one thread: LAPACK's sums in another order (boom7's r < n law
+        # takes a pseudo-inverse), round-off the 10 s run carries to ~1e-12 of the value
+        assert single.summary["final_error"]["ext1"] == pytest.approx(err, rel=1e-9)
+    spec.write_text('scenario = "boom7-extend"\n[grid]\n"target.psi.L1" = [1.2]\n',
+                    encoding="utf-8")
+    with pytest.raises(rs.ReconfsimError, match="grid.target.psi.L1: unknown key; allowed: "
+                       "target.psi.ext1, target.psi.roll2"):
+        sweeps.sweep(str(spec), out=tmp_path / "out2", workers=1, progress=False)

@@ -32,6 +32,10 @@ def test_bench_json_has_the_documented_shape(tmp_path, monkeypatch, capsys):
     assert out["unfold"]["rk4"]["realtime_factor"] == pytest.approx(
         2.0 / out["unfold"]["rk4"]["wall_s"])
     assert [row["nv"] for row in out["scaling"]] == [10, 13]
+    # each shipped arm's cost: the canonical one (6 motors, 4 passive) and boom7 (7, 4)
+    assert [(r["scenario"], r["n_a"], r["m"], r["nv"]) for r in out["arms"]] == [
+        ("unfold", 6, 4, 10), ("boom7-extend", 7, 4, 11)]
+    assert all(r["closed_chain"] > 0 and r["closed_loop"] > 0 for r in out["arms"])
     assert {"cpu", "cpus", "python", "pin"} <= set(out["machine"])
     assert set(out["ratios"]) == {"a/c", "a/d", "b/c"}
     assert out["mission"]["final_ee_error_m"] <= 1e-3 and out["mission"]["wall_s"] > 0
@@ -41,6 +45,7 @@ def test_bench_json_has_the_documented_shape(tmp_path, monkeypatch, capsys):
     assert sweep["speedup"] == pytest.approx(sweep["serial_s"] / sweep["sweep_s"])
     assert sweep["run_unfold_s"] > 0
     printed = capsys.readouterr().out
-    for label in ("(a) closed-chain", "(c) KKT", "radau", "model size", "targets", "speed-up",
+    for label in ("(a) closed-chain", "(c) KKT", "radau", "model size", "per arm", "targets",
+                  "speed-up",
                   "sweep_overhead_s"):
         assert label in printed

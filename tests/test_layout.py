@@ -134,12 +134,10 @@ def test_no_module_is_long_without_a_reason():
 
 
 # The canonical arm's names (its joints, cylinders and psi labels) are data of its description
-# (arm/description.py), its model and its scenario files. Missions and planning still take the
-# canonical arm only (both refuse an [arm] table in one line), so their modules may name it.
+# (arm/description.py), its model and its scenario files.
 CANONICAL_NAME = __import__("re").compile(
     r"\b(th[1-6]|cyl[12](_twist|_length|_housing)?|L[12]|alpha[12])\b")
-CANONICAL_ONLY = ("arm/description.py", "planning/", "mission/", "scenarios/mission.py",
-                  "scenarios/mission_overrides.py", "arm/motion.py")
+CANONICAL_ONLY = ("arm/description.py",)
 
 
 def _code_names(tree: ast.AST) -> list[tuple[int, str]]:

@@ -245,11 +245,11 @@ position = [1.8, 0.2, 1.2]
     ('[[phase]]\nkind = "dock"\n[[phase]]\nkind = "reconfigure"\nduration = 1.0\n'
      'target = { L1 = 1.5 }\n', "phase[1] (reconfigure)", "needs a prior dock and unlock"),
     ('[[phase]]\nkind = "dock"\n[[phase]]\nkind = "unlock"\n[[phase]]\nkind = "move"\n'
-     'duration = 1.0\ngoal = "dock"\n', "phase[2] (move)", "undocked with both cylinders"),
+     'duration = 1.0\ngoal = "dock"\n', "phase[2] (move)", "undocked with every lock group locked"),
     ('[[phase]]\nkind = "dock"\n[[phase]]\nkind = "lock"\n', "phase[1] (lock)",
      "must follow a reconfigure"),
     ('[[phase]]\nkind = "dock"\n[[phase]]\nkind = "unlock"\n[[phase]]\nkind = "undock"\n',
-     "phase[2] (undock)", "needs both cylinders locked"),
+     "phase[2] (undock)", "needs every lock group locked"),
     ('[[phase]]\nkind = "fly"\n', "phase[0].kind", "must be one of move, dock"),
     ('[[phase]]\nkind = "move"\nduration = 1.0\ngoal = "dock"\nspeed = 2\n',
      "phase[0] (move).speed", "unknown key"),

@@ -384,7 +384,7 @@ def test_the_assembly_mode_is_the_sign_of_th3(canonical_continuation):
         theta = rng.normal(size=6)
         theta[2] = th3
         expected = "th3 > 0" if math.sin(th3) > 0 else "th3 < 0"
-        assert planner._assembly(theta) == expected, th3
+        assert planner._assembly(theta, "th3") == expected, th3
     cont, exp = canonical_continuation
     arm, c = exp.arm, exp.constraint
     data = arm.model.createData()

@@ -24,6 +24,7 @@ from ..core.cache import cache_dir  # expanded URDFs go to cache_dir() / "urdf"
 from ..core.errors import ReconfsimError
 from ..core.validation import one_of
 from .description import CANONICAL, ArmDescription, check_roles
+from .obstacles import add_obstacles
 
 
 
@@ -377,7 +378,8 @@ def load_arm(model_args: Mapping[str, float] | None = None,
              path: Path | None = None,
              urdf: str | None = None,
              gravity: Sequence[float] = (0.0, 0.0, 0.0),
-             description: ArmDescription = CANONICAL) -> Arm:
+             description: ArmDescription = CANONICAL,
+             obstacles: Sequence = ()) -> Arm:
     """Build the arm with the given lock groups unlocked; the others are locked (Pinocchio's
     reduced model, ``buildReducedModel``).
 
@@ -391,6 +393,8 @@ def load_arm(model_args: Mapping[str, float] | None = None,
         gravity: gravitational acceleration in B [m/s^2]; zero on orbit (Pinocchio's own
             default is -9.81 z, so it is always set here).
         description: the roles of the joints (default: the canonical arm).
+        obstacles: :class:`reconfsim.arm.obstacles.Obstacle` s added to the geometry models
+            (fixed in B, beside the root link's own collision geometry).
     """
     d = description
     source = str(path or d.model_path)
@@ -410,6 +414,7 @@ def load_arm(model_args: Mapping[str, float] | None = None,
     full.gravity = pin.Motion(np.asarray(gravity, dtype=float), np.zeros(3))
     visual = pin.buildGeomFromUrdfString(full, urdf, pin.GeometryType.VISUAL)
     collision = pin.buildGeomFromUrdfString(full, urdf, pin.GeometryType.COLLISION)
+    add_obstacles(full, [visual, collision], obstacles)
 
     locked_values = {**d.psi0, **dict(locked_psi or {})}
     q_ref = pin.neutral(full)

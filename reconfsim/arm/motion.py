@@ -1,5 +1,5 @@
 """Motion-control mode (Fig. 2, PHYSICS.md section 6): the undocked arm with both cylinders
-locked, a 6-DOF open chain.
+locked, an open chain of its motors.
 
 * :func:`locked_arm` builds the reduced model (``pin.buildReducedModel``) at given psi: the plant
   at the true psi, the controller's model at its estimate psi_hat.
@@ -11,7 +11,8 @@ locked, a 6-DOF open chain.
 * :func:`simulate_motion`: the plant's forward dynamics (``pin.aba``) under that law, classical
   RK4 (:func:`reconfsim.core.integrate.rk4_step`) with a fixed step, sampled every step.
 
-Joint order: the locked arm's q = theta = [th1 .. th6] (rad); frames: B = universe, EE = ``ee``.
+Joint order: the locked arm's q = theta, its motors in Pinocchio's order (rad); frames: B =
+universe, EE = the description's ``ee``.
 """
 
 from __future__ import annotations
@@ -37,7 +38,6 @@ IK_MAX_ITER = 300
 # invertible.
 IK_DAMPING_FLOOR = 1e-8
 IK_MAX_STEP = 0.5  # [rad] per iteration; a longer DLS step is cut (keeps the iteration local)
-SHOULDER_JOINT = "th2"
 POSITION = ("x", "y", "z")  # a position-only goal: the translation rows of the weld
 
 
@@ -69,11 +69,13 @@ def ee_pose(arm: Arm, q: np.ndarray) -> pin.SE3:
 
 
 def shoulder_position(arm: Arm) -> np.ndarray:
-    """Position of the th2 axis origin in B [m]; it does not depend on q (th1 is about z through
-    the base origin and th2 sits on that axis)."""
+    """Position in B [m] of the second motor's joint origin, the shoulder the reach is measured
+    from (canonical: th2; it does not depend on q there: th1 turns about z through the base
+    origin and th2 sits on that axis); taken at the neutral configuration."""
     data = arm.model.createData()
     pin.forwardKinematics(arm.model, data, pin.neutral(arm.model))
-    return data.oMi[arm.model.getJointId(SHOULDER_JOINT)].translation.copy()
+    shoulder = arm.description.active[min(1, len(arm.description.active) - 1)]
+    return data.oMi[arm.model.getJointId(shoulder)].translation.copy()
 
 
 def _dls(arm: Arm, oM_goal: pin.SE3, q: np.ndarray, directions: tuple[str, ...],
@@ -102,7 +104,7 @@ def solve_ik(arm: Arm, oM_goal: pin.SE3, seed: np.ndarray, orientation: bool = T
     Raises:
         ReconfsimError: no solution from the seed; the message gives the remaining position
             error of a position-only solve, i.e. how far the goal is from the reachable set in
-            that direction, its distance from the shoulder (th2) and the arm's psi.
+            that direction, its distance from the shoulder (the second motor) and the arm's psi.
     """
     rows = WELD_DIRECTIONS if orientation else POSITION
     q, norm = _dls(arm, oM_goal, seed, rows, IK_TOL)
@@ -113,7 +115,8 @@ def solve_ik(arm: Arm, oM_goal: pin.SE3, seed: np.ndarray, orientation: bool = T
     dist = np.linalg.norm(oM_goal.translation - shoulder_position(arm))
     psi = ", ".join(f"{j}={v:.4g}" for j, v in arm.locked_q.items())
     if gap >= IK_TOL:
-        what = (f"unreachable: the goal is {dist:.3f} m from the shoulder (th2) and "
+        shoulder = arm.description.active[min(1, len(arm.description.active) - 1)]
+        what = (f"unreachable: the goal is {dist:.3f} m from the shoulder ({shoulder}) and "
                 f"{gap:.3f} m from the reachable set (the closest EE position found is "
                 f"{reach:.3f} m from the shoulder)")
     else:

@@ -229,13 +229,19 @@ def _failed(message: str) -> bool:
     return not message.startswith(("interrupted", "step size"))
 
 
+# A joint that starts at the end of its range (boom7's stowed slides) moves past it by
+# round-off while it is held there (measured: 4e-13 m at the first sample of a planned path):
+# that is not a stop. 1 nm or 1 nrad past it is.
+END_STOP_SLACK = 1e-9  # [m, rad]
+
+
 @njit(cache=True)
 def outside_range(x, index, lower, upper):
-    """The first k with x[index[k]] outside [lower[k], upper[k]], or -1 (one compiled call per
-    sample: the end-stop check costs ~0.3 us)."""
+    """The first k with x[index[k]] more than :data:`END_STOP_SLACK` outside [lower[k],
+    upper[k]], or -1 (one compiled call per sample: the end-stop check costs ~0.3 us)."""
     for k in range(index.shape[0]):
         value = x[index[k]]
-        if value < lower[k] or value > upper[k]:
+        if value < lower[k] - END_STOP_SLACK or value > upper[k] + END_STOP_SLACK:
             return k
     return -1
 

@@ -62,7 +62,7 @@ def prepare(sc: Scenario) -> Experiment:
     src = sc.source
     locked = {n: v for n, v in sc.psi0.items() if n not in sc.unlocked_names}
     arm = load_arm(sc.model_args, sc.unlock, locked_psi=locked, gravity=sc.gravity,
-                   urdf=sc.arm_urdf, description=sc.arm)
+                   urdf=sc.arm_urdf, description=sc.arm, obstacles=sc.obstacles)
     unit = sc.arm.unit
     model = arm.model
     lo, hi = model.lowerPositionLimit, model.upperPositionLimit

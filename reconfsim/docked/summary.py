@@ -7,12 +7,14 @@ The result folder as a whole (staged, then swapped into place; its manifest; the
 
 from __future__ import annotations
 
+import json
 import math
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ..arm.description import to_json
+from ..arm.obstacles import to_dicts
 from ..output.report import clearance_rows, motor_saturation, package_versions, saturation_text
 
 if TYPE_CHECKING:  # annotations only: experiment.py does not import this module either
@@ -42,6 +44,7 @@ def trajectory_arrays(exp: Experiment, traj: Trajectory, diag: dict) -> dict[str
         "arm_description": np.array(to_json(arm.description)),
         "active_joints": np.array(arm.description.active),
         "passive_units": np.array([arm.description.unit(n) for n in arm.passive_names]),
+        "obstacles": np.array(json.dumps(to_dicts(exp.scenario.obstacles))),
     }
     if "closure_residual" in diag:  # closures besides the dock: their stacked rows after its
         c = exp.constraint

@@ -7,6 +7,7 @@ the bench entry for missions."""
 
 from __future__ import annotations
 
+import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -15,14 +16,15 @@ import numpy as np
 import pinocchio as pin
 
 from ..arm.collision import along_or_stop, clearance_arrays, clearance_summary
-from ..arm.description import CANONICAL, to_json
+from ..arm.description import to_json
+from ..arm.obstacles import to_dicts
 from ..chain.stepping import Trajectory
 from ..core import checkpoints
 from ..core.errors import ReconfsimError
 from ..output.report import clearance_rows, motor_saturation, package_versions, saturation_text
 from ..runs.kind import RunKind
 from ..scenarios.mission import Mission
-from .runner import CYLINDERS, PSI_NAMES, Runner
+from .runner import Runner
 
 # How often (in samples) the diagnostics pass their checkpoint (reconfsim.core.checkpoints).
 CHECKPOINT_EVERY = 256
@@ -123,22 +125,24 @@ class MissionRun(RunKind):
         q, v = traj.x[:, :full.model.nq], traj.x[:, full.model.nq:]
         arrays = {
             "t": traj.t, "q": q, "v": v, "tau": np.array(log.tau[:n]),
-            "joint_names": np.array(runner.names), "passive_names": np.array(PSI_NAMES),
+            "joint_names": np.array(runner.names),
+            "passive_names": np.array(runner.desc.labels),
             "psi": q[:, runner.psi_idx], "psi_hat": np.array(log.psi_hat[:n]),
             "phase": np.array(log.phase[:n], dtype=np.int64),
             "phase_names": np.array([p.name for p in m.phases]),
             "phase_kinds": np.array([p.kind for p in m.phases]),
             "docked": np.array(log.docked[:n], dtype=bool),
-            "locked": np.array(log.locked[:n], dtype=bool).reshape(-1, len(CYLINDERS)),
-            "cylinders": np.array(list(CYLINDERS)),
+            "locked": np.array(log.locked[:n], dtype=bool).reshape(-1, len(runner.desc.groups)),
+            "lock_groups": np.array(list(runner.desc.groups)),
             "move_goals": np.array(runner.goals).reshape(-1, 4, 4),
             "ee_position": diag["ee_position"][:n], "phi": diag["phi"][:n],
             "goal_distance": diag["goal_distance"][:n],
             "dock_pose": (runner.oM_dock.homogeneous if runner.oM_dock is not None
                           else np.full((4, 4), np.nan)),
-            "ee_frame": np.array(CANONICAL.ee), "gravity": np.array(m.gravity, dtype=float),
-            "active_joints": np.array(CANONICAL.active),
-            "arm_description": np.array(to_json(CANONICAL)),
+            "ee_frame": np.array(runner.desc.ee), "gravity": np.array(m.gravity, dtype=float),
+            "active_joints": np.array(runner.desc.active),
+            "arm_description": np.array(to_json(runner.desc)),
+            "obstacles": np.array(json.dumps(to_dicts(m.obstacles))),
             "model_urdf": np.array(full.urdf),
             # q is in the full order: no joint is removed for the whole run (viz.load_run)
             "locked_joints": np.zeros(0, dtype="<U16"), "locked_values": np.zeros(0),
@@ -203,8 +207,9 @@ def summarize(runner, arrays: dict, partial: bool, message: str, setup_s: float)
         "final_ee_error_m": runner.moves[-1]["final_ee_error_m"] if runner.moves else None,
         "max_phi_docked": float(phi_docked.max()) if len(phi_docked) else None,
         "max_psi_change_locked": drift,
-        "final_psi": dict(zip(PSI_NAMES, psi[-1].tolist())),
-        "final_psi_hat_error": dict(zip(PSI_NAMES, (arrays["psi_hat"][-1] - psi[-1]).tolist())),
+        "final_psi": dict(zip(runner.desc.labels, psi[-1].tolist())),
+        "final_psi_hat_error": dict(zip(runner.desc.labels,
+                                        (arrays["psi_hat"][-1] - psi[-1]).tolist())),
         "peak_torque_Nm": float(np.abs(arrays["tau"]).max()),
         "saturation": saturation(runner, t, arrays["tau"]),
         "limit_excursions": {n: float(d) for n, d in zip(runner.names, over) if d > 0},

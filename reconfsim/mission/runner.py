@@ -6,8 +6,9 @@ Modes (PHYSICS.md section 6): undocked and locked, the 6-DOF reduced model under
 (:mod:`reconfsim.arm.motion`); docked and unlocked, a single run's reconfiguration (``ClosedLoop`` +
 ``simulate``, Eqs. 9-19). The controller only knows theta, theta' and its belief psi_hat, which
 carries across phases: the motion controller's model is built at psi_hat, the plant at the true
-psi. The state is carried in the full arm's 10-joint order (``th1 th2 cyl1_twist cyl1_length th3
-cyl2_twist cyl2_length th4 th5 th6``); locked joints hold their values with zero rate.
+psi. The state is carried in the full arm's joint order (Pinocchio's, every lock group
+unlocked); locked joints hold their values with zero rate. The arm is the mission's
+(:class:`reconfsim.arm.description.ArmDescription`; default the canonical one).
 
 Surroundings (PHYSICS.md sections 6-7): every motor is clipped at its URDF effort, in the
 moves as in the docked phases; the clearances to the satellite and between the arm's bodies
@@ -33,7 +34,6 @@ from ..arm.closed_loop import ClosedLoop, ControlLaw
 from ..arm.collision import Clearance
 from ..arm.dock import DockConstraint
 from ..arm.estimator import estimator_gain
-from ..arm.description import CANONICAL
 from ..arm.model import Arm, load_arm
 from ..arm.setpoint import QuinticPath
 from ..chain.stepping import IntegratorSettings, simulate
@@ -41,10 +41,6 @@ from ..core import checkpoints
 from ..core.errors import ReconfsimError
 from ..scenarios.mission import Mission, Phase
 
-# a mission flies the canonical arm (its lock groups: the two cylinders)
-CYLINDERS = CANONICAL.locks
-PSI_NAMES = CANONICAL.labels
-PSI_JOINTS = CANONICAL.passive_joints
 LOCK_CHUNK = 10.0  # [s] the lock phase simulates this long, then checks the settle test
 
 
@@ -55,7 +51,7 @@ class MissionStopped(Exception):
 
 @dataclass
 class _Log:
-    """Per-sample records (full 10-joint order) and the events."""
+    """Per-sample records (full joint order) and the events."""
 
     t: list = field(default_factory=list)
     q: list = field(default_factory=list)
@@ -83,24 +79,27 @@ class Runner:
     """The mission's state between phases, and one method per phase kind.
 
     Attributes:
-        full: the arm with both cylinders unlocked (its joint order is the result's).
+        full: the arm with every lock group unlocked (its joint order is the result's).
         clearance: the full arm's checked pairs (:class:`reconfsim.arm.collision.Clearance`).
-        q, v: the full-order state; psi_hat: the controller's belief (psi order, all four).
+        q, v: the full-order state; psi_hat: the controller's belief (psi order, every
+            passive joint).
         docked, locked: the mode; oM_dock: the port pose D in B.
     """
 
     def __init__(self, mission: Mission, warm_up: bool = True):
         m = self.mission = mission
-        self.full = load_arm(m.model_args, ("cyl1", "cyl2"), gravity=m.gravity)
+        d = self.desc = m.arm
+        self.full = load_arm(m.model_args, None, urdf=m.arm_urdf, gravity=m.gravity,
+                             description=d, obstacles=m.obstacles)
         self.names = self.full.joint_names
         self.jidx = {n: i for i, n in enumerate(self.names)}
-        self.psi_idx = np.array([self.jidx[j] for j in PSI_JOINTS])
+        self.psi_idx = np.array([self.jidx[j] for j in d.passive_joints])
         self.clearance = Clearance(self.full)
-        psi0 = [m.psi0[n] for n in PSI_NAMES]
+        psi0 = [m.psi0[n] for n in d.labels]
         self.q = self.full.q_from(m.theta0, psi0)
         self.v = np.zeros(len(self.names))
-        self.psi_hat = np.array([m.psi0[n] + m.psi_hat_error[n] for n in PSI_NAMES])
-        self.docked, self.locked = m.docked0, {c: True for c in CYLINDERS}
+        self.psi_hat = np.array([m.psi0[n] + m.psi_hat_error[n] for n in d.labels])
+        self.docked, self.locked = m.docked0, {c: True for c in d.groups}
         self._check_ranges()
         if m.docked0:  # the port is where the EE starts (computed as the single-phase runs do)
             self.oM_dock = motion.ee_pose(self.full, self.q)
@@ -125,10 +124,11 @@ class Runner:
     def _warm_up(self) -> None:
         """Load (or compile) the numba kernels of the docked loop once, before any clock runs:
         a one-off cost of the process, as in ``simulate``'s own warm-up."""
-        arm = load_arm(urdf=self.full.urdf, gravity=self.mission.gravity)
+        arm = load_arm(urdf=self.full.urdf, gravity=self.mission.gravity, description=self.desc)
         q = events.to_model(arm, self.names, self.q)
         c = DockConstraint(arm, motion.ee_pose(arm, q), self.mission.directions)
-        law = ControlLaw(psi_d=np.zeros(4), kp=np.ones(4), kd=np.ones(4),
+        m = len(arm.passive)
+        law = ControlLaw(psi_d=np.zeros(m), kp=np.ones(m), kd=np.ones(m),
                          K_omega=estimator_gain(1.0, c.r))
         ClosedLoop(arm, c, law).warm_up(np.concatenate((q, np.zeros(arm.model.nv),
                                                         q[arm.passive])))
@@ -140,14 +140,14 @@ class Runner:
         for i, name in enumerate(self.names):
             if not lo[i] <= self.q[i] <= hi[i]:
                 key = (f"initial.theta[{list(self.full.active).index(i)}]" if i in self.full.active
-                       else f"initial.psi.{PSI_NAMES[list(self.psi_idx).index(i)]}")
+                       else f"initial.psi.{self.desc.labels[list(self.psi_idx).index(i)]}")
                 raise ReconfsimError.at(m.source, key, f"{self.q[i]:g} is outside the joint "
                                         f"range [{lo[i]:g}, {hi[i]:g}]")
         # the phases' targets, as a single run's target.psi: refused before anything moves
         for p in m.phases:
             goals = {}
             if p.kind == "reconfigure":
-                goals = {f"target.{n}": (self.psi_idx[PSI_NAMES.index(n)], v)
+                goals = {f"target.{n}": (self.psi_idx[self.desc.labels.index(n)], v)
                          for n, v in p.target.items()}
             elif p.kind == "move" and p.goal and p.goal[0] == "theta":
                 goals = {f"goal.theta[{k}]": (j, v)
@@ -163,10 +163,19 @@ class Runner:
         return self.q[self.psi_idx]
 
     def current_arm(self) -> Arm:
-        """The plant as it is: locked cylinders removed at their true values."""
-        unlocked = tuple(c for c in CYLINDERS if not self.locked[c])
-        return load_arm(urdf=self.full.urdf, unlocked=unlocked,
-                        locked_psi=motion.psi_dict(self.psi), gravity=self.mission.gravity)
+        """The plant as it is: locked groups removed at their true values."""
+        unlocked = tuple(c for c in self.desc.groups if not self.locked[c])
+        return load_arm(urdf=self.full.urdf, unlocked=unlocked, description=self.desc,
+                        locked_psi=motion.psi_dict(self.psi, self.desc),
+                        gravity=self.mission.gravity)
+
+    def _belief(self) -> Arm:
+        """The controller's model of the locked arm: every group locked at psi_hat."""
+        return motion.locked_arm(self.full.urdf, motion.psi_dict(self.psi_hat, self.desc),
+                                 self.mission.gravity, self.desc)
+
+    def _locked_flags(self) -> tuple[bool, ...]:
+        return tuple(self.locked[c] for c in self.desc.groups)
 
     def _contact_monitor(self, arm: Arm):
         """With ``on_collision = "stop"``, ``check(x, t)`` for a phase on ``arm``: raises
@@ -199,7 +208,7 @@ class Runner:
 
     def record(self, p: Phase, t, q, v, tau, first: bool) -> None:
         """Append samples (arrays in full order); drop the first unless it is the run's first."""
-        locked = tuple(self.locked[c] for c in CYLINDERS)
+        locked = self._locked_flags()
         start = 0 if first else 1
         for k in range(start, len(t)):
             self.log.add(t[k], q[k], v[k], tau[k], p.index, self.docked, locked,
@@ -210,7 +219,7 @@ class Runner:
         """A run stopped before its first sample keeps the state it is in as one."""
         if not self.log.t:
             self.log.add(self.t, self.q.copy(), self.v.copy(), np.zeros_like(self.v),
-                         self.current, self.docked, tuple(self.locked[c] for c in CYLINDERS),
+                         self.current, self.docked, self._locked_flags(),
                          self.psi_hat.copy())
 
     def run(self) -> tuple[bool, str]:
@@ -248,8 +257,7 @@ class Runner:
 
     def _motion(self, p: Phase, first: bool, q_goal: np.ndarray, duration: float):
         plant = self.current_arm()
-        hat = motion.locked_arm(self.full.urdf, motion.psi_dict(self.psi_hat),
-                                self.mission.gravity)
+        hat = self._belief()
         theta = events.to_model(plant, self.names, self.q)
         dtheta = events.to_model(plant, self.names, self.v)
         path = QuinticPath.between(theta, q_goal, duration)
@@ -268,13 +276,17 @@ class Runner:
         return plant, hat
 
     def _move(self, p: Phase, first: bool) -> None:
-        hat = motion.locked_arm(self.full.urdf, motion.psi_dict(self.psi_hat),
-                                self.mission.gravity)
+        hat = self._belief()
         theta = events.to_model(hat, self.names, self.q)
         where = f"phase[{p.index}] ({p.kind}).goal"
         kind = p.goal[0]
+        def in_model_order(theta):  # the scenario's theta (arm.active order) as hat's q
+            q = np.empty(hat.model.nq)
+            q[hat.active] = theta
+            return q
+
         if kind == "theta":
-            q_goal = np.array(p.goal[1])
+            q_goal = in_model_order(p.goal[1])
             oM_goal = motion.ee_pose(hat, q_goal)
             orientation = True
         else:
@@ -284,7 +296,7 @@ class Runner:
                 _, position, rpy, seed = p.goal
                 R = np.eye(3) if rpy is None else pin.rpy.rpyToMatrix(np.array(rpy))
                 oM_goal, orientation = pin.SE3(R, np.array(position)), rpy is not None
-            seed = theta if seed is None else np.array(seed)
+            seed = theta if seed is None else in_model_order(seed)
             q_goal = motion.solve_ik(hat, oM_goal, seed, orientation, self.mission.source, where)
         plant, _ = self._motion(p, first, q_goal, p.duration)
         oM_end = motion.ee_pose(plant, events.to_model(plant, self.names, self.q))
@@ -296,7 +308,7 @@ class Runner:
             "goal_orientation": orientation,
             "goal_distance_from_shoulder_m": float(np.linalg.norm(oM_goal.translation
                                                                   - shoulder)),
-            "theta_goal_rad": q_goal.tolist(),
+            "theta_goal_rad": q_goal[hat.active].tolist(),  # arm.active order
             "final_ee_error_m": float(np.linalg.norm(d)),
             "final_ee_angle_error_rad": float(np.linalg.norm(pin.log3(
                 oM_goal.rotation.T @ oM_end.rotation))) if orientation else None,
@@ -304,7 +316,7 @@ class Runner:
         })
 
     def _hold(self, p: Phase, first: bool) -> None:
-        if self.docked:  # docked with both cylinders locked: n = r = 6, the arm cannot move
+        if self.docked:  # docked, every group locked: the arm holds still (r = 6 rows hold it)
             n = int(round(p.duration / self.mission.dt)) + 1
             t = self.t + self.mission.dt * np.arange(n)
             Q, Z = np.tile(self.q, (n, 1)), np.zeros((n, len(self.q)))
@@ -333,16 +345,16 @@ class Runner:
         self.log.events.append(ev)
 
     def _unlock(self, p: Phase, first: bool) -> None:
-        for c in p.cylinders:
+        for c in p.groups:
             self.locked[c] = False
         # the passive joints join the model at their locked values with zero rate; the estimator
         # starts from the controller's last belief (PHYSICS.md section 6)
         self.log.events.append(events.Event(self.t, "unlock", p.index,
-                                            extra={"cylinders": list(p.cylinders)}))
+                                            extra={"groups": list(p.groups)}))
 
     def _undock(self, p: Phase, first: bool) -> None:
         speed = float(np.abs(self.v).max())
-        self.v[:] = 0.0  # docked with both cylinders locked the arm is at rest: v = 0 already
+        self.v[:] = 0.0  # docked with every group locked the arm is at rest: v = 0 already
         self.docked = False
         self.log.events.append(events.Event(self.t, "undock", p.index,
                                             extra={"max_joint_rate_before": speed}))
@@ -351,7 +363,7 @@ class Runner:
         arm = self.current_arm()
         c = DockConstraint(arm, self.oM_dock, self.mission.directions)
         names = arm.passive_names
-        law = ControlLaw(psi_d=np.array([p.target.get(n, self.psi[PSI_NAMES.index(n)])
+        law = ControlLaw(psi_d=np.array([p.target.get(n, self.psi[self.desc.labels.index(n)])
                                          for n in names]),
                          kp=np.array([p.kp[n] for n in names]),
                          kd=np.array([p.kd[n] for n in names]),
@@ -368,7 +380,7 @@ class Runner:
         ``stop(samples) -> k | None`` returns (all of them if None)."""
         arm, c, system = self.reconf
         t0 = self.t
-        hat_idx = np.array([PSI_NAMES.index(n) for n in arm.passive_names])
+        hat_idx = np.array([self.desc.labels.index(n) for n in arm.passive_names])
         x0 = np.concatenate((events.to_model(arm, self.names, self.q),
                              events.to_model(arm, self.names, self.v), self.psi_hat[hat_idx]))
         traj = simulate(system, x0, duration, self.settings, self._progress(t0))
@@ -380,7 +392,7 @@ class Runner:
         k = len(traj.t) if end is None else end + 1
         q, v = self._full_samples(arm, traj.x[:k, :nq], traj.x[:k, nq:nq + nv])
         tau = events.from_model(arm, self.names, tau_arm[:k], np.zeros_like(self.v))
-        locked = tuple(self.locked[c] for c in CYLINDERS)
+        locked = self._locked_flags()
         for i in range(0 if first else 1, k):
             self.psi_hat[hat_idx] = traj.x[i, nq + nv:]
             self.log.add(self.t + traj.t[i], q[i], v[i], tau[i], p.index, True, locked,
@@ -434,9 +446,10 @@ class Runner:
         q = events.to_model(arm, self.names, self.q)
         v = events.to_model(arm, self.names, self.v)
         v_plus, ev = events.lock(arm, c, q, v, self.t, p.index)
-        ev.extra["psi_locked"] = dict(zip(PSI_NAMES, self.psi.tolist()))
-        ev.extra["psi_hat_error"] = dict(zip(PSI_NAMES, (self.psi_hat - self.psi).tolist()))
+        ev.extra["psi_locked"] = dict(zip(self.desc.labels, self.psi.tolist()))
+        ev.extra["psi_hat_error"] = dict(zip(self.desc.labels,
+                                             (self.psi_hat - self.psi).tolist()))
         self.v = events.from_model(arm, self.names, v_plus, np.zeros_like(self.v))
-        for cyl in p.cylinders:
-            self.locked[cyl] = True
+        for group in p.groups:
+            self.locked[group] = True
         self.log.events.append(ev)

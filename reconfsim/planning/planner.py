@@ -6,15 +6,18 @@ waypoints, the geometry of the quintic setpoint), theta(psi) solves Phi(theta, p
 (Eq. 5) by Gauss-Newton from the previous theta, in steps of at most ``PSI_STEP``. At every
 step it reports the satellite and self clearance (:mod:`reconfsim.arm.collision`),
 sigma_min(A_theta), sigma_min(A_psi), the active joints' distance to their limits, and the
-assembly mode (the sign of th3: with r = n = 6 there is no self-motion, so a path can change
-it only through a singularity of A_theta, which the margins exclude).
+assembly mode (the sign of the elbow, the third motor: canonical th3; with r = n_a, as on the
+canonical arm, there is no self-motion, so a path can change it only through a singularity of
+A_theta, which the margins exclude).
 
-Candidate paths from a dock: each twist's target or a 2 pi equivalent inside the joint range
-(at most a full turn away), moved together with the lengths, lengths first, or twists first.
+Candidate paths from a dock: each revolute passive joint's (twist's) target or a 2 pi
+equivalent inside the joint range (at most a full turn away), moved together with the
+prismatic ones (lengths), lengths first, or twists first.
 Candidate docks: EE positions on a grid (orientation of the scenario's dock), reached from the
 stowed start by moving the EE along a straight line with the stowed arm (inverse kinematics
 by continuation), clear of the satellite and of itself all the way.
-Frames: positions in B [m]; psi order [L1, alpha1, L2, alpha2]; SI units.
+Frames: positions in B [m]; psi in the arm's order (canonical: L1, alpha1, L2, alpha2); SI
+units.
 """
 
 from __future__ import annotations
@@ -41,7 +44,7 @@ IK_DAMPING = 1e-3        # damped least squares: the damping floor is its square
 IK_STEP = 0.3            # the largest joint step of an IK iteration [rad]
 # Continuation steps' Gauss-Newton on theta: the rank cut of numpy's lstsq (eps max(m, n))
 LSTSQ_RTOL = 6 * np.finfo(float).eps
-SPEED_LIMIT = {"L": 0.05, "alpha": 0.1}   # of a written path [m/s], [rad/s]
+SPEED_LIMIT = {"m": 0.05, "rad": 0.1}   # of a written path, by unit [m/s], [rad/s]
 SETTLE_S = 40.0          # simulated time after the path ends in a written scenario [s]
 DOCK_CANDIDATES = 3      # docks printed
 
@@ -119,6 +122,8 @@ class Continuation:
 
     def __init__(self, arm, constraint: DockConstraint, clearance: Clearance):
         self.arm, self.c, self.clearance = arm, constraint, clearance
+        active = arm.description.active
+        self.elbow = active[min(2, len(active) - 1)]  # its sign is the assembly mode
         model = arm.model
         self.lo = model.lowerPositionLimit[arm.active]
         self.hi = model.upperPositionLimit[arm.active]
@@ -182,26 +187,30 @@ class Continuation:
                     report.stopped = (f"{broken[0]} below its margin at psi = "
                                       f"{np.round(psi, 3).tolist()}")
                     if stop_early:
-                        report.theta_end, report.assembly = theta, _assembly(theta)
+                        report.theta_end = theta
+                        report.assembly = _assembly(theta, self.elbow)
                         return report
         report.complete = True
-        report.theta_end, report.assembly = theta, _assembly(theta)
+        report.theta_end, report.assembly = theta, _assembly(theta, self.elbow)
         return report
 
 
-def _assembly(theta: np.ndarray) -> str:
-    th3 = math.remainder(float(theta[2]), 2 * math.pi)
-    return "th3 > 0" if th3 > 0 else "th3 < 0"
+def _assembly(theta: np.ndarray, elbow: str) -> str:
+    """The assembly mode: the sign of the elbow (the third motor, ``theta[2]``, named
+    ``elbow``), its angle taken in (-pi, pi]."""
+    angle = math.remainder(float(theta[min(2, len(theta) - 1)]), 2 * math.pi)
+    return f"{elbow} > 0" if angle > 0 else f"{elbow} < 0"
 
 
-def candidate_paths(psi0: np.ndarray, target: np.ndarray, names: tuple[str, ...],
+def candidate_paths(psi0: np.ndarray, target: np.ndarray, twist: np.ndarray,
                     lo: np.ndarray, hi: np.ndarray, turn: float = 2 * math.pi) -> list[np.ndarray]:
-    """Waypoint lists (each ends at a target equivalent): twist targets +- 2 pi inside the range
-    and at most ``turn`` from the start (2 pi: every direction and full turn; pi: the two
-    shortest directions); lengths and twists together, lengths first, twists first."""
-    twist = np.array([n.startswith("alpha") for n in names])
+    """Waypoint lists (each ends at a target equivalent): twist targets (``twist``: the mask of
+    the revolute passive joints) +- 2 pi inside the range and at most ``turn`` from the start
+    (2 pi: every direction and full turn; pi: the two shortest directions); lengths and twists
+    together, lengths first, twists first."""
+    twist = np.asarray(twist, bool)
     choices = []
-    for i, n in enumerate(names):
+    for i in range(len(twist)):
         if twist[i]:
             opts = [target[i] + 2 * math.pi * k for k in (0, -1, 1)]
             opts = [a for a in opts if lo[i] <= a <= hi[i] and abs(a - psi0[i]) <= turn + 1e-12]
@@ -228,16 +237,18 @@ class DockPlan:
     theta0: np.ndarray
     best: PathReport
     tried: list
+    rows: int = 6  # r, the dock's and the closures' constrained rows
 
 
 def plan_from_dock(cont: Continuation, theta0, psi0, target, names, lo, hi,
                    margins: Margins, stop_early: bool = True,
                    turn: float = 2 * math.pi) -> DockPlan:
     """Every candidate path from this dock; the best one (largest slack)."""
+    twist = np.array([cont.arm.description.unit(n) == "rad" for n in names])
     reports = [cont.trace(theta0, psi0, wps, margins, stop_early)
-               for wps in candidate_paths(psi0, target, names, lo, hi, turn)]
+               for wps in candidate_paths(psi0, target, twist, lo, hi, turn)]
     best = max(reports, key=lambda r: _rank(r, target, margins))
-    return DockPlan(cont.c.oM_dock, np.array(theta0), best, reports)
+    return DockPlan(cont.c.oM_dock, np.array(theta0), best, reports, cont.c.r)
 
 
 def _rank(r: PathReport, target: np.ndarray, margins: Margins) -> tuple:
@@ -260,9 +271,12 @@ def why_not(dock_plan: DockPlan, margins: Margins) -> str:
                     "sigma_theta": "singular (A_theta)", "sigma_psi": "singular (A_psi)",
                     "joint": "at a joint limit"}[k]
             modes = " / ".join(sorted({r.assembly for r in done}))
+            n_a, r = len(dock_plan.theta0), dock_plan.rows
+            fixed = (f"; with r = n_a = {r}, theta is fixed by psi up to that mode and no path "
+                     "changes it") if r == n_a else ""
             return (f"every path from this dock ends in an assembly mode {what} ({modes}: "
-                    f"{k} {best:.3f} at best at the target, margin {getattr(margins, k):g}); "
-                    f"with r = n = 6, theta is fixed by psi up to that mode and no path changes it")
+                    f"{k} {best:.3f} at best at the target, margin {getattr(margins, k):g})"
+                    + fixed)
     firsts = sorted({r.stopped.split(" below")[0] for r in dock_plan.tried if r.stopped})
     return ("every path from this dock breaks a margin on the way (" + ", ".join(firsts)
             + "), though some end clear")
@@ -295,7 +309,8 @@ def clear_joint_motion(arm, clearance: Clearance, theta_a, theta_b, psi) -> bool
 
 
 def elbow_seeds(theta0: np.ndarray) -> list[np.ndarray]:
-    """The start and its other elbow (th2, th3, th4 mirrored): seeds of both assembly modes."""
+    """The start and its other elbow (the second to fourth motors mirrored; canonical: th2, th3,
+    th4, the same EE pose): seeds of both assembly modes."""
     mirrored = np.array(theta0, float)
     mirrored[1:4] *= -1.0
     return [np.array(theta0, float), mirrored]
@@ -309,6 +324,13 @@ class Region:
     y: tuple[float, float] = (0.2, 0.2)
     z: tuple[float, float] = (0.4, 1.2)
     step: float = 0.2
+
+    @classmethod
+    def around(cls, centre, half: float = 0.4, step: float = 0.2) -> "Region":
+        """The box of half-width ``half`` [m] in x and z about ``centre`` at its y: an arm's own
+        default (the canonical arm's is the class default)."""
+        x, y, z = (float(v) for v in centre)
+        return cls((x - half, x + half), (y, y), (z - half, z + half), step)
 
     def points(self) -> np.ndarray:
         axes = [np.arange(lo, hi + 1e-9, self.step) if hi > lo else np.array([lo])
@@ -324,13 +346,17 @@ class PlanResult:
     reason: str = ""
     docks: list = field(default_factory=list)   # (DockPlan, slack), best first
     reachable: int = 0
+    region: Region = field(default_factory=Region)  # the dock positions searched
 
 
-def plan(sc: Scenario, margins: Margins = Margins(), region: Region = Region(),
+def plan(sc: Scenario, margins: Margins = Margins(), region: Region | float | None = Region(),
          search_docks: bool = True) -> PlanResult:
-    """Check the scenario's path; search paths, then docks (see the module docstring)."""
+    """Check the scenario's path; search paths, then docks (see the module docstring).
+    ``region`` None or a grid step [m]: :meth:`Region.around` the scenario's dock."""
     exp = prepare(sc)
     arm, c, names = exp.arm, exp.constraint, exp.arm.passive_names
+    if not isinstance(region, Region):
+        region = Region.around(c.oM_dock.translation, step=region or Region.step)
     clearance = exp.clearance
     full_limits = {n: (arm.model.lowerPositionLimit[j], arm.model.upperPositionLimit[j])
                    for n, j in zip(names, arm.passive)}
@@ -347,7 +373,7 @@ def plan(sc: Scenario, margins: Margins = Margins(), region: Region = Region(),
     if given.complete and given.slack(margins) >= 0:
         here.best = given
     ok = here.best.complete and here.best.slack(margins) >= 0
-    result = PlanResult(sc, here, ok)
+    result = PlanResult(sc, here, ok, region=region)
     if ok or not search_docks:
         if not ok:
             result.reason = why_not(here, margins)

@@ -1,7 +1,7 @@
 """``python -m reconfsim plan``'s input and output: margins and the dock region from the command
 line (one-line errors), the printed report, and the written scenario
 (:mod:`reconfsim.planning.planner`
-does the planning). SI units; psi order [L1, alpha1, L2, alpha2].
+does the planning). SI units; psi in the arm's order (canonical: L1, alpha1, L2, alpha2).
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ def planned_scenario_toml(sc: Scenario, dp: DockPlan, names) -> str:
 
     psi0 = {n: sc.psi0[n] for n in names}
     wps = dp.best.waypoints
-    limits = np.array([SPEED_LIMIT["L" if n.startswith("L") else "alpha"] for n in names])
+    limits = np.array([SPEED_LIMIT[sc.arm.unit(n)] for n in names])
     path = QuinticPath.through(np.vstack([[psi0[n] for n in names], wps]), limits)
     duration = math.ceil(path.duration + SETTLE_S)
 
@@ -40,6 +40,7 @@ def planned_scenario_toml(sc: Scenario, dp: DockPlan, names) -> str:
         f'({p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f}) m, stowed links; path of {len(wps)} segment(s)"',
         f"unlock = {list(sc.unlock)!r}".replace("'", '"'),
         "",
+        *_arm_table(sc),
         "[initial]                          # the stowed arm docked at the planned dock",
         f"theta = [{', '.join(repr(float(x)) for x in dp.theta0)}]  # [rad]",
         f"psi = {table([sc.psi0[n] for n in names])}",
@@ -61,6 +62,21 @@ def planned_scenario_toml(sc: Scenario, dp: DockPlan, names) -> str:
                   "directions = [" + ", ".join(f'"{d}"' for d in c["directions"]) + "]"]
         lines += ([f"to = {json.dumps(c['to'])}"] if c["to"] is not None else []) + [""]
     return "\n".join(lines)
+
+
+def _arm_table(sc: Scenario) -> list[str]:
+    """The scenario's ``[arm]`` table as lines (none for the canonical arm): its model file by
+    absolute path, so that the written file runs from anywhere."""
+    arm = sc.arm
+    if arm.canonical:
+        return []
+    quoted = lambda names: "[" + ", ".join(json.dumps(n) for n in names) + "]"  # noqa: E731
+    args = ", ".join(f"{k} = {float(v)!r}" for k, v in sc.model_args.items())
+    return (["[arm]", f"file = {json.dumps(str(arm.model_path))}", f"args = {{ {args} }}",
+             f"active = {quoted(arm.active)}", f"ee = {json.dumps(arm.ee)}", "",
+             "[arm.locks]"]
+            + [f"{g} = {quoted([j for _, j in pairs])}" for g, pairs in arm.locks.items()]
+            + [""])
 
 
 def format_report(r: PathReport, margins: Margins) -> str:
@@ -219,9 +235,8 @@ def plan_scenario(scenario, overrides: Sequence[str] = (), margins=None,
                 "[[phase]] list)", "mechanism": "a mechanism scenario"}.get(sc.mode, sc.mode)
         raise ReconfsimError.at(sc.source, "mode", f"plan needs a reconfiguration scenario, "
                                 f"got {kind}; allowed: mode = \"reconfigure\" (e.g. unfold)")
-    if not sc.arm.canonical:  # its continuation and margins name the canonical L and alpha
-        raise ReconfsimError.at(sc.source, "arm", "plan takes the canonical arm in this "
-                                "version; allowed: a scenario without [arm] (run takes any arm)")
+    if not sc.arm.canonical and dock_region is None:  # its own reach: about its dock
+        region = None if dock_step is None else region.step
     if sc.closures and search_docks:  # they are held where the arm starts, at this dock
         raise ReconfsimError.at(sc.source, "closure", "the dock search moves the arm's start, "
                                 "and the [[closure]] tables hold their frames where it starts: "
@@ -245,7 +260,7 @@ def plan_scenario(scenario, overrides: Sequence[str] = (), margins=None,
             raise ReconfsimError.at(str(write), "--write", f"cannot write: "
                                     f"{exc.strerror or exc}") from None
         written = write
-    return Planned(sc, chosen_margins, region, res, chosen, written,
+    return Planned(sc, chosen_margins, res.region, res, chosen, written,
                    time.perf_counter() - start)
 
 
@@ -270,8 +285,10 @@ def format_plan(planned: Planned) -> str:
         lines.append(f"  no path from this dock: {res.reason}")
         if res.docks or res.reachable:
             good = [(dp, s) for dp, s in res.docks if s >= 0]
-            lines.append(f"  dock search: {len(region.points())} EE positions in x "
-                         f"{region.x}, y {region.y}, z {region.z} m; {res.reachable} reached "
+            box = ", ".join(f"{axis} ({lo:g}, {hi:g})" for axis, (lo, hi) in
+                            zip("xyz", (region.x, region.y, region.z)))
+            lines.append(f"  dock search: {len(region.points())} EE positions in {box} m; "
+                         f"{res.reachable} reached "
                          f"by the stowed arm clear of the satellite and itself; {len(good)} "
                          f"with a path keeping the margins")
             for dp, s in (good or res.docks)[:DOCK_CANDIDATES]:

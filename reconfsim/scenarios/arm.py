@@ -27,6 +27,9 @@ Schema (see README.md for the full example)::
                  max_step [s],
                  gravity = [3 x m/s^2], drift_compensation = true
     [dock]       directions = subset of ["x", "y", "z", "rx", "ry", "rz"]
+    [[obstacle]] fixed shapes in B the clearance checks like the satellite: name, shape = "box"
+                 | "cylinder" | "sphere", size ([x, y, z] | [radius, length] | [radius], m),
+                 position [3 x m], rpy [3 x rad] (reconfsim.arm.obstacles)
     [[closure]]  further loop closures after the dock, each held where it is at the initial
                  configuration: frame (a frame of the arm), to (a frame, or none: the world),
                  kind = "point" | "weld", directions, name (see reconfsim.chain.closures)
@@ -50,6 +53,7 @@ from ..arm.control import SELF_MOTION_DAMPING
 from ..arm.dock import DIRECTIONS, check_counts, direction_rows
 from ..arm.description import CANONICAL, ArmDescription, check_roles, defaults_from
 from ..arm.model import default_model_path, xacro_defaults
+from ..arm.obstacles import SIZES, Obstacle
 from ..chain.closures import KINDS, POINT_DIRECTIONS, WELD_DIRECTIONS
 from ..chain.stepping import INTEGRATORS
 from ..core.errors import ReconfsimError
@@ -105,7 +109,7 @@ class PsiTable(NumberTable):
                 + ", ".join(names))
 
 
-ANGLES = Numbers(Number((-100.0, 100.0)), 6, "angles [rad]")  # prepare checks joint ranges
+# theta: an array in arm.active order or a table by motor (prepare checks the joint ranges)
 THETA = Either(Numbers(Number((-100.0, 100.0))), NumberTable(Number((-100.0, 100.0)),
                                                              "unknown motor"))
 PSI = PsiTable(Number((-100.0, 100.0)))                       # [m, rad]; likewise
@@ -127,6 +131,10 @@ NAME, DESCRIPTION = Text(MAX_NAME), Text(2000)
 MODEL = NumberTable({k: Number(b) for k, b in MODEL_BOUNDS.items()}, "unknown model argument")
 CLOSURE = Table({"name": Text(MAX_NAME), "frame": Text(MAX_NAME), "to": Text(MAX_NAME),
                  "kind": Choice(KINDS), "directions": Strings()})
+OBSTACLE = Table({"name": Text(MAX_NAME), "shape": Choice(tuple(SIZES)),
+                  "size": Numbers(Number((1e-6, 1e3), positive=True)),           # [m]
+                  "position": Numbers(Number((-1e3, 1e3)), 3, "numbers [m]"),
+                  "rpy": Numbers(Number((-100.0, 100.0)), 3, "angles [rad]")})
 SCHEMA = Table({
     "name": NAME, "description": DESCRIPTION,
     "mode": Choice(MODES, note=" (an arm scenario's modes; a mechanism is a file of its own, "
@@ -149,6 +157,7 @@ SCHEMA = Table({
     "sim": SIM,
     "dock": Table({"directions": Strings(DIRECTIONS)}),
     "closure": Tables(CLOSURE),
+    "obstacle": Tables(OBSTACLE),
 })
 
 
@@ -176,6 +185,7 @@ class Scenario:
         gravity: [m/s^2] in B; directions: the constrained EE directions.
         closures: further closures after the dock, each a dict (name, frame, to, kind,
             directions), held where they are at the initial configuration.
+        obstacles: :class:`reconfsim.arm.obstacles.Obstacle` s in B (``[[obstacle]]``).
         on_collision: "warn" (contacts are reported) or "stop" (the run also stops, partial).
         waypoints: intermediate setpoints, each a full psi dict of the unlocked coordinates
             (a coordinate left out holds its previous value); speed_limit: per unlocked
@@ -213,6 +223,7 @@ class Scenario:
     waypoints: tuple = ()
     speed_limit: dict = field(default_factory=dict)
     closures: tuple = ()
+    obstacles: tuple = ()
     arm: ArmDescription = CANONICAL
     arm_urdf: str | None = field(default=None, repr=False)
 
@@ -259,7 +270,7 @@ def from_dict(raw: dict, src: str, default_name: str = "scenario",
     unlocked = Labels.of(arm.unlocked_labels(unlock), arm.labels)
     on_collision = top.read("on_collision", "warn")
     initial = top.table("initial")
-    theta0 = _theta(initial, arm)
+    theta0 = read_theta(initial, arm)
     psi0 = {**arm.psi0, **initial.read("psi", {}, arm.labels)}
     target = _target(top, mode, psi0, unlocked)
     waypoints, speed_limit = _path(top.table("target"), psi0, unlocked)
@@ -284,7 +295,7 @@ def from_dict(raw: dict, src: str, default_name: str = "scenario",
         estimator_gain=gain, initial_error=initial_error, kinetic_energy=kinetic_energy,
         psi_rate=psi_rate, directions=tuple(DIRECTIONS[i] for i in rows),
         on_collision=on_collision, waypoints=waypoints, speed_limit=speed_limit,
-        closures=closures, arm=arm, arm_urdf=arm_urdf, **sim)
+        closures=closures, obstacles=read_obstacles(top), arm=arm, arm_urdf=arm_urdf, **sim)
 
 
 def read_arm(top: Fields, folder: Path) -> tuple[ArmDescription, str | None, dict]:
@@ -319,7 +330,7 @@ def read_arm(top: Fields, folder: Path) -> tuple[ArmDescription, str | None, dic
     return replace(desc, theta0=theta0, psi0=psi0, prismatic=prismatic), urdf, args
 
 
-def _theta(initial: Fields, arm: ArmDescription) -> tuple[float, ...]:
+def read_theta(initial: Fields, arm: ArmDescription) -> tuple[float, ...]:
     """``initial.theta``: an array in ``arm.active`` order or a table by motor (the others at
     the arm's default)."""
     if "theta" not in initial:
@@ -397,6 +408,29 @@ def _sim(sim: Fields, mode: str) -> dict:
     return {"duration": duration, "dt": dt, **tols, "integrator": integrator,
             "gravity": sim.read("gravity", [0.0, 0.0, 0.0]),
             "drift_compensation": sim.read("drift_compensation", True)}
+
+
+def read_obstacles(top: Fields) -> tuple[Obstacle, ...]:
+    """The ``[[obstacle]]`` tables: each shape with its size's length, names unique."""
+    out = []
+    entries = SCHEMA.fields["obstacle"].entries(top.src, "obstacle", top.get("obstacle", []))
+    for i, ob in enumerate(entries):
+        for key in ("shape", "size", "position"):
+            if key not in ob:
+                raise ReconfsimError.at(ob.src, ob.at(key), "required: " + {
+                    "shape": "one of " + ", ".join(SIZES), "size": "[m], by shape: box [x, y, "
+                    "z], cylinder [radius, length], sphere [radius]",
+                    "position": "[x, y, z] of its centre in B [m]"}[key])
+        shape, size = ob.read("shape"), ob.read("size")
+        if len(size) != SIZES[shape]:
+            raise ReconfsimError.at(ob.src, ob.at("size"), f"a {shape} takes {SIZES[shape]} "
+                                    f"numbers, got {len(size)}")
+        name = ob.read("name") if "name" in ob else str(i)
+        if name in (o.name for o in out):
+            raise ReconfsimError.at(ob.src, ob.at("name"), f"{name!r} names two obstacles")
+        out.append(Obstacle(name, shape, tuple(size), tuple(ob.read("position")),
+                            tuple(ob.read("rpy", [0.0, 0.0, 0.0]))))
+    return tuple(out)
 
 
 def _closures(top: Fields) -> tuple[dict, ...]:

@@ -60,7 +60,7 @@ def load(name_or_path: str, overrides: list[str] | None = None) -> Scenario:
 
         for item in overrides or []:
             apply_phase_override(raw, item, src)
-        return phases.from_dict(raw, src, default_name=path.stem)
+        return phases.from_dict(raw, src, default_name=path.stem, folder=path.parent)
     # a mode of no kind ("Mechanism") is said here, before the arm's keys are checked
     FILE_MODE.check(src, "mode", raw.get("mode", "reconfigure"))
     for item in overrides or []:

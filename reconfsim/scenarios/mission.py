@@ -6,52 +6,54 @@ Schema (SI units, radians; unknown keys are errors)::
     name, description
     on_collision = "warn" | "stop"   (a contact with the satellite or between the arm's bodies
                is reported; "stop" also ends the mission there, partial, exit 3)
-    [model]    xacro argument overrides
-    [initial]  theta = [6 x rad], psi = {L1, alpha1, L2, alpha2}, psi_hat_error = {...}
-               (the controller's belief psi_hat(0) - psi(0)), docked = false (true: start
-               docked where the EE is, both cylinders locked; no dock.position then)
+    [arm]      the arm, as in a single run (default: the canonical arm); [[obstacle]] too
+    [model]    the canonical arm's xacro argument overrides
+    [initial]  theta = [n_a x rad] (arm.active order) or {motor = rad}, psi = {label = m or rad}
+               (canonical: L1, alpha1, L2, alpha2), psi_hat_error = {...} (the controller's
+               belief psi_hat(0) - psi(0)), docked = false (true: start docked where the EE
+               is, every lock group locked; no dock.position then)
     [sim]      dt [s] (sampling; the RK4 step of the motion phases), gravity = [3 x m/s^2],
                integrator = "radau" | "rk4" | "adaptive" (reconfiguration), rtol, atol, max_step
     [dock]     position = [3 x m], rpy = [3 x rad] (the port pose D in B), directions = [...],
                capture = {position [m], angle [rad], speed [m/s], angular_speed [rad/s]}
     [[phase]]  kind = one of PHASE_KINDS, name = "..." (default: the kind), and per kind:
-      move         duration [s], goal = "dock" | {dock = true, seed = [6]} | {theta = [6]} |
-                   {position = [3], rpy = [3] (optional: position only without), seed = [6]
+      move         duration [s], goal = "dock" | {dock = true, seed = [n_a]} | {theta = [n_a]} |
+                   {position = [3], rpy = [3] (optional: position only without), seed = [n_a]
                    (the IK start; default the current theta)}, kp [1/s^2],
                    kd [1/s], settle [s] (held at the goal after the path)
       dock         (capture; the envelope is dock.capture)
-      unlock       cylinders = ["cyl1", "cyl2"] (default: both)
-      reconfigure  duration [s], target = {psi of the unlocked cylinders}, kp, kd (a number or
+      unlock       groups = [lock groups] (default: all; the canonical arm's "cyl1", "cyl2";
+                   ``cylinders`` is the same key by the canonical arm's word)
+      reconfigure  duration [s], target = {psi of the unlocked groups}, kp, kd (a number or
                    a table per coordinate), estimator_gain [1/s], self_motion_damping
                    [N m s/rad] (r < n, as control.self_motion_damping of a run)
       lock         psi_tolerance, rate_tolerance [m or rad, per s], dwell [s], timeout [s]
-                   (locks every unlocked cylinder once |psi_hat - psi_d| and |psi_hat'| have stayed
+                   (locks every unlocked group once |psi_hat - psi_d| and |psi_hat'| have stayed
                    below the tolerances for the dwell time)
-      undock, hold (duration [s]: keep still, undocked or docked, both cylinders locked)
+      undock, hold (duration [s]: keep still, undocked or docked, every lock group locked)
 
-The sequence is checked as a state machine: a ``move`` needs the arm undocked with both
-cylinders locked, ``dock`` undocked and locked, ``unlock`` docked, ``reconfigure`` docked with a
-cylinder unlocked, ``lock`` right after a ``reconfigure``, ``undock`` docked and locked.
+The sequence is checked as a state machine: a ``move`` needs the arm undocked with every lock
+group locked, ``dock`` undocked and locked, ``unlock`` docked, ``reconfigure`` docked with a
+group unlocked, ``lock`` right after a ``reconfigure``, ``undock`` docked and locked.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 from ..arm.control import SELF_MOTION_DAMPING
 from ..arm.dock import DIRECTIONS, check_counts, direction_rows
+from ..arm.description import CANONICAL, ArmDescription
 from ..arm.events import Envelope
-from ..arm.description import CANONICAL
-from ..arm.model import default_model_path, xacro_defaults
 from ..core.errors import ReconfsimError
 from ..core.validation import (Choice, Either, Fields, Flag, Number, Numbers, Strings, Subset,
                                Table, Tables, Text)
-from .arm import ANGLES, GAIN, GAINS, MAX_NAME, MAX_SAMPLES, MODEL, NAME, PSI, PSI_NAMES
+from .arm import GAIN, GAINS, MAX_NAME, MAX_SAMPLES, MODEL, NAME, PSI, THETA, Labels
 from .arm import SCHEMA as ARM_SCHEMA
-from .arm import SIM, gains
+from .arm import SIM, gains, read_arm, read_obstacles, read_theta
 
-CYLINDERS = CANONICAL.locks  # a mission flies the canonical arm
 PHASE_KINDS = ("move", "dock", "unlock", "reconfigure", "lock", "undock", "hold")
 # Computed-torque gains: double pole at -sqrt(kp) = -10 1/s (critically damped with kd = 20).
 MOVE_KP, MOVE_KD, MOVE_SETTLE = 100.0, 20.0, 1.0
@@ -65,12 +67,14 @@ DURATION = SIM.fields["duration"]                     # [s], > 0
 POSITION = Numbers(Number((-1e3, 1e3)), 3)           # [m]
 RPY = Numbers(Number((-100.0, 100.0)), 3)            # [rad]
 CAPTURE = Number((0.0, 1e3), positive=True)          # [m], [rad], [m/s], [rad/s]
+ANGLES = Numbers(Number((-100.0, 100.0)), None, "angles [rad]")  # one per motor (checked)
 GOAL = Table({"theta": ANGLES, "position": POSITION, "rpy": RPY, "seed": ANGLES,
               "dock": Flag()})
 MISSION = Table({
     "name": NAME, "description": ARM_SCHEMA.fields["description"],
     "on_collision": ARM_SCHEMA.fields["on_collision"], "model": MODEL,
-    "initial": Table({"theta": ANGLES, "psi": PSI,
+    "arm": ARM_SCHEMA.fields["arm"], "obstacle": ARM_SCHEMA.fields["obstacle"],
+    "initial": Table({"theta": THETA, "psi": PSI,
                       "psi_hat_error": ARM_SCHEMA.fields["estimator"].fields["initial_error"],
                       "docked": Flag()}),
     "sim": Table({k: SIM.fields[k] for k in ("dt", "gravity", "integrator", "rtol", "atol",
@@ -88,8 +92,7 @@ PHASE_KEYS: dict[str, dict] = {
              "kd": Number(GAIN.bounds, positive=True),                 # [1/s]
              "settle": Number((0.0, DURATION.bounds[1]))},             # [s]
     "dock": {}, "undock": {}, "hold": {"duration": DURATION},
-    "unlock": {"cylinders": Subset(CYLINDERS, "cylinder", "there is nothing to unlock "
-                                   "otherwise")},
+    "unlock": {"groups": Strings(), "cylinders": Strings()},  # lock groups (read with the arm)
     "reconfigure": {"duration": DURATION, "target": PSI, "kp": GAINS, "kd": GAINS,
                     "estimator_gain": GAIN,
                     "self_motion_damping": ARM_SCHEMA.fields["control"].fields[
@@ -113,7 +116,7 @@ class Phase:
             seed | None)``.
         kp, kd: move: scalars [1/s^2], [1/s]; reconfigure: by psi name.
         settle: move: time held at the goal after the path [s].
-        cylinders: unlock: the cylinders freed.
+        groups: unlock, lock: the lock groups freed or locked.
         target, estimator_gain: reconfigure: psi_d by name [m, rad]; K_omega = gain I_r [1/s].
         self_motion_damping: reconfigure: the law's self-motion damping (r < n) [N m s/rad].
         psi_tolerance, rate_tolerance, dwell, timeout: lock's settle test [m or rad], [per s], [s].
@@ -127,7 +130,7 @@ class Phase:
     kp: Any = MOVE_KP
     kd: Any = MOVE_KD
     settle: float = MOVE_SETTLE
-    cylinders: tuple[str, ...] = ()
+    groups: tuple[str, ...] = ()
     target: dict = field(default_factory=dict)
     estimator_gain: float = 10.0
     self_motion_damping: float = SELF_MOTION_DAMPING
@@ -162,22 +165,27 @@ class Mission:
     phases: tuple[Phase, ...]
     on_collision: str = "warn"
     mode: str = "mission"
+    arm: ArmDescription = CANONICAL
+    arm_urdf: str | None = field(default=None, repr=False)
+    obstacles: tuple = ()
 
 
-def from_dict(raw: dict, src: str, default_name: str = "mission") -> Mission:
-    """Validate a parsed multi-phase scenario (see the module docstring)."""
-    if "arm" in raw:
-        raise ReconfsimError.at(src, "arm", "a mission flies the canonical arm in this version "
-                                "(its phases name the cylinders); allowed: [arm] in a single "
-                                "run (mode = \"reconfigure\" or \"free\")")
+def from_dict(raw: dict, src: str, default_name: str = "mission",
+              folder: Path | None = None) -> Mission:
+    """Validate a parsed multi-phase scenario (see the module docstring); ``folder``: the
+    file's, where ``arm.file`` is found (default: the working directory)."""
     top = MISSION.open(src, "", raw)
     name, description = top.read("name", default_name), top.read("description", "")
     on_collision = top.read("on_collision", "warn")
-    model_args = top.read("model", {}, sorted(xacro_defaults(default_model_path())))
+    arm, arm_urdf, model_args = read_arm(top, Path(".") if folder is None else folder)
+    labels = Labels.of(arm.labels, arm.labels)
     ini = top.table("initial")
-    theta0 = ini.read("theta")
-    psi0 = {**CANONICAL.psi0, **ini.read("psi", {}, PSI_NAMES)}
-    psi_hat_error = {**{n: 0.0 for n in PSI_NAMES}, **ini.read("psi_hat_error", {}, PSI_NAMES)}
+    if "theta" not in ini:
+        raise ReconfsimError.at(src, "initial.theta", f"required: {len(arm.active)} angles "
+                                f"[rad] (arm.active order)")
+    theta0 = read_theta(ini, arm)
+    psi0 = {**arm.psi0, **ini.read("psi", {}, labels)}
+    psi_hat_error = {**{n: 0.0 for n in labels}, **ini.read("psi_hat_error", {}, labels)}
     docked0 = ini.read("docked", False)
     sim = top.table("sim")
     dt = sim.read("dt", 0.005)
@@ -189,7 +197,8 @@ def from_dict(raw: dict, src: str, default_name: str = "mission") -> Mission:
     phase_list = raw.get("phase")
     if not isinstance(phase_list, list) or not phase_list:
         raise ReconfsimError.at(src, "phase", "must be a non-empty array of tables [[phase]]")
-    phases = _phases(src, phase_list, _Cycle(docked0, position is not None, len(rows)), dt)
+    phases = _phases(src, phase_list, _Cycle(arm, docked0, position is not None, len(rows)),
+                     dt)
     total = sum(p.duration + (p.settle if p.kind == "move" else 0.0)
                 + (p.timeout if p.kind == "lock" else 0.0) for p in phases)
     if total / dt > MAX_SAMPLES:
@@ -201,7 +210,7 @@ def from_dict(raw: dict, src: str, default_name: str = "mission") -> Mission:
         docked0=docked0, dock_position=position, dock_rpy=rpy,
         directions=tuple(DIRECTIONS[i] for i in rows), envelope=envelope, dt=dt,
         gravity=gravity, integrator=integrator, phases=phases, on_collision=on_collision,
-        **tols)
+        arm=arm, arm_urdf=arm_urdf, obstacles=read_obstacles(top), **tols)
 
 
 def _dock(dock: Fields, docked0: bool) -> tuple:
@@ -221,19 +230,24 @@ def _dock(dock: Fields, docked0: bool) -> tuple:
 
 @dataclass
 class _Cycle:
-    """The state of the arm along the phase list: docked, the locked cylinders, the port
+    """The state of the arm along the phase list: the arm, docked, the locked groups, the port
     (whether ``dock.position`` gives one), the dock's constrained rows, the phases so far."""
 
+    arm: ArmDescription
     docked: bool
     has_port: bool
     rows: int
-    locked: set = field(default_factory=lambda: set(CYLINDERS))
+    locked: set = field(default_factory=set)
     phases: list = field(default_factory=list)
+
+    def __post_init__(self):
+        self.locked = set(self.arm.groups)
 
     @property
     def unlocked(self) -> tuple[str, ...]:
-        """The psi names of the unlocked cylinders."""
-        return tuple(n for c in CYLINDERS if c not in self.locked for n, _ in CYLINDERS[c])
+        """The psi labels of the unlocked groups (an array a table reads: :class:`Labels`)."""
+        names = self.arm.unlocked_labels([g for g in self.arm.groups if g not in self.locked])
+        return Labels.of(names, self.arm.labels)
 
 
 def _need(phase: Fields, ok: bool, why: str) -> None:
@@ -243,16 +257,17 @@ def _need(phase: Fields, ok: bool, why: str) -> None:
 
 
 def _move(rd: Fields, cycle: _Cycle) -> dict:
-    _need(rd, not cycle.docked and not cycle.unlocked, "a move needs the arm undocked with both "
-          "cylinders locked" + (" (add an undock)" if cycle.docked else " (add a lock)"))
-    return {"duration": rd.read("duration"), "goal": _goal(rd, cycle.has_port),
+    _need(rd, not cycle.docked and not cycle.unlocked, "a move needs the arm undocked with "
+          "every lock group locked" + (" (add an undock)" if cycle.docked else " (add a lock)"))
+    return {"duration": rd.read("duration"), "goal": _goal(rd, cycle.has_port,
+                                                          len(cycle.arm.active)),
             "kp": rd.read("kp", MOVE_KP), "kd": rd.read("kd", MOVE_KD),
             "settle": rd.read("settle", MOVE_SETTLE)}
 
 
 def _dock_phase(rd: Fields, cycle: _Cycle) -> dict:
     _need(rd, not cycle.docked, "already docked")
-    _need(rd, not cycle.unlocked, "docking needs both cylinders locked")
+    _need(rd, not cycle.unlocked, "docking needs every lock group locked")
     _need(rd, cycle.has_port, "needs dock.position (the port pose)")
     cycle.docked = True
     return {}
@@ -261,12 +276,16 @@ def _dock_phase(rd: Fields, cycle: _Cycle) -> dict:
 def _unlock(rd: Fields, cycle: _Cycle) -> dict:
     _need(rd, cycle.docked, "unlocking needs the arm docked (the closed chain holds the passive "
           "joints); add a dock before it")
-    cylinders = rd.read("cylinders", list(CYLINDERS))
-    _need(rd, all(c in cycle.locked for c in cylinders),
-          f"{', '.join(c for c in cylinders if c not in cycle.locked)} already unlocked")
-    cycle.locked -= set(cylinders)
-    check_counts(6, 2 * (len(CYLINDERS) - len(cycle.locked)), cycle.rows, rd.src)
-    return {"cylinders": cylinders}
+    key = "cylinders" if "cylinders" in rd else "groups"
+    _need(rd, not ("cylinders" in rd and "groups" in rd), "give groups or cylinders (the same "
+          "key), not both")
+    groups = Subset(cycle.arm.groups, "lock group", "there is nothing to unlock otherwise").read(
+        rd.src, rd.at(key), rd.get(key, list(cycle.arm.groups)))
+    _need(rd, all(c in cycle.locked for c in groups),
+          f"{', '.join(c for c in groups if c not in cycle.locked)} already unlocked")
+    cycle.locked -= set(groups)
+    check_counts(len(cycle.arm.active), len(cycle.unlocked), cycle.rows, rd.src)
+    return {"groups": groups}
 
 
 def _reconfigure(rd: Fields, cycle: _Cycle) -> dict:
@@ -288,20 +307,20 @@ def _lock(rd: Fields, cycle: _Cycle) -> dict:
     kw = {key: rd.read(key, default) for key, default in (
         ("psi_tolerance", 1e-3), ("rate_tolerance", 1e-3), ("dwell", 1.0), ("timeout", 60.0))}
     _need(rd, kw["dwell"] < kw["timeout"], "dwell must be shorter than timeout")
-    kw["cylinders"] = tuple(c for c in CYLINDERS if c not in cycle.locked)
-    cycle.locked = set(CYLINDERS)
+    kw["groups"] = tuple(c for c in cycle.arm.groups if c not in cycle.locked)
+    cycle.locked = set(cycle.arm.groups)
     return kw
 
 
 def _undock(rd: Fields, cycle: _Cycle) -> dict:
     _need(rd, cycle.docked, "not docked")
-    _need(rd, not cycle.unlocked, "undocking needs both cylinders locked (add a lock)")
+    _need(rd, not cycle.unlocked, "undocking needs every lock group locked (add a lock)")
     cycle.docked = False
     return {}
 
 
 def _hold(rd: Fields, cycle: _Cycle) -> dict:
-    _need(rd, not cycle.unlocked, "hold needs both cylinders locked")
+    _need(rd, not cycle.unlocked, "hold needs every lock group locked")
     return {"duration": rd.read("duration")}
 
 
@@ -347,20 +366,25 @@ def _poles(kp: float, kd: float) -> tuple[complex, complex]:
     return (-kd + root) / 2.0, (-kd - root) / 2.0
 
 
-def _goal(rd: Fields, has_port: bool) -> tuple:
-    """A move's goal: ("dock",), ("theta", theta) or ("pose", position, rpy | None, seed | None)."""
+def _goal(rd: Fields, has_port: bool, n: int) -> tuple:
+    """A move's goal: ("dock",), ("theta", theta) or ("pose", position, rpy | None, seed | None);
+    theta and seed one angle per motor (``n``)."""
     goal, where = rd.get("goal"), rd.at("goal")
+    for key in ("theta", "seed"):
+        if isinstance(goal, dict) and isinstance(goal.get(key), list) and len(goal[key]) != n:
+            raise ReconfsimError.at(rd.src, f"{where}.{key}", f"must be {n} angles [rad] (one "
+                                    f"per motor), got {len(goal[key])}")
     if goal == "dock":
         if not has_port:
             raise ReconfsimError.at(rd.src, where, "'dock' needs dock.position")
         return ("dock", None)
     if not isinstance(goal, dict):
-        raise ReconfsimError.at(rd.src, where, "required: \"dock\", {theta = [6]} or "
-                                "{position = [3], rpy = [3], seed = [6]}")
+        raise ReconfsimError.at(rd.src, where, f"required: \"dock\", {{theta = [{n}]}} or "
+                                f"{{position = [3], rpy = [3], seed = [{n}]}}")
     g = GOAL.open(rd.src, where, goal)
     if "dock" in goal:
         if goal["dock"] is not True or not set(goal) <= {"dock", "seed"}:
-            raise ReconfsimError.at(rd.src, where, "dock = true takes only a seed = [6]")
+            raise ReconfsimError.at(rd.src, where, f"dock = true takes only a seed = [{n}]")
         if not has_port:
             raise ReconfsimError.at(rd.src, where, "dock = true needs dock.position")
         return ("dock", g.read("seed") if "seed" in g else None)

@@ -1,8 +1,9 @@
 """Meshcat replay of a whole mission: the scene of :mod:`reconfsim.output.replay.viewer` plus
 
 * ``dock``: the port's triad, visible only while the arm is docked;
-* ``locks/<cyl>/locked`` and ``locks/<cyl>/unlocked``: a red (locked) or green (unlocked)
-  translucent sleeve on each cylinder housing, whichever matches the sample's lock state.
+* ``locks/<group>/locked`` and ``locks/<group>/unlocked``: a red (locked) or green (unlocked)
+  translucent sleeve on each lock group's first joint (the one nearest the base: a canonical
+  cylinder's twist, at its housing), whichever matches the sample's lock state.
 
 Poses are 4x4 transforms in B [m]. Like :mod:`reconfsim.output.replay.viewer` this imports
 meshcat, so it is
@@ -20,8 +21,7 @@ import numpy as np
 from .scene import Run, Scene
 
 LOCKED_RGB, UNLOCKED_RGB = 0xD62728, 0x2CA02C
-SLEEVE_RADIUS = 0.09  # [m] just outside a housing drum (radius 0.064 m, length 0.1 m)
-HOUSING_LINK = "cyl{}_housing"
+SLEEVE_RADIUS = 0.09  # [m] just outside a canonical housing drum (radius 0.064 m, length 0.1 m)
 # a mission spans ~4 m (the unfolded arm reaching out): the camera stands farther back than
 # the docked replays' (viz.VIEW_CENTER, viz.CAMERA_OFFSET), in B [m]
 VIEW_CENTER = np.array([1.5, 0.2, 0.8])
@@ -40,12 +40,12 @@ def is_mission(run_dir: Path) -> bool:
 
 class MissionScene(Scene):
     """The replay scene of a mission: the arm (and ghost), the port shown while docked, the
-    housings coloured by lock state.
+    lock groups coloured by lock state.
 
     Args:
         vis: the meshcat visualizer.
         run: the result read by :func:`reconfsim.output.replay.viewer.load_run` (the full
-            10-joint arm).
+            arm, every group unlocked).
         run_dir: its folder, for the per-sample ``docked`` and ``locked`` flags.
     """
 
@@ -54,16 +54,18 @@ class MissionScene(Scene):
         with np.load(Path(run_dir) / "trajectory.npz", allow_pickle=False) as npz:
             self.docked = np.asarray(npz["docked"], bool)
             self.locked = np.asarray(npz["locked"], bool)
-            self.cylinders = [str(c) for c in npz["cylinders"]]
+            # results written before lock groups had their name: "cylinders"
+            self.cylinders = [str(c) for c in npz["lock_groups" if "lock_groups" in npz.files
+                                                  else "cylinders"]]
         shift = np.eye(4)
         shift[:3, 3] = -VIEW_CENTER
         vis.set_transform(shift)
         dx, dy, dz = CAMERA_OFFSET  # the camera node is rotated: (x, y, z)_B -> (x, z, -y)
         vis["/Cameras/default/rotated/<object>"].set_property("position", [dx, dz, -dy])
         model = run.arm.model
-        # the housing body of cylinder k: the frame of link cyl<k>_housing
-        self.housing = [model.frames[model.getFrameId(HOUSING_LINK.format(c[-1]))].parentJoint
-                        for c in self.cylinders]
+        # each group's joint nearest the base (canonical: a cylinder's twist, at its housing)
+        locks = run.arm.description.locks
+        self.housing = [min(model.getJointId(j) for _, j in locks[c]) for c in self.cylinders]
         for c in self.cylinders:
             for state, rgb in (("locked", LOCKED_RGB), ("unlocked", UNLOCKED_RGB)):
                 vis[f"locks/{c}/{state}"].set_object(

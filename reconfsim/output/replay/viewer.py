@@ -20,6 +20,7 @@ from __future__ import annotations
 import atexit
 import contextlib
 import io
+import json
 import os
 import signal
 import subprocess
@@ -33,6 +34,7 @@ import numpy as np
 import pinocchio as pin
 
 from ...arm.description import CANONICAL, from_json
+from ...arm.obstacles import from_dicts
 from ...arm.model import Arm, load_arm
 from ...core.errors import ReconfsimError
 from ..store import TRAJECTORY, read_result
@@ -143,11 +145,12 @@ def load_run(run_dir: Path) -> Run:
                           (float(v) for v in d["locked_values"])))
         # the roles stored with the run (results written before they were: the canonical arm)
         desc = (from_json(str(d["arm_description"])) if "arm_description" in d else CANONICAL)
+        obstacles = from_dicts(json.loads(str(d["obstacles"]))) if "obstacles" in d else ()
     except (ValueError, TypeError, KeyError, AttributeError) as exc:
         raise ReconfsimError.at(str(path), "replay", f"unreadable trajectory: {exc}") from None
     unlocked = [g for g, pairs in desc.locks.items() if pairs[0][1] in joint_names]
     label_of = dict(zip(desc.passive_joints, desc.labels))
-    arm = load_arm(urdf=urdf, unlocked=unlocked, description=desc,
+    arm = load_arm(urdf=urdf, unlocked=unlocked, description=desc, obstacles=obstacles,
                    locked_psi={label_of[j]: v for j, v in locked.items() if j in label_of})
     if list(arm.joint_names) != joint_names:
         raise ReconfsimError.at(str(path), "replay", "joint_names do not match the stored URDF")
