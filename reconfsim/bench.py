@@ -174,18 +174,22 @@ def clearance_cost(seed: int = 2) -> dict[str, float]:
     traj = simulate(exp.system, exp.x0, UNFOLD_S, exp.settings)
     start = time.perf_counter()
     diagnose(exp, traj)
-    run_s = traj.wall_s + time.perf_counter() - start
+    diagnose_s = time.perf_counter() - start
+    run_s = traj.wall_s + diagnose_s
     start = time.perf_counter()
     clearance.along(traj.x[:, :exp.system.nq])
     added = time.perf_counter() - start
     return {"per_sample_us": per_sample, "pairs": len(clearance.pairs), "run_s": run_s,
-            "added_s": added, "run_fraction": added / run_s, "samples": len(traj.t)}
+            "added_s": added, "run_fraction": added / run_s, "samples": len(traj.t),
+            # the per-sample post-processing (Phi, sigma_min, the wrench, K, the estimate)
+            "diagnose_us_per_sample": diagnose_s / len(traj.t) * 1e6,
+            "clearance_us_per_sample": added / len(traj.t) * 1e6}
 def sweep_speed() -> dict[str, float]:
     """A SWEEP_GRID study of the unfold: serial in this process (warm: imports, kernels and the
     model loaded first) against ``sweep`` on a SWEEP_WORKERS LocalCluster (its workers warmed the
     same way before the clock); per-point overhead = sweep wall x workers / points - mean
     simulation wall. And ``run --scenario unfold`` end to end in a fresh process (median of
-    RUN_REPEATS), figures included."""
+    RUN_REPEATS), figures included and with ``--no-plots``."""
     import subprocess
     import sys
     import tempfile
@@ -215,14 +219,16 @@ def sweep_speed() -> dict[str, float]:
             cpu.append((c2 - c1, (c1 - c0) + (time.process_time() - c2)))
         summary = sweep.sweep(str(spec), out=Path(tmp) / "out", workers=SWEEP_WORKERS,
                               progress=False)
-        walls, cpus = [], []
+        walls, cpus, bare = [], [], []
         for _ in range(RUN_REPEATS):
-            start, used = time.perf_counter(), _children_cpu_s()
-            subprocess.run([sys.executable, "-m", "reconfsim", "run", "--scenario", "unfold",
-                            "--out", str(Path(tmp) / "run")], check=True,
-                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-            walls.append(time.perf_counter() - start)
-            cpus.append(_children_cpu_s() - used)
+            for flags, into in (([], walls), (["--no-plots"], bare)):
+                start, used = time.perf_counter(), _children_cpu_s()
+                subprocess.run([sys.executable, "-m", "reconfsim", "run", "--scenario", "unfold",
+                                "--out", str(Path(tmp) / "run"), *flags], check=True,
+                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                into.append(time.perf_counter() - start)
+                if not flags:
+                    cpus.append(_children_cpu_s() - used)
     n, parallel_s = len(points), summary["compute_wall_s"]
     simulation_s = summary["mean_simulation_wall_s"]
     return {"points": n, "workers": SWEEP_WORKERS, "serial_s": serial_s,
@@ -235,6 +241,7 @@ def sweep_speed() -> dict[str, float]:
             "cpu_simulation_s": float(np.mean([c[0] for c in cpu])),
             "cpu_rest_s": float(np.mean([c[1] for c in cpu])),
             "run_unfold_s": float(np.median(walls)), "run_unfold_cpu_s": float(np.median(cpus)),
+            "run_unfold_no_plots_s": float(np.median(bare)),
             "load_average": os.getloadavg()[0]}
 
 
@@ -383,6 +390,10 @@ def print_runs(result: dict) -> None:
     print(f"clearance (coal, {clear['pairs']} pairs): {clear['per_sample_us']:.1f} us per sample; "
           f"on the unfold's {clear['samples']} samples {clear['added_s']:.2f} s added to a run "
           f"of {clear['run_s']:.2f} s ({100 * clear['run_fraction']:.0f} %)")
+    print(f"per-sample post-processing of the unfold: diagnostics "
+          f"{clear['diagnose_us_per_sample']:.1f} us, clearance along the run "
+          f"{clear['clearance_us_per_sample']:.1f} us (target of the speed issue: <= 20 us "
+          "together, with the projection)")
     print(f"sweep: the unfold over a {' x '.join(str(len(v)) for v in SWEEP_GRID.values())} "
           f"grid of {', '.join(SWEEP_GRID)} ({w['points']} points, {w['failed']} failed)")
     print(f"  one after another, one process   {w['serial_s']:8.2f} s ({w['serial_point_s']:.3f} "
@@ -394,6 +405,7 @@ def print_runs(result: dict) -> None:
     print(f"  per point, CPU time (mean of 4)   {w['cpu_simulation_s']:8.3f} s simulation, "
           f"{w['cpu_rest_s']:.3f} s the rest (model, diagnostics, summary)")
     print(f"  run --scenario unfold, end to end {w['run_unfold_s']:8.2f} s (median of "
-          f"{RUN_REPEATS}, figures included; CPU {w['run_unfold_cpu_s']:.2f} s)")
+          f"{RUN_REPEATS}, figures included; CPU {w['run_unfold_cpu_s']:.2f} s); "
+          f"{w['run_unfold_no_plots_s']:.2f} s with --no-plots")
     print(f"  load average during the sweep bench: {w['load_average']:.2f} on {os.cpu_count()} "
           "CPUs (above 0 the others' work shares the cores: walls grow, ratios shrink)")

@@ -43,9 +43,10 @@ def test_bench_json_has_the_documented_shape(tmp_path, monkeypatch, capsys):
     sweep = out["sweep"]
     assert sweep["points"] == 2 and sweep["failed"] == 0 and sweep["workers"] == 2
     assert sweep["speedup"] == pytest.approx(sweep["serial_s"] / sweep["sweep_s"])
-    assert sweep["run_unfold_s"] > 0
+    assert sweep["run_unfold_s"] > 0 and sweep["run_unfold_no_plots_s"] > 0
+    assert out["clearance"]["diagnose_us_per_sample"] > 0
     printed = capsys.readouterr().out
     for label in ("(a) closed-chain", "(c) KKT", "radau", "model size", "per arm", "targets",
-                  "speed-up",
+                  "speed-up", "with --no-plots", "per-sample post-processing",
                   "sweep_overhead_s"):
         assert label in printed
