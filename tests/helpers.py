@@ -200,3 +200,38 @@ def mutate(rng: random.Random, sc: dict) -> tuple[list[str], list[str]]:
         else:
             parent[path[-1]] = value
     return labels, overrides
+
+
+# --- planar test mechanisms written as URDF: links along x, revolute joints about z -------
+def planar_link(name: str, length: float, mass: float = 1.0) -> str:
+    """A slender link along x from its frame: its centre of mass at length/2, izz of a rod."""
+    i = mass * length**2 / 12
+    return (f'<link name="{name}"><inertial><origin xyz="{length / 2} 0 0"/><mass '
+            f'value="{mass}"/><inertia ixx="{i}" iyy="{i}" izz="{i}" ixy="0" ixz="0" '
+            f'iyz="0"/></inertial></link>')
+
+
+def planar_joint(name: str, parent: str, child: str, x: float) -> str:
+    """A revolute joint about z at x along the parent link (limits far out of the way)."""
+    return (f'<joint name="{name}" type="revolute"><parent link="{parent}"/><child '
+            f'link="{child}"/><origin xyz="{x} 0 0"/><axis xyz="0 0 1"/><limit '
+            f'lower="-100" upper="100" effort="1" velocity="1"/></joint>')
+
+
+def point_frame(name: str, parent: str, x: float) -> str:
+    """A massless link fixed at x along the parent: a frame a closure can hold."""
+    return (f'<link name="{name}"/><joint name="{name}_fixed" type="fixed"><parent '
+            f'link="{parent}"/><child link="{name}"/><origin xyz="{x} 0 0"/></joint>')
+
+
+def refused_edit(tmp_path, capsys, text: str, edit: tuple[str, str]) -> str:
+    """Run the scenario ``text`` with ``edit`` (old, new) applied once: it must be refused
+    (exit 2) with nothing written; returns the one stripped error line."""
+    assert edit[0] in text
+    path = tmp_path / "bad.toml"
+    path.write_text(text.replace(edit[0], edit[1], 1))
+    out = tmp_path / "out"
+    assert cli.main(["run", "--scenario", str(path), "--out", str(out)]) == cli.EXIT_BAD_INPUT
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and not out.exists(), err
+    return err

@@ -10,6 +10,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 from conftest import consistent_states
+from helpers import planar_joint, planar_link, point_frame, refused_edit
 
 import reconfsim as rs
 from reconfsim import cli
@@ -310,15 +311,8 @@ def test_arm_scenario_declares_a_closure(tmp_path):
      "closure[0].directions: must be distinct, non-empty, from x, y, z"),
 ])
 def test_arm_closure_bad_input_is_one_line(tmp_path, capsys, edit, message):
-    text = FREE_TWO_CLOSURES
-    assert edit[0] in text
-    path = tmp_path / "bad.toml"
-    path.write_text(text.replace(edit[0], edit[1], 1))
-    out = tmp_path / "out"
-    assert cli.main(["run", "--scenario", str(path), "--out", str(out)]) == cli.EXIT_BAD_INPUT
-    err = capsys.readouterr().err.strip()
-    assert err.startswith(f"error: {path.name}: {message}") and "\n" not in err
-    assert not out.exists()
+    err = refused_edit(tmp_path, capsys, FREE_TWO_CLOSURES, edit)
+    assert err.startswith(f"error: bad.toml: {message}"), err
 
 
 # --- rank-deficient everywhere: a double parallelogram ---------------------------------------
@@ -326,28 +320,14 @@ def parallelogram_urdf(crank=1.0, span=1.5):
     """Three equal cranks from ground pivots at x = 0, span/2, span, and a coupler pinned to
     the first: closed at the other two cranks' tips by 2-D point closures, 4 rows on 4 joints,
     rank 3 at every configuration (the middle crank is redundant), 1 DOF."""
-    def link(name, mass, length):
-        izz = mass * length**2 / 12
-        return (f'<link name="{name}"><inertial><origin xyz="{length / 2} 0 0"/><mass '
-                f'value="{mass}"/><inertia ixx="{izz}" iyy="{izz}" izz="{izz}" ixy="0" '
-                f'ixz="0" iyz="0"/></inertial></link>')
-
-    def joint(name, parent, child, x):
-        return (f'<joint name="{name}" type="revolute"><parent link="{parent}"/><child '
-                f'link="{child}"/><origin xyz="{x} 0 0"/><axis xyz="0 0 1"/><limit '
-                f'lower="-100" upper="100" effort="1" velocity="1"/></joint>')
-
-    def point(name, parent, x):
-        return (f'<link name="{name}"/><joint name="{name}_fixed" type="fixed"><parent '
-                f'link="{parent}"/><child link="{name}"/><origin xyz="{x} 0 0"/></joint>')
-
     parts = ['<robot name="parallelogram"><link name="ground"/>']
     for i, x in enumerate((0.0, span / 2, span)):
-        parts += [link(f"crank{i}", 1.0 + 0.5 * i, crank), joint(f"c{i}", "ground",
-                                                                 f"crank{i}", x),
-                  point(f"tip{i}", f"crank{i}", crank)]
-    parts += [link("coupler", 2.0, span), joint("cp", "crank0", "coupler", crank),
-              point("mid", "coupler", span / 2), point("end", "coupler", span), "</robot>"]
+        parts += [planar_link(f"crank{i}", crank, 1.0 + 0.5 * i),
+                  planar_joint(f"c{i}", "ground", f"crank{i}", x),
+                  point_frame(f"tip{i}", f"crank{i}", crank)]
+    parts += [planar_link("coupler", span, 2.0), planar_joint("cp", "crank0", "coupler", crank),
+              point_frame("mid", "coupler", span / 2), point_frame("end", "coupler", span),
+              "</robot>"]
     return "".join(parts)
 
 

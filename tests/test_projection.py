@@ -27,6 +27,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 import scipy.linalg
+from helpers import planar_joint, planar_link, point_frame
 
 import reconfsim as rs
 from reconfsim.chain import mechanism as mechanisms
@@ -94,27 +95,13 @@ CRANK, COUPLER, ROCKER, GROUND = 0.4, 1.2, 1.0, 1.1  # [m]; s + l = 1.6 < p + q 
 def fourbar_urdf() -> str:
     """Crank at the origin, coupler pinned to its tip, rocker pivoted at (GROUND, 0); the loop
     is closed by a 2-D point closure of the coupler's end on the rocker's tip. Joints about z."""
-    def link(name, length, mass=1.0):
-        i = mass * length**2 / 12
-        return (f'<link name="{name}"><inertial><origin xyz="{length / 2} 0 0"/><mass '
-                f'value="{mass}"/><inertia ixx="{i}" iyy="{i}" izz="{i}" ixy="0" ixz="0" '
-                f'iyz="0"/></inertial></link>')
-
-    def joint(name, parent, child, x):
-        return (f'<joint name="{name}" type="revolute"><parent link="{parent}"/><child '
-                f'link="{child}"/><origin xyz="{x} 0 0"/><axis xyz="0 0 1"/><limit '
-                f'lower="-100" upper="100" effort="1" velocity="1"/></joint>')
-
-    def point(name, parent, x):
-        return (f'<link name="{name}"/><joint name="{name}_fixed" type="fixed"><parent '
-                f'link="{parent}"/><child link="{name}"/><origin xyz="{x} 0 0"/></joint>')
-
     return "".join(['<robot name="fourbar"><link name="ground"/>',
-                    link("crank", CRANK), joint("t0", "ground", "crank", 0.0),
-                    link("coupler", COUPLER), joint("t1", "crank", "coupler", CRANK),
-                    point("coupler_end", "coupler", COUPLER),
-                    link("rocker", ROCKER), joint("t2", "ground", "rocker", GROUND),
-                    point("rocker_tip", "rocker", ROCKER), "</robot>"])
+                    planar_link("crank", CRANK), planar_joint("t0", "ground", "crank", 0.0),
+                    planar_link("coupler", COUPLER),
+                    planar_joint("t1", "crank", "coupler", CRANK),
+                    point_frame("coupler_end", "coupler", COUPLER),
+                    planar_link("rocker", ROCKER), planar_joint("t2", "ground", "rocker", GROUND),
+                    point_frame("rocker_tip", "rocker", ROCKER), "</robot>"])
 
 
 def fourbar_index(model):

@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 import pytest
+from helpers import refused_edit
 from scipy.integrate import solve_ivp
 
 from reconfsim import cli
@@ -214,15 +215,8 @@ def test_a02_reproduces_the_exact_solution_over_20_s(tmp_path, capsys):
     (('args = { N = 40 }', 'args = { N = 40, mass = -1.0 }'), "mass: must be > 0"),
 ])
 def test_bad_branch_input_is_one_line(tmp_path, capsys, edit, message):
-    text = A02.read_text()
-    assert edit[0] in text
-    path = tmp_path / "bad.toml"
-    path.write_text(text.replace(edit[0], edit[1], 1))
-    out = tmp_path / "out"
-    assert cli.main(["run", "--scenario", str(path), "--out", str(out)]) == cli.EXIT_BAD_INPUT
-    err = capsys.readouterr().err.strip()
-    assert message in err and err.startswith("error: ") and "\n" not in err
-    assert not out.exists()
+    err = refused_edit(tmp_path, capsys, A02.read_text(), edit)
+    assert message in err and err.startswith("error: "), err
 
 
 @pytest.mark.parametrize("initial, message", [
