@@ -1,7 +1,7 @@
 <?xml version="1.0"?>
 <!--
   reconf6: the 6-DOF reconfigurable space manipulator with two lockable cylindrical joints
-  (Merat, Aghili, Su). Canonical model of shared/PHYSICS.md section 2. SI units, radians.
+  (Merat, Aghili, Su). Canonical model of docs/PHYSICS.md section 2. SI units, radians.
 
   Joint order (depth first, as Pinocchio reads it), nq = nv = 10, every joint 1-DOF:
     th1, th2, cyl1_twist, cyl1_length, th3, cyl2_twist, cyl2_length, th4, th5, th6

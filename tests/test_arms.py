@@ -243,6 +243,7 @@ def test_plan_on_any_arm_finds_a_dock_whose_run_keeps_the_margins(tmp_path):
     assert not planned.result.feasible_here and planned.chosen is not None
     written = tomllib.loads(out.read_text(encoding="utf-8"))
     assert written["arm"]["locks"] == BOOM7["arm"]["locks"]
+    assert written["name"] == "planned"  # run --scenario planned.toml writes runs/planned
     res = rs.run(str(out), out=tmp_path / "run")
     s = res.summary
     assert not res.partial, s["message"]

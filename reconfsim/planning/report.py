@@ -20,8 +20,10 @@ from .planner import (DOCK_CANDIDATES, QUANTITIES, SETTLE_S, SPEED_LIMIT, DockPl
                       PathReport, PlanResult, Region, plan)
 
 
-def planned_scenario_toml(sc: Scenario, dp: DockPlan, names) -> str:
-    """A runnable scenario: the chosen dock's start, the path's waypoints, a speed limit."""
+def planned_scenario_toml(sc: Scenario, dp: DockPlan, names, name: str | None = None) -> str:
+    """A runnable scenario: the chosen dock's start, the path's waypoints, a speed limit;
+    ``name`` (default ``<scenario>-planned``) names its result folder: ``plan --write`` gives the
+    file's stem, so that ``run --scenario FILE.toml`` writes to ``runs/<stem>``."""
     from ..arm.setpoint import QuinticPath
 
     psi0 = {n: sc.psi0[n] for n in names}
@@ -35,7 +37,7 @@ def planned_scenario_toml(sc: Scenario, dp: DockPlan, names) -> str:
 
     p = dp.dock.translation
     lines = [
-        f'name = "{sc.name}-planned"',
+        f"name = {json.dumps(name or sc.name + '-planned')}",
         f'description = "planned by reconfsim plan from {sc.name}: dock EE at '
         f'({p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f}) m, stowed links; path of {len(wps)} segment(s)"',
         f"unlock = {list(sc.unlock)!r}".replace("'", '"'),
@@ -252,7 +254,8 @@ def plan_scenario(scenario, overrides: Sequence[str] = (), margins=None,
     if chosen is not None and write is not None:
         from ..output.store import write_bytes_atomic
 
-        text = planned_scenario_toml(sc, chosen, tuple(sc.unlocked_names))
+        # the file's stem names the run's folder (a scenario name has at most 100 characters)
+        text = planned_scenario_toml(sc, chosen, tuple(sc.unlocked_names), write.stem[:100])
         try:
             write.parent.mkdir(parents=True, exist_ok=True)
             write_bytes_atomic(write, lambda fh: fh.write(text.encode()))
