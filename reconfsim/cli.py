@@ -154,18 +154,38 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {_one_line(exc)}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:
-        _handled_interrupt()
-        phase = checkpoints.phase()
-        kept = " (the previous result, if any, is unchanged)" if phase == "writing" else ""
-        print(f"error: interrupted while {phase}: nothing was written{kept}", file=sys.stderr)
-        return EXIT_PARTIAL
+        return _interrupted()
     except Exception as exc:  # the last resort: a bug, said in one line
+        if _caused_by_interrupt(exc):  # a Ctrl-C inside an extension module's init
+            return _interrupted()
         if args.debug:
             traceback.print_exc()
         hint = "" if args.debug else " (run with --debug for the traceback)"
         print(f"error: internal error while {checkpoints.phase()}: {type(exc).__name__}: "
               f"{_one_line(exc)}{hint}", file=sys.stderr)
         return EXIT_INTERNAL
+
+
+def _interrupted() -> int:
+    """The one line and the exit code of a Ctrl-C outside a run's own handling."""
+    _handled_interrupt()
+    phase = checkpoints.phase()
+    kept = " (the previous result, if any, is unchanged)" if phase == "writing" else ""
+    print(f"error: interrupted while {phase}: nothing was written{kept}", file=sys.stderr)
+    return EXIT_PARTIAL
+
+
+def _caused_by_interrupt(exc: BaseException) -> bool:
+    """Whether a KeyboardInterrupt is in the exception's chain: one that lands while a pybind11
+    extension initializes (matplotlib's, scipy's, imported on first use) comes out as
+    ``ImportError: initialization failed`` raised from it."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return True
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return False
 
 
 def _drop_stdout() -> None:

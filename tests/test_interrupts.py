@@ -186,3 +186,26 @@ def test_a_reader_that_goes_away_ends_the_command_quietly(tmp_path, argv):
     p.stdout.close()  # before the interpreter has started: the first print meets a closed pipe
     err = p.stderr.read().decode()
     assert p.wait(timeout=120) == cli.EXIT_BROKEN_PIPE and err == ""
+
+
+def test_a_ctrl_c_inside_an_extension_init_is_an_interrupt(monkeypatch, capsys):
+    """A SIGINT that lands while a pybind11 module initializes (CI caught one in matplotlib's
+    or scipy's first import) reaches the CLI as ``ImportError: initialization failed`` raised
+    from the KeyboardInterrupt: it is an interrupt (exit 3, one line), not an internal error."""
+    def init():
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as exc:  # what pybind11's module init does with it
+            raise ImportError("initialization failed") from exc
+
+    monkeypatch.setattr(cli, "_scenarios", init)
+    assert cli.main(["scenarios"]) == cli.EXIT_PARTIAL
+    err = capsys.readouterr().err
+    assert err.startswith("error: interrupted while ") and err.count("\n") == 1, err
+
+    def bug():
+        raise ImportError("initialization failed")  # no interrupt in its chain: a bug
+
+    monkeypatch.setattr(cli, "_scenarios", bug)
+    assert cli.main(["scenarios"]) == cli.EXIT_INTERNAL
+    assert "internal error" in capsys.readouterr().err
