@@ -239,10 +239,15 @@ def test_plan_on_any_arm_finds_a_dock_whose_run_keeps_the_margins(tmp_path):
     import tomllib
 
     out = tmp_path / "planned.toml"
-    planned = rs.plan("boom7-extend", write=out)
+    sc = variant(lambda s: None)  # with an obstacle far off the path: it must go with the plan
+    sc["obstacle"] = [{"name": "mast", "shape": "box", "size": [0.2, 0.2, 2.0],
+                       "position": [-2.0, -2.0, 1.0]}]
+    planned = rs.plan(str(write(tmp_path, sc, "boom7.toml")), write=out)
     assert not planned.result.feasible_here and planned.chosen is not None
     written = tomllib.loads(out.read_text(encoding="utf-8"))
     assert written["arm"]["locks"] == BOOM7["arm"]["locks"]
+    assert written["obstacle"] == [{**sc["obstacle"][0], "rpy": [0.0, 0.0, 0.0]}]
+    assert written["estimator"]["gain"] == BOOM7["estimator"]["gain"]
     assert written["name"] == "planned"  # run --scenario planned.toml writes runs/planned
     res = rs.run(str(out), out=tmp_path / "run")
     s = res.summary
@@ -335,6 +340,7 @@ def test_a_sweep_varies_any_arm_and_its_own_keys(tmp_path):
     of another arm is refused in one line."""
     import pyarrow.parquet as pq
 
+    from reconfsim.studies import study as studies
     from reconfsim.studies import sweep as sweeps
 
     spec = tmp_path / "spec.toml"
@@ -353,8 +359,42 @@ def test_a_sweep_varies_any_arm_and_its_own_keys(tmp_path):
         # a worker pins BLAS to one thread: LAPACK's sums in another order (boom7's r < n law
         # takes a pseudo-inverse), round-off the 10 s run carries to ~1e-12 of the value
         assert single.summary["final_error"]["ext1"] == pytest.approx(err, rel=1e-9)
+    # a table of theta by motor: its keys are the motors
+    base = variant(lambda sc: sc["initial"].__setitem__("theta", dict(zip(
+        MOTORS, sc["initial"]["theta"]))))
+    write(tmp_path, base, "by_motor.toml")
+    spec.write_text(f'scenario = "{tmp_path / "by_motor.toml"}"\n'
+                    '[grid]\n"initial.theta.wrist_yaw" = [0.3, 0.35]\n', encoding="utf-8")
+    assert len(sweeps.resolve_points(studies.load(str(spec)))) == 2
+    spec.write_text(f'scenario = "{tmp_path / "by_motor.toml"}"\n'
+                    '[grid]\n"initial.theta.ext1" = [0.3]\n', encoding="utf-8")
+    with pytest.raises(rs.ReconfsimError, match="allowed: initial.theta.base_yaw"):
+        studies.load(str(spec))
     spec.write_text('scenario = "boom7-extend"\n[grid]\n"target.psi.L1" = [1.2]\n',
                     encoding="utf-8")
     with pytest.raises(rs.ReconfsimError, match="grid.target.psi.L1: unknown key; allowed: "
                        "target.psi.ext1, target.psi.roll2"):
         sweeps.sweep(str(spec), out=tmp_path / "out2", workers=1, progress=False)
+
+
+def test_the_shoulder_and_the_elbow_are_counted_along_the_chain(tmp_path):
+    """The reach is measured from the second motor and the assembly mode is the sign of the
+    third, both along the chain: listing the motors in another order changes neither."""
+    from reconfsim.arm import motion
+    from reconfsim.planning.planner import Continuation
+
+    def swapped(sc):
+        a = sc["arm"]["active"]
+        a[1], a[2], a[3] = a[3], a[1], a[2]   # wrist_pitch, shoulder_pitch, elbow_pitch
+        t = sc["initial"]["theta"]
+        t[1], t[2], t[3] = t[3], t[1], t[2]
+
+    arms = [prepare(rs.load_scenario(str(write(tmp_path, variant(e), f"{k}.toml"))))
+            for k, e in enumerate((lambda sc: None, swapped))]
+    # on the locked arm, as a mission's moves measure it (the slides at their stowed 0.9 m)
+    shoulders = [motion.shoulder_position(motion.locked_arm(
+        e.arm.urdf, e.scenario.psi0, (0.0, 0.0, 0.0), e.arm.description)) for e in arms]
+    np.testing.assert_array_equal(shoulders[0], shoulders[1])
+    conts = [Continuation(e.arm, e.constraint, e.clearance) for e in arms]
+    assert [c.elbow for c in conts] == ["elbow_pitch", "elbow_pitch"]
+    assert [c.elbow_index for c in conts] == [2, 3]

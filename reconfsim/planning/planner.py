@@ -123,7 +123,9 @@ class Continuation:
     def __init__(self, arm, constraint: DockConstraint, clearance: Clearance):
         self.arm, self.c, self.clearance = arm, constraint, clearance
         active = arm.description.active
-        self.elbow = active[min(2, len(active) - 1)]  # its sign is the assembly mode
+        chain = sorted(active, key=arm.model.getJointId)  # the elbow: the third motor along it
+        self.elbow = chain[min(2, len(chain) - 1)]        # its sign is the assembly mode
+        self.elbow_index = active.index(self.elbow)       # in theta (active order)
         model = arm.model
         self.lo = model.lowerPositionLimit[arm.active]
         self.hi = model.upperPositionLimit[arm.active]
@@ -188,17 +190,18 @@ class Continuation:
                                       f"{np.round(psi, 3).tolist()}")
                     if stop_early:
                         report.theta_end = theta
-                        report.assembly = _assembly(theta, self.elbow)
+                        report.assembly = _assembly(theta, self.elbow, self.elbow_index)
                         return report
         report.complete = True
-        report.theta_end, report.assembly = theta, _assembly(theta, self.elbow)
+        report.theta_end = theta
+        report.assembly = _assembly(theta, self.elbow, self.elbow_index)
         return report
 
 
-def _assembly(theta: np.ndarray, elbow: str) -> str:
-    """The assembly mode: the sign of the elbow (the third motor, ``theta[2]``, named
-    ``elbow``), its angle taken in (-pi, pi]."""
-    angle = math.remainder(float(theta[min(2, len(theta) - 1)]), 2 * math.pi)
+def _assembly(theta: np.ndarray, elbow: str, index: int = 2) -> str:
+    """The assembly mode: the sign of the elbow (the third motor along the chain, ``theta[index]``,
+    named ``elbow``), its angle taken in (-pi, pi]."""
+    angle = math.remainder(float(theta[min(index, len(theta) - 1)]), 2 * math.pi)
     return f"{elbow} > 0" if angle > 0 else f"{elbow} < 0"
 
 

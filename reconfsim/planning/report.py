@@ -58,6 +58,12 @@ def planned_scenario_toml(sc: Scenario, dp: DockPlan, names, name: str | None = 
               f"and {SETTLE_S:g} s to settle", f'integrator = "{sc.integrator}"',
               f"dt = {sc.dt!r}", "",
               "[dock]", "directions = [" + ", ".join(f'"{d}"' for d in sc.directions) + "]", ""]
+    lines += ["[estimator]", f"gain = {sc.estimator_gain!r}", ""]
+    for ob in sc.obstacles:  # the surroundings the path was planned in
+        lines += ["[[obstacle]]", f"name = {json.dumps(ob.name)}", f'shape = "{ob.shape}"',
+                  f"size = {list(map(float, ob.size))!r}",
+                  f"position = {list(map(float, ob.position))!r}",
+                  f"rpy = {list(map(float, ob.rpy))!r}", ""]
     for c in sc.closures:  # held where they start, as in the planned scenario's source
         lines += ["[[closure]]", f"name = {json.dumps(c['name'])}",
                   f"frame = {json.dumps(c['frame'])}", f'kind = "{c["kind"]}"',

@@ -112,7 +112,7 @@ def _schema_kind(src: str, where: str, key: str, names) -> Key:
     from ..arm.model import default_model_path, xacro_defaults
     from ..scenarios.arm import MODEL, SCHEMA
 
-    labels, arm_args = names
+    labels, arm_args, motors = names
 
     parts = key.split(".")
     if parts[0] == "model" and len(parts) >= 2:
@@ -128,7 +128,7 @@ def _schema_kind(src: str, where: str, key: str, names) -> Key:
         prefix = ".".join(parts[:i])
         by_name = [k for k in getattr(kind, "alternatives", (kind,)) if isinstance(k, NumberTable)]
         if by_name:  # a table of numbers by psi label (or by xacro argument: arm.args)
-            allowed = arm_args if prefix == "arm.args" else labels
+            allowed = {"arm.args": arm_args, "initial.theta": motors}.get(prefix, labels)
             if i != len(parts) - 1 or part not in allowed:
                 raise ReconfsimError.at(src, where, f"unknown key; allowed: {prefix}."
                                         + f", {prefix}.".join(allowed))
@@ -282,20 +282,21 @@ def _check_arm(src: str, scenario: str) -> tuple[tuple[str, ...], tuple[str, ...
     """A sweep's points are arm scenarios (:func:`reconfsim.studies.sweep.resolve_points` loads
     them as ones, and the worker runs them with the arm's pipeline): refuse a mission or a
     mechanism in one line, before any point is built. Returns the names its by-name keys take:
-    (the arm's psi labels, the xacro arguments of ``arm.args``)."""
+    (the arm's psi labels, the xacro arguments of ``arm.args``, its motors)."""
     from .. import scenarios
     from ..arm.model import xacro_defaults
+    from ..arm.description import CANONICAL
     from ..scenarios.arm import PSI_NAMES
 
     try:
         base = scenarios.load(scenario)
     except ReconfsimError:
-        return PSI_NAMES, ()  # reported by the caller, with the fixed overrides applied
+        return PSI_NAMES, (), CANONICAL.active  # reported by the caller, with the overrides
     if base.mode in scenarios.MODES:
         desc = base.arm
         args = () if desc.canonical or desc.model_path.suffix != ".xacro" else \
             tuple(sorted(xacro_defaults(desc.model_path)))
-        return desc.labels, args
+        return desc.labels, args, desc.active
     kinds = {"mission": "a mission (a [[phase]] list)",
              "mechanism": "a mechanism scenario (mode = \"mechanism\")"}
     arms = [n for n in scenarios.builtin_names() if _is_arm(n)]
