@@ -75,10 +75,6 @@ class ArmDescription:
         return tuple(label for g, pairs in self.locks.items() if g in unlocked
                      for label, _ in pairs)
 
-    def group_of(self, label: str) -> str:
-        """The lock group that frees the passive joint labelled ``label``."""
-        return next(g for g, pairs in self.locks.items() if label in (a for a, _ in pairs))
-
     def unit(self, label: str) -> str:
         """``"m"`` for a prismatic passive joint, else ``"rad"``."""
         return "m" if label in self.prismatic else "rad"

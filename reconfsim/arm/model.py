@@ -340,6 +340,12 @@ class Arm:
         """Joint names in Pinocchio (q) order."""
         return tuple(self.model.names[1:])
 
+    def motor_along_chain(self, k: int) -> str:
+        """The k-th motor from the base along the chain (Pinocchio's order, not ``active``'s;
+        the last one if there are fewer): k = 1 the shoulder, k = 2 the elbow."""
+        chain = sorted(self.description.active, key=self.model.getJointId)
+        return chain[min(k, len(chain) - 1)]
+
     def q_from(self, theta: Sequence[float], psi: Sequence[float]) -> np.ndarray:
         """Assemble q (Pinocchio order) from theta [rad] and psi (psi order) [m, rad]; Eq. (2)."""
         q = np.empty(self.model.nq)
@@ -354,22 +360,23 @@ class Arm:
         return self.q_from(d.theta0, [d.psi0[n] for n in self.passive_names])
 
 
-def arm_urdf(description: ArmDescription = CANONICAL,
-             model_args: Mapping[str, float] | None = None) -> str:
-    """The checked URDF text of ``description``'s model file: a xacro expanded with
-    ``model_args`` (:func:`expand_urdf`), or a URDF read as it is."""
-    path = description.model_path
-    if path.suffix != ".xacro":
-        src = str(path)
-        try:
-            urdf = path.read_text(encoding="utf-8")
-        except (OSError, UnicodeDecodeError) as exc:
-            raise ReconfsimError.at(src, "arm.file", f"cannot read the URDF ({exc})") from None
-        if model_args:
-            raise ReconfsimError.at(src, "arm.args", "a URDF takes no arguments (a .xacro does)")
-        check_urdf(urdf, src, "arm.file")
-        return urdf
-    return expand_urdf(model_args, path)
+def read_urdf(path: Path, model_args: Mapping[str, float] | None = None,
+              source: str | None = None, key: str = "arm.file",
+              args_key: str = "arm.args") -> str:
+    """The checked URDF text of a model file: a xacro expanded with ``model_args``
+    (:func:`expand_urdf`), or a URDF read as it is (it takes no arguments); errors name
+    ``source`` (default the file) and ``key`` / ``args_key``."""
+    src = str(path) if source is None else source
+    if path.name.endswith(".xacro"):
+        return expand_urdf(model_args, path)
+    if model_args:
+        raise ReconfsimError.at(src, args_key, "only a .xacro model takes arguments")
+    try:
+        urdf = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ReconfsimError.at(src, key, f"cannot read: {exc}") from None
+    check_urdf(urdf, src, key)
+    return urdf
 
 
 def load_arm(model_args: Mapping[str, float] | None = None,
@@ -408,7 +415,7 @@ def load_arm(model_args: Mapping[str, float] | None = None,
                                 "motors and two cylinders; extra modules are for the bench's "
                                 "model-size study (allowed: 0)")
     if urdf is None:
-        urdf = expand_urdf(model_args, path) if path is not None else arm_urdf(d, model_args)
+        urdf = read_urdf(path or d.model_path, model_args)
     full = pin.buildModelFromXML(urdf)
     check_roles(d, full, source)
     full.gravity = pin.Motion(np.asarray(gravity, dtype=float), np.zeros(3))

@@ -74,13 +74,7 @@ def shoulder_position(arm: Arm) -> np.ndarray:
     origin and th2 sits on that axis); taken at the neutral configuration."""
     data = arm.model.createData()
     pin.forwardKinematics(arm.model, data, pin.neutral(arm.model))
-    return data.oMi[arm.model.getJointId(shoulder_joint(arm))].translation.copy()
-
-
-def shoulder_joint(arm: Arm) -> str:
-    """The second motor along the chain (Pinocchio's order, not ``active``'s): the shoulder."""
-    chain = sorted(arm.description.active, key=arm.model.getJointId)
-    return chain[min(1, len(chain) - 1)]
+    return data.oMi[arm.model.getJointId(arm.motor_along_chain(1))].translation.copy()
 
 
 def _dls(arm: Arm, oM_goal: pin.SE3, q: np.ndarray, directions: tuple[str, ...],
@@ -121,7 +115,7 @@ def solve_ik(arm: Arm, oM_goal: pin.SE3, seed: np.ndarray, orientation: bool = T
     psi = ", ".join(f"{j}={v:.4g}" for j, v in arm.locked_q.items())
     if gap >= IK_TOL:
         what = (f"unreachable: the goal is {dist:.3f} m from the shoulder "
-                f"({shoulder_joint(arm)}) and "
+                f"({arm.motor_along_chain(1)}) and "
                 f"{gap:.3f} m from the reachable set (the closest EE position found is "
                 f"{reach:.3f} m from the shoulder)")
     else:

@@ -122,10 +122,8 @@ class Continuation:
 
     def __init__(self, arm, constraint: DockConstraint, clearance: Clearance):
         self.arm, self.c, self.clearance = arm, constraint, clearance
-        active = arm.description.active
-        chain = sorted(active, key=arm.model.getJointId)  # the elbow: the third motor along it
-        self.elbow = chain[min(2, len(chain) - 1)]        # its sign is the assembly mode
-        self.elbow_index = active.index(self.elbow)       # in theta (active order)
+        self.elbow = arm.motor_along_chain(2)  # its sign is the assembly mode
+        self.elbow_index = arm.description.active.index(self.elbow)  # in theta
         model = arm.model
         self.lo = model.lowerPositionLimit[arm.active]
         self.hi = model.upperPositionLimit[arm.active]

@@ -8,7 +8,7 @@ from __future__ import annotations
 from importlib import resources
 from pathlib import Path
 
-from ..arm.model import check_urdf, expand_urdf, xacro_defaults
+from ..arm.model import read_urdf, xacro_defaults
 from ..core.errors import ReconfsimError
 from ..core.validation import Fields
 
@@ -31,12 +31,4 @@ def read_model_file(table: Fields, folder: Path) -> tuple[str, Path, dict]:
         # integer stays one)
         table.read("args", {}, sorted(xacro_defaults(path)), f"none ({name} declares no "
                    "<xacro:arg>)")
-        return expand_urdf(args, path), path, dict(args)
-    if args:
-        raise ReconfsimError.at(src, table.at("args"), "only a .xacro model takes arguments")
-    try:
-        urdf = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ReconfsimError.at(src, table.at("file"), f"cannot read: {exc}") from None
-    check_urdf(urdf, src, table.at("file"))
-    return urdf, path, {}
+    return read_urdf(path, args, src, table.at("file"), table.at("args")), path, dict(args)
