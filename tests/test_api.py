@@ -32,7 +32,7 @@ def test_every_exported_name_resolves():
         assert getattr(rs, name) is not None, name
 
 
-@pytest.mark.parametrize("scenario, samples, mode", [("unfold", 16001, "reconfigure"),
+@pytest.mark.parametrize("scenario, samples, mode", [("unfold", 4001, "reconfigure"),
                                                      ("andrews", 301, "mechanism"),
                                                      ("mission", None, "mission")])
 def test_run_returns_a_result_for_every_kind(scenario, samples, mode):
@@ -50,7 +50,7 @@ def test_run_takes_overrides_as_strings_mappings_and_keywords(tmp_path):
     a = rs.run("unfold", ["sim.duration=0.1"])
     b = rs.run("unfold", {"sim.duration": 0.1})
     c = rs.run("unfold", sim__duration=0.1)
-    assert len(a.arrays["t"]) == len(b.arrays["t"]) == len(c.arrays["t"]) == 21
+    assert len(a.arrays["t"]) == len(b.arrays["t"]) == len(c.arrays["t"]) == 6
     assert np.array_equal(a.arrays["q"], c.arrays["q"])
     with pytest.raises(rs.ReconfsimError, match="sim.duration"):
         rs.run("unfold", sim__duration=-1.0)
@@ -64,7 +64,7 @@ def test_run_writes_the_folder_and_the_replay_as_the_cli(tmp_path):
     assert r.out == out and (out / "figures" / "fig4_lengths.png").is_file()
     back = rs.read_result(out)
     assert np.array_equal(back.arrays["tau"], r.arrays["tau"])
-    assert json.loads((out / "summary.json").read_text())["samples"] == 41
+    assert json.loads((out / "summary.json").read_text())["samples"] == 11
     assert html.read_text(encoding="utf-8").lstrip().startswith("<!DOCTYPE html>")
     again = tmp_path / "again.html"
     rs.write_replay_html(out, again)

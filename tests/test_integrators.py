@@ -167,6 +167,6 @@ def test_a_failing_rk4_run_at_an_unstable_step_is_reported_as_a_step_size_proble
 
 def test_duration_must_be_a_multiple_of_dt():
     with pytest.raises(rs.ReconfsimError, match="sim.duration: 10.003 s is not a multiple of "
-                       "sim.dt = 0.005 s; nearest allowed: 10 s or 10.005 s"):
+                       "sim.dt = 0.02 s; nearest allowed: 10 s or 10.02 s"):
         rs.load_scenario("unfold", ["sim.duration=10.003"])
     assert rs.load_scenario("unfold", ["sim.duration=0.3", "sim.dt=0.1"]).duration == 0.3

@@ -45,7 +45,7 @@ def test_sigkill_at_any_instant_leaves_complete_or_absent_folders(tmp_path):
     complete result, or becomes the new complete one; anything else is a hidden sibling that
     no reader accepts as OUT and that the next run removes."""
     out = tmp_path / "out"
-    new = f"complete:{round(KILL_DURATION / 0.005) + 1}"
+    new = f"complete:{round(KILL_DURATION / 0.02) + 1}"  # the unfold samples every 20 ms
     # before there is any result: OUT stays absent, the staging folder is hidden beside it
     r = run_cli("run", "--scenario", "unfold", "--set", "sim.duration=0.2", "--out", str(out),
              env={"RECONFSIM_SIGNAL_AT": "wrote-manifest:KILL"})
@@ -60,11 +60,11 @@ def test_sigkill_at_any_instant_leaves_complete_or_absent_folders(tmp_path):
                  "--out", str(out), env={"RECONFSIM_SIGNAL_AT": f"{point}:KILL"})
         assert r.returncode == -signal.SIGKILL, (point, r.stderr)
         states.append((point, _folder_state(out)))
-        assert states[-1][1] in ("complete:41", new), point
+        assert states[-1][1] in ("complete:11", new), point
         for sibling in tmp_path.iterdir():
             if sibling != out:
                 assert sibling.name.startswith(".out.staging-"), sibling
-                assert _folder_state(sibling) != "complete:41", (point, sibling)
+                assert _folder_state(sibling) != "complete:11", (point, sibling)
     print("state of OUT after each kill:", states)
     r = run_cli("run", "--scenario", "unfold", "--set", f"sim.duration={KILL_DURATION:g}",
              "--out", str(out))
@@ -88,8 +88,9 @@ INTERRUPTS = [
 @pytest.mark.parametrize("point, kept", INTERRUPTS, ids=[p for p, _ in INTERRUPTS])
 def test_sigint_in_every_phase_saves_the_computed_samples(tmp_path, point, kept):
     out = tmp_path / "out"
-    r = run_cli("run", "--scenario", "unfold", "--set", "sim.duration=4", "--out", str(out),
-             env={"RECONFSIM_SIGNAL_AT": f"{point}:INT"})
+    # 5 ms: 801 samples, so that diagnose and the clearances pass their 2nd checkpoint
+    r = run_cli("run", "--scenario", "unfold", "--set", "sim.duration=4", "--set", "sim.dt=0.005",
+             "--out", str(out), env={"RECONFSIM_SIGNAL_AT": f"{point}:INT"})
     assert r.returncode == 3, (point, r.stderr)
     assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
     res = rs.read_result(out)
@@ -176,7 +177,7 @@ def test_ctrl_c_while_starting_is_one_line_and_exit_3(tmp_path):
 
 
 @pytest.mark.parametrize("argv", [["scenarios"], ["run", "--scenario", "unfold", "--set",
-                                                  "sim.duration=0.05", "--no-plots"]])
+                                                  "sim.duration=0.06", "--no-plots"]])
 def test_a_reader_that_goes_away_ends_the_command_quietly(tmp_path, argv):
     """`python -m reconfsim scenarios | head -1`: the pipe closes before the command writes;
     the status is SIGPIPE's (141, as the shell's tools), nothing on stderr, no traceback."""

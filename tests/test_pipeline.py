@@ -32,7 +32,7 @@ duration = 2.0
 """
 # (kind, scenario, --set, samples of the complete run, a per-sample diagnostic, its class)
 KINDS = {
-    "reconfigure": ("unfold", ["sim.duration=2"], 401, "tau", arm_run.ArmRun),
+    "reconfigure": ("unfold", ["sim.duration=2", "sim.dt=0.005"], 401, "tau", arm_run.ArmRun),
     "free": ("energy", ["sim.duration=2"], 401, "kinetic_energy", arm_run.ArmRun),
     "mission": (MISSION, [], 401, "ee_position", mission_run.MissionRun),
     "mechanism": ("andrews", [], 301, "qdd", mechanism_run.MechanismRun),

@@ -36,7 +36,7 @@ def test_a_new_run_replaces_the_folder_whole(work, capsys):
     assert sorted(p.name for p in out.iterdir()) == ["manifest.json", "summary.json",
                                                      "trajectory.npz"]
     res = rs.read_result(out)
-    assert len(res.arrays["t"]) == res.summary["samples"] == 21
+    assert len(res.arrays["t"]) == res.summary["samples"] == 6
     assert sorted(p.name for p in out.parent.iterdir()) == ["out", "work"]
 
 
@@ -94,7 +94,7 @@ def test_damaged_result_folders_are_refused_naming_the_file(finished, tmp_path, 
 
 def test_the_reader_accepts_the_complete_folder(finished):
     res = rs.read_result(finished)
-    assert res.summary["samples"] == len(res.arrays["t"]) == 41 and not res.partial
+    assert res.summary["samples"] == len(res.arrays["t"]) == 11 and not res.partial
     assert set(res.manifest["files"]) == {"trajectory.npz", "summary.json", *(
         res.summary["figures"])}
 

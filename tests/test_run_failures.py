@@ -40,7 +40,7 @@ def test_non_finite_diagnostics_truncate_the_run(work, capsys, monkeypatch):
     out = work.parent / "out"
     rc, stdout, err = run_main(["run", "--scenario", "unfold", "--out", str(out)], capsys)
     res = check_contract(rc, stdout, err, out, work, [])
-    assert rc == 3 and "stopped early" in err and "t = 0.06 s" in err  # sample 12, dt 5 ms
+    assert rc == 3 and "stopped early" in err and "t = 0.24 s" in err  # sample 12, dt 20 ms
     assert len(res.arrays["t"]) == 12 and res.summary["samples"] == 12
     assert np.isfinite(res.arrays["kinetic_energy"]).all()
     assert res.summary["figures"]  # figures of the kept part were drawn
@@ -98,4 +98,4 @@ def test_a_plotting_bug_does_not_lose_the_result(work, capsys, monkeypatch):
         "--debug for the traceback)"]
     res = rs.read_result(out)
     assert res.summary["figures_error"] == "RuntimeError: injected plotting bug"
-    assert len(res.arrays["t"]) == 21 and res.summary["figures"] == []
+    assert len(res.arrays["t"]) == 6 and res.summary["figures"] == []

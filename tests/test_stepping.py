@@ -37,8 +37,8 @@ def test_rk4_at_20_ms_stops_with_the_step_size_message(tmp_path):
 
 def test_rk4_at_5_ms_runs_as_before(tmp_path):
     out = tmp_path / "dt5"
-    r = reconfsim("run", "--scenario", "unfold", "--set", 'sim.integrator="rk4"', "--no-plots",
-                  "--out", str(out))
+    r = reconfsim("run", "--scenario", "unfold", "--set", 'sim.integrator="rk4"', "--set",
+                  "sim.dt=0.005", "--no-plots", "--out", str(out))
     assert r.returncode == 0, r.stderr
     summary = json.loads((out / "summary.json").read_text())
     assert summary["partial"] is False and summary["max_abs_final_error"] < 1e-5

@@ -191,9 +191,10 @@ CHECKPOINT_EVERY = 256
 @njit(cache=True)
 def _chunk_terms(X, M, V, J, acc, R, p, logs, J_hat, R_hat, p_hat, logs_hat, g_hat, layout,
                  ref_p, law, active, passive, psi_d, psi_d_dot, kp, kd, K_omega, rcond, damping,
-                 effort, A, residual, tau, wrench, energy):
-    """For a chunk of samples, in place: the closures' rows A and residual g, tau, the closures'
-    forces lambda and K = 1/2 q'^T M q' (20), from what Pinocchio gave per sample.
+                 effort, A, residual, tau, qdd, wrench, energy):
+    """For a chunk of samples, in place: the closures' rows A and residual g, tau, q'' and the
+    closures' forces lambda (9)-(10), and K = 1/2 q'^T M q' (20), from what Pinocchio gave per
+    sample.
 
     The same kernels as the right-hand side (:mod:`reconfsim.chain.rows`,
     :func:`reconfsim.arm.rates.control_rates` for Eq. (12) corrected and
@@ -221,7 +222,7 @@ def _chunk_terms(X, M, V, J, acc, R, p, logs, J_hat, R_hat, p_hat, logs_hat, g_h
                                    effort)[0]
         else:
             tau[i] = 0.0
-        wrench[i] = closed_chain_acceleration(M[i], V[i], Ai, gamma, tau[i])[1]
+        qdd[i], wrench[i] = closed_chain_acceleration(M[i], V[i], Ai, gamma, tau[i])
         energy[i] = 0.5 * (v @ (M[i] @ v))
 
 
@@ -280,6 +281,7 @@ def diagnose(exp: Experiment, traj: Trajectory) -> dict[str, np.ndarray]:
     tau, phi = np.full((n, nv), np.nan), np.full((n, 6), np.nan)
     wrench, residual = np.full((n, m), np.nan), np.full((n, m), np.nan)
     sigma, energy = np.full((n, 2), np.nan), np.full(n, np.nan)
+    qdd = np.full((n, nv), np.nan)
     size = min(n, SVD_CHUNK)
     chunk = _Chunk(size, exp)
     data, data_hat = arm.model.createData(), arm.model.createData()
@@ -293,7 +295,8 @@ def diagnose(exp: Experiment, traj: Trajectory) -> dict[str, np.ndarray]:
                      chunk.R_hat[hat], chunk.p_hat[hat], chunk.logs_hat[hat], chunk.g_hat[hat],
                      c.layout, c.ref_p, law, arm.active, arm.passive,
                      np.ascontiguousarray(psi_d[out]), np.ascontiguousarray(psi_d_dot[out]),
-                     *gains, chunk.A[rows], residual[out], tau[out], wrench[out], energy[out])
+                     *gains, chunk.A[rows], residual[out], tau[out], qdd[out], wrench[out],
+                     energy[out])
         phi[out] = chunk.logs[rows, 0]  # the dock, closure 0: all six of its log6
         sigma[out] = singular_values_batch(chunk.A[rows], arm)
 
@@ -315,7 +318,7 @@ def diagnose(exp: Experiment, traj: Trajectory) -> dict[str, np.ndarray]:
     if stop is not None and j > 0 and done == first:  # the chunk the loop left unfinished
         done = first + _salvage(finish, first, j)
     stop = _stop_reason(stop, traj.t, done)
-    per_sample = (tau, phi, wrench, sigma, energy, residual)
+    per_sample = (tau, phi, wrench, sigma, energy, residual, qdd)
     # a finite state can still give non-finite diagnostics (K = inf at q' = 1e200): stop there
     bad = _first_non_finite(per_sample, done)
     if bad is not None:
@@ -325,6 +328,7 @@ def diagnose(exp: Experiment, traj: Trajectory) -> dict[str, np.ndarray]:
     for arr in per_sample:
         arr[done:] = np.nan
     out = _assembled(exp, traj, done, tau, phi, wrench, sigma, energy, residual)
+    out["qdd"] = qdd  # for the peak speeds between samples (summary.hermite_peak), not written
     if law and system.timed:
         out["psi_setpoint"] = psi_d
     if stop is None and exp.clearance is not None:  # signed distances by coal, per sample

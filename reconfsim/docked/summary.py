@@ -63,6 +63,30 @@ def trajectory_arrays(exp: Experiment, traj: Trajectory, diag: dict) -> dict[str
     return arrays
 
 
+def hermite_peak(t: np.ndarray, y: np.ndarray, dy: np.ndarray) -> np.ndarray:
+    """max |y| per column over [t[0], t[-1]] of the piecewise cubic Hermite interpolant of the
+    samples y (n, k) with their slopes dy (n, k): a peak between samples is found to O(h^4),
+    where the samples alone miss it by O(h^2) (the speeds: v with q'' from Eq. 9)."""
+    y, dy = np.asarray(y, float), np.asarray(dy, float)
+    peak = np.abs(y).max(axis=0)
+    if len(t) < 2:
+        return peak
+    h = np.diff(t)[:, None]
+    y0, y1, m0, m1 = y[:-1], y[1:], h * dy[:-1], h * dy[1:]
+    # p(s) = y0 + m0 s + c2 s^2 + c3 s^3 on s in [0, 1]; p'(s) = m0 + 2 c2 s + 3 c3 s^2
+    c2, c3 = 3.0 * (y1 - y0) - 2.0 * m0 - m1, 2.0 * (y0 - y1) + m0 + m1
+    a, b = 3.0 * c3, 2.0 * c2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        root = np.sqrt(np.maximum(b * b - 4.0 * a * m0, 0.0))
+        linear = np.abs(a) <= 1e-14 * (np.abs(b) + np.abs(m0) + 1e-300)
+        for s in (np.where(linear, -m0 / b, (-b + root) / (2.0 * a)),
+                  np.where(linear, np.nan, (-b - root) / (2.0 * a))):
+            inside = (s > 0.0) & (s < 1.0) & (b * b - 4.0 * a * m0 >= 0.0)
+            value = np.abs(y0 + s * (m0 + s * (c2 + s * c3)))
+            peak = np.maximum(peak, np.where(inside, value, -np.inf).max(axis=0))
+    return peak
+
+
 def settling_time(t: np.ndarray, psi: np.ndarray, psi0: np.ndarray,
                   psi_d: np.ndarray) -> float | None:
     """The first time [s] after which every coordinate stays inside its band (1 % of its step,
@@ -90,6 +114,7 @@ def summarize(exp: Experiment, traj: Trajectory, diag: dict) -> dict[str, Any]:
     """The figures a run reports (SI units), for summary.json and the printed table."""
     sc, arm = exp.scenario, exp.arm
     t, v = traj.t, traj.x[:, exp.system.nq:exp.system.nq + exp.system.nv]
+    qdd = diag["qdd"]
     out: dict[str, Any] = {
         "scenario": sc.name, "description": sc.description, "mode": sc.mode,
         "source": sc.source, "partial": traj.partial, "message": traj.message,
@@ -137,8 +162,11 @@ def summarize(exp: Experiment, traj: Trajectory, diag: dict) -> dict[str, Any]:
             "peak_torque_Nm": float(tau_act.max()),
             "peak_torque_joint": arm.joint_names[arm.active[int(tau_act.max(axis=0).argmax())]],
             "max_abs_passive_torque": float(np.abs(diag["tau"][:, arm.passive]).max()),
-            "peak_active_speed_rad_s": float(np.abs(v[:, arm.active]).max()),
-            "peak_passive_speed": dict(zip(names, np.abs(v[:, arm.passive]).max(0).tolist())),
+            # between samples too: a 20 ms grid cuts a 0.1 s transient's peak by 0.4 %
+            "peak_active_speed_rad_s": float(hermite_peak(t, v[:, arm.active],
+                                                          qdd[:, arm.active]).max()),
+            "peak_passive_speed": dict(zip(names, hermite_peak(t, v[:, arm.passive],
+                                                               qdd[:, arm.passive]).tolist())),
             "peak_dock_force_N": float(np.linalg.norm(diag["wrench"][:, :3], axis=1).max()),
             "peak_dock_moment_Nm": float(np.linalg.norm(diag["wrench"][:, 3:], axis=1).max()),
             "saturation": saturation(exp, t, diag["tau"]),
