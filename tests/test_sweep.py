@@ -304,6 +304,13 @@ BAD = [
     ("mark_not_varied", 'scenario = "unfold"\n[grid]\n"control.kp" = [1.0]\n[mark]\n'
      '"control.kd" = 30.0\n', "mark.control.kd"),
     ("malformed", 'scenario = "unfold"\n[grid\n', "toml"),
+    # a mission's and a mechanism's keys, checked by their loaders
+    ("mission_no_phase", 'scenario = "mission"\n[grid]\n"phase[9].duration" = [1.0]\n',
+     "grid.phase[9].duration[0]"),
+    ("mission_bad_value", 'scenario = "mission"\n[grid]\n"phase[3].duration" = ["x"]\n',
+     "grid.phase[3].duration[0]"),
+    ("mechanism_string_drawn", 'scenario = "andrews"\n[random]\ncount = 2\n'
+     '"name" = { low = 1.0, high = 2.0 }\n', "random.name.low"),
 ]
 
 
@@ -527,3 +534,42 @@ def test_expanded_models_are_cached_by_arguments_and_file(tmp_path, monkeypatch)
     path.write_text(path.read_text().replace("</robot>", "<!-- edited --></robot>"))
     with pytest.raises(ReconfsimError, match="xacro ran"):
         model.expand_urdf({"tube_density": 1.5}, path)
+
+
+MISSION = """
+scenario = "mission"
+[grid]
+"phase[3].duration" = [20.0, 30.0]
+"""
+MECHANISM = """
+scenario = "andrews"
+[random]
+count = 2
+seed = 2
+"sim.rtol" = { low = 1e-8, high = 1e-6, scale = "log" }
+"""
+
+
+@pytest.mark.parametrize("spec, metric", [(MISSION, "final_ee_error_m"),
+                                          (MECHANISM, "max_residual")], ids=["mission",
+                                                                             "mechanism"])
+def test_a_sweep_varies_a_mission_or_a_mechanism_as_run_does(tmp_path, capsys, spec, metric):
+    """Any kind of scenario is swept: each row's figures are the bits `run --set` gives; the
+    dashboard's address is printed, and the summary holds the peak memory of both sides."""
+    from reconfsim import api
+
+    path = tmp_path / "study.toml"
+    path.write_text(spec)
+    summary = sweep.sweep(str(path), out=tmp_path / "out", workers=2, progress=True)
+    printed = capsys.readouterr().out
+    assert summary["ok"] == summary["points"] == 2, summary
+    assert f"dashboard: {summary['dashboard']}" in printed
+    assert summary["dashboard"].startswith("http://127.0.0.1:")
+    assert 50 < summary["client_peak_rss_mb"] < 4096 and 50 < summary["worker_peak_rss_mb"] < 4096
+    cols = table(tmp_path / "out")
+    study = studies.load(str(path))
+    key = study.keys[0]
+    sweep.single_thread_blas()  # as on the workers (sweep.py: round-off of threaded BLAS)
+    for value, got in zip(cols[key], cols[metric]):
+        sc = scenarios.load(study.scenario, [f"{key}={studies.toml_value(value)}"])
+        assert api.run(sc).summary[metric] == got

@@ -11,7 +11,9 @@ from ..output.figures import DPI, figure, save
 
 # The metrics a sweep maps, when the table has them (summary.json names).
 SWEEP_METRICS = ("settling_time_s", "peak_torque_Nm", "max_abs_final_error", "peak_dock_force_N",
-                 "min_sigma_A_theta")
+                 "min_sigma_A_theta",
+                 "final_ee_error_m", "max_phi_docked",        # a mission's
+                 "max_residual", "energy_balance_rel")        # a mechanism's
 
 
 def _finite_or_nan(values) -> np.ndarray:

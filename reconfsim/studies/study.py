@@ -1,7 +1,8 @@
 """Sweep specs: TOML -> a validated :class:`Study`, and the study's points as scenarios.
 
-A spec names a base scenario and the varied keys in the ``TABLE.KEY`` form of ``run --set``
-(any scenario key, ``model.*`` xacro arguments included); unknown keys are errors::
+A spec names a base scenario (any kind: an arm's run, a mission, a mechanism) and the varied
+keys in the ``TABLE.KEY`` form of ``run --set`` (any scenario key: ``model.*`` xacro arguments,
+a mission's ``phase[N].KEY``, a mechanism's ``sim.*``); unknown keys are errors::
 
     name = "gains"                   # default: the file's stem
     description = "..."
@@ -105,13 +106,36 @@ def resolve(name_or_path: str) -> Path:
     return packaged(name_or_path, STUDY_FILES, "spec")
 
 
-def _schema_kind(src: str, where: str, key: str, names) -> Key:
+@dataclass(frozen=True)
+class LoaderKey:
+    """A key of a mission's or a mechanism's scenario, whose schema is its loader's: a value is
+    checked by loading the base scenario with it (the loader's one-line error, at the spec's
+    key)."""
+
+    scenario: str
+    fixed: tuple[str, ...]
+    key: str
+    types = (float, int, str, bool, list)
+
+    def check_type(self, src: str, where: str, value: Any) -> None:
+        from .. import scenarios
+
+        try:
+            scenarios.load(self.scenario, [*self.fixed, f"{self.key}={toml_value(value)}"])
+        except ReconfsimError as exc:
+            raise ReconfsimError.at(src, where, f"{show(value)} does not load: {exc}") from None
+
+
+def _schema_kind(src: str, where: str, key: str, names) -> Key | LoaderKey:
     """The scenario schema's key at ``key`` ("table.key"): a number for a model argument and
     for an entry of a table by name (``target.psi.L1``, ``arm.args.ext_max``); ``names``: (the
-    arm's psi labels, its xacro arguments) from :func:`_check_arm`."""
+    arm's psi labels, its xacro arguments) from :func:`_check_arm`, or (scenario, fixed) of a
+    mission or a mechanism, whose keys are checked by their loader (:class:`LoaderKey`)."""
     from ..arm.model import default_model_path, xacro_defaults
     from ..scenarios.arm import MODEL, SCHEMA
 
+    if len(names) == 2:
+        return LoaderKey(names[0], tuple(names[1]), key)
     labels, arm_args, motors = names
 
     parts = key.split(".")
@@ -191,13 +215,14 @@ def _base(spec: Fields) -> tuple[str, list[str]]:
     if scenario not in scenarios.builtin_names() and not Path(scenario).is_file():
         raise ReconfsimError.at(src, "scenario", f"{scenario!r}: no such file or built-in "
                                 "scenario; built-ins: " + ", ".join(scenarios.builtin_names()))
-    names = _check_arm(src, scenario)
     fixed = spec.read("set", [])
+    names = _check_arm(src, scenario) or (scenario, tuple(fixed))
     for i, item in enumerate(fixed):
         key, sep, _ = item.partition("=")
         if not sep:
             raise ReconfsimError.at(src, f"set[{i}]", f"expected TABLE.KEY=VALUE, got {item!r}")
-        _schema_kind(src, f"set[{i}]", key.strip(), names)
+        if len(names) == 3:  # an arm's, by its schema; the others' by their loader, below
+            _schema_kind(src, f"set[{i}]", key.strip(), names)
     try:
         scenarios.load(scenario, fixed)
     except ReconfsimError as exc:
@@ -233,6 +258,8 @@ def _random(rnd: Fields, grid: dict, names) -> tuple[int | None, int, dict]:
         if float not in kind.types:
             raise ReconfsimError.at(src, where, "draws numbers: the key must be numeric")
         lo, hi = (_required(drawn, k) for k in ("low", "high"))
+        if isinstance(kind, LoaderKey):  # numeric: the loader takes a number there
+            kind.check_type(src, f"{where}.low", float(lo))
         scale = drawn.read("scale", "linear")
         if lo > hi:
             raise ReconfsimError.at(src, where, f"low must be <= high, got low = {lo:g}, "
@@ -278,11 +305,10 @@ def _mark(mark: Fields, grid: dict, ranges: dict, names) -> tuple[dict, str]:
     return point, label
 
 
-def _check_arm(src: str, scenario: str) -> tuple[tuple[str, ...], tuple[str, ...]]:
-    """A sweep's points are arm scenarios (:func:`reconfsim.studies.sweep.resolve_points` loads
-    them as ones, and the worker runs them with the arm's pipeline): refuse a mission or a
-    mechanism in one line, before any point is built. Returns the names its by-name keys take:
-    (the arm's psi labels, the xacro arguments of ``arm.args``, its motors)."""
+def _check_arm(src: str, scenario: str) -> tuple[tuple[str, ...], ...] | None:
+    """For an arm scenario, the names its by-name keys take: (the arm's psi labels, the xacro
+    arguments of ``arm.args``, its motors); None for a mission or a mechanism (their keys are
+    checked by their loaders, :class:`LoaderKey`)."""
     from .. import scenarios
     from ..arm.model import xacro_defaults
     from ..arm.description import CANONICAL
@@ -297,21 +323,7 @@ def _check_arm(src: str, scenario: str) -> tuple[tuple[str, ...], tuple[str, ...
         args = () if desc.canonical or desc.model_path.suffix != ".xacro" else \
             tuple(sorted(xacro_defaults(desc.model_path)))
         return desc.labels, args, desc.active
-    kinds = {"mission": "a mission (a [[phase]] list)",
-             "mechanism": "a mechanism scenario (mode = \"mechanism\")"}
-    arms = [n for n in scenarios.builtin_names() if _is_arm(n)]
-    raise ReconfsimError.at(src, "scenario", f"{scenario!r} is {kinds.get(base.mode, base.mode)}; "
-                            "a sweep varies an arm scenario (mode = \"reconfigure\" or "
-                            "\"free\"); allowed: a path to one, or one of " + ", ".join(arms))
-
-
-def _is_arm(name: str) -> bool:
-    from .. import scenarios
-
-    try:
-        return scenarios.load(name).mode in scenarios.MODES
-    except ReconfsimError:
-        return False
+    return None
 
 
 def _check_marked(src: str, key: str, value: Any, grid: dict, ranges: dict) -> None:

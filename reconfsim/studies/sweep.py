@@ -167,7 +167,12 @@ def warm_worker(sc) -> float:
     two samples of ``sc``), so the first point costs what the others do. Returns its wall [s]."""
     start = time.perf_counter()
     single_thread_blas()
-    run_point(dataclasses.replace(sc, duration=2 * sc.dt))
+    if sc.mode == "mechanism":
+        run_point(dataclasses.replace(sc, sim=dataclasses.replace(sc.sim, duration=2 * sc.sim.dt)))
+    elif sc.mode == "mission":  # its phases' runs load their kernels on the first point
+        from .. import api  # noqa: F401
+    else:
+        run_point(dataclasses.replace(sc, duration=2 * sc.dt))
     return time.perf_counter() - start
 
 
@@ -281,12 +286,26 @@ def connect(scheduler: str | None, workers: int | None, src: str):
 
     # the workers' statistical profiler samples every running task's stack each 10 ms: off
     with dask.config.set({"distributed.worker.profile.enabled": False}):
-        # on 127.0.0.1 only; its HTTP endpoints (health, metrics) on a free port, no dashboard
+        # on 127.0.0.1 only; the dashboard (bokeh) on a free port of it
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                               host="127.0.0.1", dashboard_address=None,
-                               scheduler_kwargs={"dashboard_address": ":0"},
+                               host="127.0.0.1", dashboard_address="127.0.0.1:0",
                                silence_logs=logging.ERROR)
     return Client(cluster), cluster, n
+
+
+def peak_rss_mb() -> float:
+    """This process's peak resident memory [MiB] (Linux reports ru_maxrss in KiB)."""
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def dashboard_link(client) -> str | None:
+    """The scheduler's dashboard address (http://HOST:PORT/status), or None without one."""
+    try:
+        return client.dashboard_link or None
+    except (KeyError, AttributeError):  # a scheduler started without its dashboard
+        return None
 
 
 def compute(client, points: list[Point], out: Path, bar=None) -> dict[str, dict]:
@@ -299,7 +318,8 @@ def compute(client, points: list[Point], out: Path, bar=None) -> dict[str, dict]
                               retries=1)] = p
     results = {}
     for future, result in as_completed(futures, with_results=True):
-        point = futures[future]
+        point = futures.pop(future)
+        future.release()  # the cluster forgets it: memory does not grow with the points done
         store_point(out, point, result)
         results[point.key] = result
         if bar is not None:
@@ -428,12 +448,17 @@ def sweep(spec: str, out: Path | None = None, scheduler: str | None = None,
     todo = {p.key: p for p in points if p.key not in results and p.scenario is not None}
     failed_to_load = {p.key: p for p in points if p.scenario is None and p.key not in results}
 
-    client = cluster = None
+    client = cluster = dashboard = None
+    worker_rss: dict = {}
     n_workers = 0
     startup_s = compute_s = 0.0
     try:
         if todo:
             client, cluster, n_workers = connect(scheduler, workers, study.source)
+            dashboard = dashboard_link(client)
+            if progress:
+                print(f"dashboard: {dashboard or 'none (the scheduler serves no dashboard)'}",
+                      flush=True)
         (out / "points").mkdir(parents=True, exist_ok=True)
         for p in failed_to_load.values():
             results[p.key] = {"status": "error", "message": _one_line(p.error), "metrics": {}}
@@ -449,6 +474,7 @@ def sweep(spec: str, out: Path | None = None, scheduler: str | None = None,
                 if bar is not None:
                     bar.close()
             compute_s = time.perf_counter() - t0
+            worker_rss = client.run(peak_rss_mb)  # {address: MiB}, before the cluster goes
     finally:
         if client is not None:
             client.close()
@@ -460,6 +486,8 @@ def sweep(spec: str, out: Path | None = None, scheduler: str | None = None,
     summary = summarize(study, points, results, out, computed=len(todo), reused=reused,
                         workers=n_workers, scheduler=scheduler, startup_s=startup_s,
                         compute_s=compute_s, wall_s=time.perf_counter() - start)
+    summary.update(dashboard=dashboard, client_peak_rss_mb=peak_rss_mb(),
+                   worker_peak_rss_mb=max(worker_rss.values(), default=None))
     from ..output.store import write_json
     from . import figures as sweep_figures
 
@@ -496,4 +524,7 @@ def format_summary(s: dict) -> str:
              f"workers ({s['scheduler']})",
              f"  wall time   {s['wall_s']:.1f} s (start-up {s['startup_s']:.1f} s, points "
              f"{s['compute_wall_s']:.1f} s)"]
+    if s.get("worker_peak_rss_mb") is not None:
+        lines.append(f"  memory      peak RSS {s['client_peak_rss_mb']:.0f} MiB here, "
+                     f"{s['worker_peak_rss_mb']:.0f} MiB in the largest worker")
     return "\n".join(lines)
