@@ -37,10 +37,21 @@ MISSION_REPEATS = 3
 # Sweeps: the unfold over a 4 x 4 grid of gains on a 2-worker LocalCluster against
 # the same points one after another here; `run --scenario unfold` end to end, figures included.
 SWEEP_GRID = {"control.kp": [2.0, 5.0, 10.0, 20.0], "control.kd": [20.0, 30.0, 50.0, 80.0]}
-SWEEP_SET: list[str] = []  # the built-in unfold as it is: 80 s, samples every 5 ms
+SWEEP_SET: list[str] = []  # the built-in unfold as it is: 80 s, samples every 20 ms
 SWEEP_WORKERS = 2
 RUN_REPEATS = 3
-SWEEP_TARGETS = {"sweep_speedup": 1.8, "sweep_overhead_s": 0.25, "run_unfold_s": 2.5}
+SWEEP_TARGETS = {"sweep_speedup": 1.8, "sweep_overhead_s": 0.25, "run_unfold_s": 2.0,
+                 "run_unfold_no_plots_s": 1.2, "post_processing_us": 20.0}
+# A study at scale: a random sweep of the unfold, short runs, its memory and its table.
+LARGE_POINTS = 1000
+LARGE_SET = ["sim.duration=0.5"]
+# What every run's process pays before reconfsim's own work: the interpreter, the libraries'
+# imports and numba's first (cached) dispatch, which initializes its compiler once per process.
+START_FLOOR = ("import time; t = time.perf_counter(); import numpy, scipy.integrate, pinocchio, "
+               "coal, numba; import numpy as np; from reconfsim.chain.stepping import "
+               "outside_range; i = time.perf_counter(); "
+               "outside_range(np.zeros(3), np.zeros(1, np.intp), np.zeros(1), np.ones(1)); "
+               "print(i - t, time.perf_counter() - i)")
 
 
 def _median_us(fns: dict, states) -> dict[str, float]:
@@ -176,14 +187,61 @@ def clearance_cost(seed: int = 2) -> dict[str, float]:
     diagnose(exp, traj)
     diagnose_s = time.perf_counter() - start
     run_s = traj.wall_s + diagnose_s
+    Q = traj.x[:, :exp.system.nq]
     start = time.perf_counter()
-    clearance.along(traj.x[:, :exp.system.nq])
+    found = clearance.along(Q)
     added = time.perf_counter() - start
+    # what the integrator does to each dense-output sample, Eqs. (15)-(19): Radau's collocation
+    # polynomial leaves it off the manifold by about its error tolerance, here 1e-8 in q
+    off = traj.x.copy()
+    off[:, :exp.system.nq] += 1e-8 * np.random.default_rng(seed).standard_normal(Q.shape)
+    start = time.perf_counter()
+    for x in off:
+        exp.system.project(x)
+    project_s = time.perf_counter() - start
+    n = len(traj.t)
+    floor = _library_floor(exp, clearance, traj.x, found.distances)
     return {"per_sample_us": per_sample, "pairs": len(clearance.pairs), "run_s": run_s,
-            "added_s": added, "run_fraction": added / run_s, "samples": len(traj.t),
+            "added_s": added, "run_fraction": added / run_s, "samples": n,
             # the per-sample post-processing (Phi, sigma_min, the wrench, K, the estimate)
-            "diagnose_us_per_sample": diagnose_s / len(traj.t) * 1e6,
-            "clearance_us_per_sample": added / len(traj.t) * 1e6}
+            "diagnose_us_per_sample": diagnose_s / n * 1e6,
+            "clearance_us_per_sample": added / n * 1e6,
+            "projection_us_per_sample": project_s / n * 1e6,
+            "post_processing_us_per_sample": (diagnose_s + added + project_s) / n * 1e6,
+            "distances_per_sample": float(np.isfinite(found.distances[1:]).sum() / n),
+            **floor}
+
+
+def _library_floor(exp, clearance, X: np.ndarray, distances: np.ndarray) -> dict[str, float]:
+    """Per sample [us], the libraries' own calls that the post-processing cannot do without,
+    timed bare (no Python work of reconfsim's): Pinocchio's terms at q and the joint Jacobians
+    at q_hat (diagnostics), two forward-kinematics passes (a projection's Gauss-Newton step and
+    its check), and coal's distances for the pairs the clearance's bound must recompute."""
+    import pinocchio as pin
+
+    model, nq, nv = exp.arm.model, exp.system.nq, exp.system.nv
+    data = model.createData()
+    gm, gd = clearance.geom_model, clearance.geom_data
+    computed = [np.flatnonzero(np.isfinite(row)).tolist() for row in distances]
+    start = time.perf_counter()
+    for x in X:
+        pin.computeAllTerms(model, data, x[:nq], x[nq:nq + nv])
+        pin.computeJointJacobians(model, data, x[:nq])
+    diag = time.perf_counter() - start
+    start = time.perf_counter()
+    for x in X:
+        pin.computeJointJacobians(model, data, x[:nq])
+        pin.computeJointJacobians(model, data, x[:nq])
+    proj = time.perf_counter() - start
+    start = time.perf_counter()
+    for x, pairs in zip(X, computed):
+        pin.updateGeometryPlacements(model, data, gm, gd, x[:nq])
+        for k in pairs:
+            pin.computeDistance(gm, gd, k)
+    coal = time.perf_counter() - start
+    n = len(X)
+    return {"floor_diagnose_us": diag / n * 1e6, "floor_projection_us": proj / n * 1e6,
+            "floor_clearance_us": coal / n * 1e6}
 def sweep_speed() -> dict[str, float]:
     """A SWEEP_GRID study of the unfold: serial in this process (warm: imports, kernels and the
     model loaded first) against ``sweep`` on a SWEEP_WORKERS LocalCluster (its workers warmed the
@@ -196,6 +254,7 @@ def sweep_speed() -> dict[str, float]:
 
     from .studies import study, sweep
 
+    load = os.getloadavg()[0]  # the others' work, before this section's own workers run
     with tempfile.TemporaryDirectory() as tmp:
         spec = Path(tmp) / "bench-gains.toml"
         # JSON arrays of strings and numbers are TOML arrays
@@ -229,6 +288,9 @@ def sweep_speed() -> dict[str, float]:
                 into.append(time.perf_counter() - start)
                 if not flags:
                     cpus.append(_children_cpu_s() - used)
+        floor = subprocess.run([sys.executable, "-c", START_FLOOR], check=True,
+                               capture_output=True, text=True).stdout.split()
+        large = _large_study(Path(tmp))
     n, parallel_s = len(points), summary["compute_wall_s"]
     simulation_s = summary["mean_simulation_wall_s"]
     return {"points": n, "workers": SWEEP_WORKERS, "serial_s": serial_s,
@@ -242,7 +304,27 @@ def sweep_speed() -> dict[str, float]:
             "cpu_rest_s": float(np.mean([c[1] for c in cpu])),
             "run_unfold_s": float(np.median(walls)), "run_unfold_cpu_s": float(np.median(cpus)),
             "run_unfold_no_plots_s": float(np.median(bare)),
-            "load_average": os.getloadavg()[0]}
+            "start_imports_s": float(floor[0]), "start_numba_s": float(floor[1]),
+            "large": large, "load_average": load}
+
+
+def _large_study(tmp: Path) -> dict[str, float]:
+    """LARGE_POINTS random points of the unfold (kp, kd drawn) on SWEEP_WORKERS workers: the
+    wall, the peak memory of both sides and the table's completeness."""
+    import pyarrow.parquet as pq
+
+    from .studies import sweep
+
+    spec = tmp / "bench-large.toml"
+    spec.write_text(f'scenario = "unfold"\nset = {json.dumps(LARGE_SET)}\n[random]\n'
+                    f'count = {LARGE_POINTS}\nseed = 3\n'
+                    '"control.kp" = { low = 1.0, high = 20.0, scale = "log" }\n'
+                    '"control.kd" = { low = 5.0, high = 60.0 }\n')
+    s = sweep.sweep(str(spec), out=tmp / "large", workers=SWEEP_WORKERS, progress=False)
+    rows = pq.read_table(tmp / "large" / "results.parquet").num_rows
+    return {"points": s["points"], "rows": rows, "ok": s["ok"], "partial": s["partial"],
+            "error": s["error"], "wall_s": s["wall_s"], "compute_s": s["compute_wall_s"],
+            "client_rss_mb": s["client_peak_rss_mb"], "worker_rss_mb": s["worker_peak_rss_mb"]}
 
 
 def _children_cpu_s() -> float:
@@ -338,7 +420,11 @@ def measure() -> dict:
         "sweep_overhead_s": {"value": studies["overhead_s"],
                              "limit": SWEEP_TARGETS["sweep_overhead_s"]},
         "run_unfold_s": {"value": studies["run_unfold_s"],
-                         "limit": SWEEP_TARGETS["run_unfold_s"]}})
+                         "limit": SWEEP_TARGETS["run_unfold_s"]},
+        "run_unfold_no_plots_s": {"value": studies["run_unfold_no_plots_s"],
+                                  "limit": SWEEP_TARGETS["run_unfold_no_plots_s"]},
+        "post_processing_us": {"value": clear["post_processing_us_per_sample"],
+                               "limit": SWEEP_TARGETS["post_processing_us"]}})
     return {"per_call_us": calls, "ratios": ratios, "unfold": runs, "scaling": sizes, "arms": arms,
             "clearance": clear, "mission": mission, "sweep": studies, "targets": targets,
             "machine": machine()}
@@ -390,10 +476,17 @@ def print_runs(result: dict) -> None:
     print(f"clearance (coal, {clear['pairs']} pairs): {clear['per_sample_us']:.1f} us per sample; "
           f"on the unfold's {clear['samples']} samples {clear['added_s']:.2f} s added to a run "
           f"of {clear['run_s']:.2f} s ({100 * clear['run_fraction']:.0f} %)")
-    print(f"per-sample post-processing of the unfold: diagnostics "
-          f"{clear['diagnose_us_per_sample']:.1f} us, clearance along the run "
-          f"{clear['clearance_us_per_sample']:.1f} us (target of the speed issue: <= 20 us "
-          "together, with the projection)")
+    print(f"per-sample post-processing of the unfold ({clear['samples']} samples) [us per sample]"
+          f": {clear['post_processing_us_per_sample']:.1f} (target <= 20)")
+    print(f"  {'':<28} {'reconfsim':>9} {'libraries alone':>16}")
+    for label, key, floor in (
+            ("diagnostics", "diagnose_us_per_sample", "floor_diagnose_us"),
+            ("projection of the samples", "projection_us_per_sample", "floor_projection_us"),
+            ("clearance along the run", "clearance_us_per_sample", "floor_clearance_us")):
+        print(f"  {label:<28} {clear[key]:9.1f} {clear[floor]:16.1f}")
+    print(f"  (libraries alone: Pinocchio's terms at q and Jacobians at q_hat; two kinematics "
+          f"passes; coal for the {clear['distances_per_sample']:.1f} pairs a sample's bound "
+          "recomputes)")
     print(f"sweep: the unfold over a {' x '.join(str(len(v)) for v in SWEEP_GRID.values())} "
           f"grid of {', '.join(SWEEP_GRID)} ({w['points']} points, {w['failed']} failed)")
     print(f"  one after another, one process   {w['serial_s']:8.2f} s ({w['serial_point_s']:.3f} "
@@ -407,5 +500,13 @@ def print_runs(result: dict) -> None:
     print(f"  run --scenario unfold, end to end {w['run_unfold_s']:8.2f} s (median of "
           f"{RUN_REPEATS}, figures included; CPU {w['run_unfold_cpu_s']:.2f} s); "
           f"{w['run_unfold_no_plots_s']:.2f} s with --no-plots")
-    print(f"  load average during the sweep bench: {w['load_average']:.2f} on {os.cpu_count()} "
+    print(f"  of which any run's process pays  {w['start_imports_s'] + w['start_numba_s']:8.2f} s "
+          f"before reconfsim works: imports {w['start_imports_s']:.2f} s (numpy, scipy."
+          f"integrate, pinocchio, coal, numba), numba's first dispatch {w['start_numba_s']:.2f} s")
+    big = w["large"]
+    print(f"  {big['points']}-point random sweep ({', '.join(LARGE_SET)}): {big['wall_s']:.1f} s "
+          f"({big['compute_s']:.1f} s of points), {big['rows']} rows ({big['ok']} ok, "
+          f"{big['partial']} partial, {big['error']} failed); peak RSS {big['client_rss_mb']:.0f}"
+          f" MiB client, {big['worker_rss_mb']:.0f} MiB largest worker")
+    print(f"  load average before the sweep bench: {w['load_average']:.2f} on {os.cpu_count()} "
           "CPUs (above 0 the others' work shares the cores: walls grow, ratios shrink)")

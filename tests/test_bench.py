@@ -16,7 +16,7 @@ def test_bench_json_has_the_documented_shape(tmp_path, monkeypatch, capsys):
                         ("UNFOLD_REPEATS", 1), ("SCALING_MODULES", (0, 1)),
                         ("MISSION_REPEATS", 1),
                         ("SWEEP_GRID", {"control.kp": [2.0, 5.0]}), ("RUN_REPEATS", 1),
-                        ("SWEEP_SET", ["sim.duration=1.0"])):
+                        ("SWEEP_SET", ["sim.duration=1.0"]), ("LARGE_POINTS", 3)):
         monkeypatch.setattr(bench, name, value)
     assert bench.bench_command(tmp_path / "bench.json") == 0
     out = json.loads((tmp_path / "bench.json").read_text())
@@ -45,8 +45,18 @@ def test_bench_json_has_the_documented_shape(tmp_path, monkeypatch, capsys):
     assert sweep["speedup"] == pytest.approx(sweep["serial_s"] / sweep["sweep_s"])
     assert sweep["run_unfold_s"] > 0 and sweep["run_unfold_no_plots_s"] > 0
     assert out["clearance"]["diagnose_us_per_sample"] > 0
+    clear = out["clearance"]
+    assert clear["post_processing_us_per_sample"] == pytest.approx(
+        clear["diagnose_us_per_sample"] + clear["clearance_us_per_sample"]
+        + clear["projection_us_per_sample"])
+    assert all(clear[k] > 0 for k in ("floor_diagnose_us", "floor_projection_us",
+                                      "floor_clearance_us"))
+    assert clear["distances_per_sample"] >= 2  # each kind's closest pair, at every sample
+    large = sweep["large"]
+    assert large["points"] == large["rows"] == 3 and large["client_rss_mb"] > 0
+    assert sweep["start_imports_s"] > 0 and sweep["start_numba_s"] > 0
     printed = capsys.readouterr().out
     for label in ("(a) closed-chain", "(c) KKT", "radau", "model size", "per arm", "targets",
                   "speed-up", "with --no-plots", "per-sample post-processing",
-                  "sweep_overhead_s"):
+                  "sweep_overhead_s", "libraries alone", "random sweep", "first dispatch"):
         assert label in printed
