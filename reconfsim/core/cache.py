@@ -107,3 +107,33 @@ def use_kernel_cache() -> None:
             if numba is not None:
                 numba.config.CACHE_DIR = str(folder)
             return
+
+
+# Said on stdout before a kind's first run in a kernel folder: the wait is otherwise silent.
+COMPILING = ("compiling numerical kernels, once per version of reconfsim and per kind of run: "
+             "~30 s (later runs load them in a fraction of a second)")
+
+
+def compile_stamp(kind: str) -> Path | None:
+    """The file that marks ``kind``'s kernels as compiled into numba's cache folder (a run of
+    that kind completed its first pass there), or None without a cache folder."""
+    folder = os.environ.get("NUMBA_CACHE_DIR")
+    return Path(folder) / f".compiled-{kind}" if folder else None
+
+
+def announce_compile(kind: str) -> Path | None:
+    """Print :data:`COMPILING` if ``kind`` has not compiled in this folder; returns the stamp to
+    :func:`mark_compiled` once the run's kernels all ran (None: nothing to mark)."""
+    stamp = compile_stamp(kind)
+    if stamp is None or stamp.exists():
+        return None
+    print(COMPILING, flush=True)
+    return stamp
+
+
+def mark_compiled(stamp: Path | None) -> None:
+    if stamp is not None:
+        try:
+            stamp.touch()
+        except OSError:  # a read-only folder: the message shows again, nothing else changes
+            pass

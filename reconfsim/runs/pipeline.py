@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from ..core import checkpoints
+from ..core.cache import announce_compile, mark_compiled
 from ..core.errors import SingularConfigurationError
 from .kind import RunKind
 from ..chain.stepping import Trajectory
@@ -144,7 +145,7 @@ def execute(kind: RunKind, exp, progress=None, interrupts: Interrupts | None = N
         with Interrupts() as irq:
             return execute(kind, exp, progress, irq)
     irq = interrupts
-    traj = None
+    traj, stamp = None, None
     if irq.pending:  # held while preparing
         irq.pending = 0
         traj = _stopped(kind.initial(exp), "interrupted while preparing, at t = 0 s")
@@ -152,6 +153,7 @@ def execute(kind: RunKind, exp, progress=None, interrupts: Interrupts | None = N
         try:
             irq.arm()
             checkpoints.enter("compiling")
+            stamp = announce_compile(type(kind).__name__)
             kind.warm_up(exp)  # numba compiles (or loads) every kernel here, once
             irq.hold()
         except KeyboardInterrupt:
@@ -184,6 +186,8 @@ def execute(kind: RunKind, exp, progress=None, interrupts: Interrupts | None = N
         diag = {"diagnosed": 0, "stop": ("interrupted", "interrupted while diagnosing, before "
                                          "the first sample")}
     irq.hold()
+    if "stop" not in diag:  # every kernel of the kind has run: the next run only loads them
+        mark_compiled(stamp)
     return _summarized(kind, exp, traj, diag)
 
 
