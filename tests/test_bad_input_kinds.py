@@ -165,25 +165,27 @@ def test_a_plan_write_inside_a_file_is_refused_before_planning(work, capsys, stu
         refused(["plan", "--scenario", "unfold", "--write", path], capsys, work, "--write")
 
 
-@pytest.mark.parametrize("scenario, kind", [("mission", "a mission"),
-                                            ("mission-refold", "a mission"),
-                                            ("andrews", "a mechanism scenario")])
-def test_a_sweep_over_a_mission_or_a_mechanism_is_refused(work, capsys, stubbed, scenario,
-                                                         kind):
-    """Its points were rebuilt with the arm's loader: exit 0, every row an error."""
+@pytest.mark.parametrize("scenario", ["mission", "mission-refold", "andrews"])
+def test_a_sweep_over_a_mission_or_a_mechanism_reaches_its_points(work, capsys, stubbed,
+                                                                 scenario):
+    """Its points were once rebuilt with the arm's loader (every row an error), then refused:
+    now any kind is swept, its keys checked by its own loader, and a bad value is refused in
+    one line naming the spec's key."""
     spec = write(work, "spec.toml", f'scenario = "{scenario}"\n[grid]\n"sim.dt" = [0.01]\n')
+    rc, _, err, _ = attempt(["sweep", str(spec), "--out", str(work / "out")], capsys, work)
+    assert rc == "accepted", err
+    spec = write(work, "spec.toml", f'scenario = "{scenario}"\n[grid]\n"sim.dt" = [-0.01]\n')
     line = refused(["sweep", str(spec), "--out", str(work / "out")], capsys, work,
-                   "scenario", "spec.toml")
-    assert f"'{scenario}' is {kind}" in line and "a sweep varies an arm scenario" in line
-    assert "unfold" in line.split("allowed: ")[1], line
+                   "grid.sim.dt[0]", "spec.toml")
+    assert "does not load" in line and "sim.dt" in line.split("does not load")[1], line
 
 
-def test_a_sweep_over_a_mission_file_by_path_is_refused(work, capsys, stubbed):
+def test_a_sweep_over_a_mission_file_by_path_reaches_its_points(work, capsys, stubbed):
     text = (resources.files("reconfsim.scenario_files") / "mission.toml").read_text()
     write(work, "m.toml", text)
     spec = write(work, "spec.toml", 'scenario = "m.toml"\n[grid]\n"sim.dt" = [0.01]\n')
-    refused(["sweep", str(spec), "--out", str(work / "out")], capsys, work, "'m.toml' is a "
-            "mission")
+    rc, _, err, _ = attempt(["sweep", str(spec), "--out", str(work / "out")], capsys, work)
+    assert rc == "accepted", err
 
 
 def test_workers_beyond_the_machine_are_refused(work, capsys, stubbed, monkeypatch):
