@@ -73,12 +73,30 @@ def test_user_mechanism_runs_with_forces_and_balances_energy(user_files, tmp_pat
     s = json.loads((out / "summary.json").read_text())
     assert s["rank_min"] == s["rank_max"] == 3 and s["dof_min"] == 1
     assert s["energy_balance_rel"] < 1e-6
+    assert s["energy_balance_J"] == pytest.approx(s["energy_balance_rel"] * s["energy_scale_J"])
     run = np.load(out / "trajectory.npz")
     assert run["dissipated"][-1] > 0.05 * s["energy_scale_J"]  # the damper does take energy
     assert np.abs(run["work"] - run["work"][0]).max() > 0.05 * s["energy_scale_J"]
     assert run["q"].shape == (2001, 4) and "testset_q" not in run
     assert {p.name for p in (out / "figures").iterdir()} == {"coordinates.png", "energy.png",
                                                              "closures.png"}
+
+
+def test_a_mechanism_at_rest_reports_its_balance_absolute(tmp_path, capsys):
+    """No force, no gravity, no initial velocity: no energy flows, and a ratio of |E - E0| to
+    the energy that flows (1e-34 J) would be a ratio of round-off; the summary gives the
+    absolute figure, energy_balance_rel is null."""
+    (tmp_path / "parallelogram.urdf").write_text(parallelogram_urdf())
+    text = SCENARIO.split("[[spring]]")[0] + SCENARIO[SCENARIO.index("[initial]"):]
+    text = text.replace("v = { c0 = 2.0, c1 = 2.0, c2 = 2.0, cp = -2.0 }", "")
+    path = tmp_path / "rest.toml"
+    path.write_text(text.replace("gravity = [0.0, -9.81, 0.0]", "gravity = [0.0, 0.0, 0.0]"))
+    out = tmp_path / "out"
+    assert cli.main(["run", "--scenario", str(path), "--out", str(out), "--no-plots"]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["energy_scale_J"] < 1e-20 and s["energy_balance_rel"] is None
+    assert s["energy_balance_J"] < 1e-20
+    assert "no energy flows" in capsys.readouterr().out
 
 
 def test_time_dependent_torque_is_carried_by_a_clock(user_files):

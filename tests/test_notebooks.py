@@ -60,3 +60,21 @@ def test_public_api_has_what_the_notebooks_use():
     for name in ("read_result", "run", "plan", "write_replay_html", "format_summary",
                  "ProximalWeld", "kkt_acceleration"):
         assert name in rs.__all__ and getattr(rs, name)
+
+
+def test_the_law_the_notebooks_state_is_the_one_the_code_runs():
+    """The damping acts on the passive rate the measured theta' implies, Q(theta, psi_hat)
+    theta' (reconfsim.arm.control's docstring); a notebook stated K_d psi_hat' instead."""
+    import inspect
+
+    from reconfsim.arm import control
+
+    assert "- K_d (Q(theta, psi_hat) theta' - psi_d'(t))" in inspect.getsource(control)
+    stated = 0
+    for path in NOTEBOOKS:
+        cells = json.loads(path.read_text(encoding="utf-8"))["cells"]
+        text = "\n".join("".join(c["source"]) for c in cells if c["cell_type"] == "markdown")
+        for law in re.findall(r"u = −K_p \(ψ̂ − ψ_d\)[^\n]*", text):
+            stated += 1
+            assert "− K_d Q(θ, ψ̂) θ̇" in law, (path.name, law)
+    assert stated >= 2

@@ -13,9 +13,9 @@ from reconfsim.docked.summary import hermite_peak
 RELATIVE = ("peak_torque_Nm", "peak_dock_force_N", "peak_dock_moment_Nm",
             "peak_active_speed_rad_s", "min_sigma_A_theta", "min_sigma_A_psi",
             "estimator.decay_rate_1_s", "clearance.satellite.min_m", "clearance.self.min_m")
-# instants, read off the sampling grid: within one 20 ms sample
-TIMES = ("settling_time_s", "estimator.time_below_1e-6_s", "clearance.satellite.at_s",
-         "clearance.self.at_s")
+# instants, read off the sampling grid: within one 20 ms sample (not the instant of a clearance
+# minimum: the distance is flat there, its argmin moves by samples with round-off, 6.05 or 6.08 s)
+TIMES = ("settling_time_s", "estimator.time_below_1e-6_s")
 
 
 def _get(summary, key):

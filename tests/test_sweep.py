@@ -186,7 +186,7 @@ def test_scheduler_and_local_cluster_give_the_same_table_and_run_the_same_points
     signs, kds = [False, True], [20.0, 30.0, -1.0]
     expected = []
     for m in sweep_figures.SWEEP_METRICS:
-        values = as_floats(cols[m])
+        values = as_floats(cols[m]) if m in cols else np.full(1, np.nan)  # a mission's, ...
         if np.isfinite(values).any():
             grid = np.full((2, 3), np.nan)
             for sign, kd, v in zip(cols["control.printed_sign"], cols["control.kd"], values):
@@ -255,7 +255,7 @@ def test_a_sweep_killed_midway_resumes_with_only_the_missing_points(tmp_path, mo
     cols = pq.read_table(out / "results.parquet").to_pydict()
     sweep_figures.sweep_figures(studies.load(str(spec)), cols, tmp_path / "figures")
     panels = [(as_floats(cols[k]), as_floats(cols[m])) for m in sweep_figures.SWEEP_METRICS
-              if np.isfinite(as_floats(cols[m])).any()
+              if m in cols and np.isfinite(as_floats(cols[m])).any()
               for k in ("control.kp", "model.tube_density")]
     assert len(scatters) == len(panels) >= 6  # every row ok: one scatter per panel
     for (x, y), (sx, sy) in zip(panels, scatters):

@@ -46,11 +46,18 @@ def _torque_figure(t, tau, active, joints, path: Path) -> None:
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(7.0, 5.8))  # own time axes, not shared
     fig.subplots_adjust(left=0.11, right=0.97, top=0.94, bottom=0.08, hspace=0.45)
     early = t <= min(TRANSIENT_S, t[-1])
-    lines(ax1, t[early], [tau[early, i] for i in active], [joints[i] for i in active],
-           "tau [N m]", f"Fig. 7: active joint torques, first {t[early][-1]:g} s")
+    # lines on top of each other stay apart: a dash pattern per joint, and a joint whose torque
+    # is zero throughout (the canonical unfold's th3, th4, th6) says so in the legend
+    styles = ["-", "--", "-.", ":", (0, (5, 1, 1, 1)), (0, (1, 2))]
+    for k, i in enumerate(active):
+        zero = not np.any(np.nan_to_num(tau[:, i]))
+        plot(ax1, t[early], tau[early, i], ls=styles[k % len(styles)], lw=1.2,
+             label=joints[i] + (" (0 throughout)" if zero else ""))
+    lines(ax1, t, [], [], "tau [N m]", f"Fig. 7: active joint torques, first {t[early][-1]:g} s")
+    ax1.legend(loc="lower right", fontsize=8, ncol=2)  # below the lines, which settle near 0
     ax1.set_xlabel("t [s]")
-    for i in active:  # same colours as the first panel, no second legend
-        plot(ax2, t, tau[:, i])
+    for k, i in enumerate(active):  # same colours and dashes as the first panel, no legend
+        plot(ax2, t, tau[:, i], ls=styles[k % len(styles)], lw=1.2)
     lines(ax2, t, [], [], "tau [N m]", f"whole run, torque axis scaled to t > {TRANSIENT_S:g} s")
     late = tau[~early][:, active]
     late = late[np.isfinite(late)]  # an interrupted diagnosis leaves NaN after its last sample

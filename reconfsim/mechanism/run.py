@@ -152,6 +152,21 @@ def _cumulative(t: np.ndarray, y: np.ndarray) -> np.ndarray:
     return out
 
 
+# Below this much energy flowing [J], or below round-off of the energies' own level, the balance
+# is reported absolute: a ratio to it would be a ratio of round-off (a resting mechanism printed
+# 9.2e-03 of 1.3e-34 J).
+FLOW_FLOOR_J = 1e-12
+ROUNDOFF_LEVELS = 1e6  # x eps x the largest |energy| of the run
+
+
+def energy_flows(diag: dict, scale: float) -> bool:
+    """Whether the energy that flows (``scale``) is above :data:`FLOW_FLOOR_J` and the round-off
+    of the energies' levels (U's absolute value included)."""
+    level = max(float(np.abs(diag[k]).max()) for k in ("kinetic_energy", "potential_energy",
+                                                         "work", "dissipated"))
+    return scale > max(FLOW_FLOOR_J, ROUNDOFF_LEVELS * np.finfo(float).eps * level)
+
+
 def energy_scale(diag: dict) -> float:
     """The energy the balance error is measured against [J] (see the module docstring)."""
     U = diag["potential_energy"]
@@ -207,8 +222,10 @@ def summarize(exp: MechanismExperiment, traj: Trajectory, diag: dict) -> dict[st
         "dof_min": int(system.nv - rank.max()), "dof_max": int(system.nv - rank.min()),
         "max_residual": float(diag["residual_norm"].max()),
         "energy_scale_J": scale,
+        "energy_balance_J": float(np.abs(diag["energy_balance"]).max()),
+        # None: nothing flows (energy_flows), so only the absolute figure means something
         "energy_balance_rel": float(np.abs(diag["energy_balance"]).max() / scale)
-        if scale > 0 else 0.0,
+        if energy_flows(diag, scale) else None,
     }
     if sc.testset is not None:
         out["testset"] = testset_figures(exp, traj, diag)
@@ -260,7 +277,9 @@ def format_summary(s: dict[str, Any]) -> str:
                                           else "")),
             ("max |g|", f"{s['max_residual']:.2e}"),
             ("energy balance", f"max |E - E0| / {s['energy_scale_J']:.3g} J = "
-             f"{s['energy_balance_rel']:.2e}")]
+             f"{s['energy_balance_rel']:.2e}" if s["energy_balance_rel"] is not None else
+             f"max |E - E0| = {s['energy_balance_J']:.2e} J (no energy flows: "
+             f"{s['energy_scale_J']:.2g} J)")]
     ts = s.get("testset")
     if ts:
         if "digits" in ts:
