@@ -91,6 +91,10 @@ def _parser() -> argparse.ArgumentParser:
     bench.add_argument("--json", type=Path, metavar="FILE", help="also write the numbers as JSON")
     bench.add_argument("--check", action="store_true",
                        help="exit with code 1 if a speed target is missed (bench.TARGETS)")
+    docs = sub.add_parser("docs", help="regenerate README's and docs/' figures and tables "
+                          "from the code (a checkout)", parents=[common])
+    docs.add_argument("--check", action="store_true",
+                      help="write nothing; exit 1 if a committed figure or table is stale")
     plan = sub.add_parser("plan", help="check and plan a reconfiguration's path and dock",
                           parents=[common])
     plan.add_argument("--scenario", required=True, help="built-in name or path to a .toml file")
@@ -119,6 +123,10 @@ def main(argv: list[str] | None = None) -> int:
             from .output.replay import viewer as viz
 
             return viz.replay_command(args.run_dir, speed=args.speed, html=args.html)
+        if args.command == "docs":
+            from .output import docs as docs_output
+
+            return docs_output.docs_command(args.check)
         if args.command == "bench":
             from . import bench
 

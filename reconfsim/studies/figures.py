@@ -30,16 +30,46 @@ def sweep_figures(study, cols: dict, folder: Path) -> list[Path]:
     if not names or not numeric:
         return []
     if len(study.grid) == 2 and not study.random:
-        return [_heatmap(study, cols, m, folder / f"heatmap_{m}.png") for m in names]
+        return [heatmap(study, cols, m, folder / f"heatmap_{m}.png") for m in names]
     return [_scatter_matrix(study, cols, names, numeric, folder / "scatter_matrix.png")]
 
 
-def _heatmap(study, cols: dict, metric: str, path: Path) -> Path:
+def stop_label(status: str, message: str) -> str:
+    """A cell's short reason for a point that did not complete: "end stop" and the joint,
+    "step size", "contact", "singular", or the status ("error", "partial")."""
+    head = (message or "").split(":")[0].strip()
+    if head == "end stop":
+        return "end stop\n" + message.split(": ", 1)[1].split(" ")[0]
+    for key, label in (("step size", "step size"), ("contact", "contact"),
+                       ("singular", "singular"), ("interrupted", "interrupted")):
+        if key in (message or "").lower()[:80]:
+            return label
+    return status
+
+
+def heatmap_cells(study, cols: dict, metric: str) -> tuple[np.ndarray, list[list[str]]]:
+    """(values (rows: first grid key, columns: second), each cell's text): the value, the
+    reason a run stopped (:func:`stop_label`), or "not settled" for a complete run without the
+    value (a settling time that never came)."""
     (kx, xs), (ky, ys) = list(study.grid.items())[1], list(study.grid.items())[0]
     grid = np.full((len(ys), len(xs)), np.nan)
+    text = [["" for _ in xs] for _ in ys]
     values = _finite_or_nan(cols[metric])
-    for x, y, v in zip(cols[kx], cols[ky], values):
-        grid[ys.index(y), xs.index(x)] = v
+    for x, y, v, status, message in zip(cols[kx], cols[ky], values, cols["status"],
+                                        cols["message"]):
+        i, j = ys.index(y), xs.index(x)
+        if status != "ok":
+            text[i][j] = stop_label(status, message)  # its figures cover the run before the stop
+        elif np.isfinite(v):
+            grid[i, j], text[i][j] = v, f"{v:.3g}"
+        else:
+            text[i][j] = "not\nsettled" if metric == "settling_time_s" else "-"
+    return grid, text
+
+
+def heatmap(study, cols: dict, metric: str, path: Path) -> Path:
+    (kx, xs), (ky, ys) = list(study.grid.items())[1], list(study.grid.items())[0]
+    grid, text = heatmap_cells(study, cols, metric)
     fig, (ax,) = figure(1)
     fig.set_size_inches(7.0, 5.2)
     fig.subplots_adjust(left=0.12, right=0.97, bottom=0.11, top=0.92)
@@ -50,15 +80,17 @@ def _heatmap(study, cols: dict, metric: str, path: Path) -> Path:
     ax.set_yticks(range(len(ys)), [f"{y:g}" if isinstance(y, (int, float)) else str(y) for y in ys])
     ax.set_xlabel(kx)
     ax.set_ylabel(ky)
-    ax.set_facecolor("0.85")  # failed or not settled cells
+    ax.set_facecolor("0.85")  # stopped or not settled cells
     finite = grid[np.isfinite(grid)]
     middle = 0.5 * (finite.min() + finite.max()) if finite.size else 0.0
     for i in range(len(ys)):
         for j in range(len(xs)):
             v = grid[i, j]
-            ax.text(j, i, "-" if not np.isfinite(v) else f"{v:.3g}", ha="center", va="center",
-                    fontsize=7, color="w" if np.isfinite(v) and v < middle else "k")
-    mark, title = study.mark, f"{study.name}: {metric} (-: failed or not settled)"
+            ax.text(j, i, text[i][j], ha="center", va="center",
+                    fontsize=7 if np.isfinite(v) else 6,
+                    color="w" if np.isfinite(v) and v < middle else "k")
+    mark = study.mark
+    title = f"{study.name}: {metric} (grey: the run stopped, and why; or it never settled)"
     if kx in mark and ky in mark and mark[kx] in xs and mark[ky] in ys:
         from matplotlib.patches import Rectangle
 

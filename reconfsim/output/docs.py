@@ -1,0 +1,258 @@
+"""``python -m reconfsim docs [--check]``: the figures and tables of README.md and docs/ that the
+code produces, produced by the code.
+
+Items, each computing the numbers it shows (and, unless checking, writing its files):
+
+- ``energy``: README's table of the energy test of Sec. 3.1 (runs ``energy`` and ``energy-high``);
+- ``gains``: the built-in study ``gains``, run point by point in this process exactly as ``sweep``
+  runs it (:func:`reconfsim.studies.sweep.run_point`, one BLAS thread): its two heatmaps
+  ``docs/gains_settling_time.png`` and ``docs/gains_peak_torque.png`` and README's paragraph on it;
+- ``replay``: ``docs/replay.png``, the unfold's end in the browser replay (Chromium through
+  playwright, the test extra; without them the picture is left as it is and the command says so).
+
+``docs/docs.json`` keeps every item's numbers; README's generated parts sit between the lines
+``<!-- docs:NAME -->`` and ``<!-- /docs:NAME -->`` and are rendered from those numbers. ``--check``
+recomputes the numbers without writing anything and exits 1, naming each item, when one differs
+from docs.json beyond :data:`RTOL` (numbers, not pixels) or when README's parts are not the
+rendering of docs.json. The bench's timings are machine-dependent: ``bench`` prints them, this
+command does not check them.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+from pathlib import Path
+from typing import Callable
+
+ROOT = Path(__file__).resolve().parents[2]  # the repository (an editable install)
+# Relative agreement asked of a recomputed number: every run here is deterministic on one BLAS
+# thread (bit-identical on this machine); 1e-6 leaves room for another CPU's libm and BLAS.
+RTOL = 1e-6
+CHROMIUM = "/usr/bin/chromium"
+
+
+def _energy(write: bool, docs: Path) -> dict:
+    from .. import api
+
+    out = {}
+    for name in ("energy", "energy-high"):
+        s = api.run(name).summary
+        out[name] = {k: s[k] for k in ("duration_s", "samples", "dt_s", "K0_J", "std_K_J",
+                                       "std_K_over_K0", "max_abs_K_minus_K0_J", "max_phi")}
+    return out
+
+
+def _render_energy(n: dict) -> str:
+    e, h = n["energy"], n["energy-high"]
+    return "\n".join([
+        f"`python -m reconfsim run --scenario energy` (G = 0, τ = 0, q̇(0) ∈ null(A) scaled to",
+        f"K0 = {e['K0_J']:.2g} J, {e['dt_s'] * 1e3:g} ms steps, {e['duration_s']:g} s, "
+        f"{e['samples']} samples):",
+        "",
+        "| | paper (MATLAB) | reconfsim (RK4 + projection) |",
+        "| --- | --- | --- |",
+        f"| std K | 2.4e-5 J (7.5e-4 K0) | {e['std_K_J']:.1e} J ({e['std_K_over_K0']:.1e} K0) |",
+        f"| max \\|K − K0\\| | – | {e['max_abs_K_minus_K0_J']:.1e} J |",
+        f"| max \\|Φ\\| | – | {e['max_phi']:.1e} |",
+        f"| K0 = {h['K0_J']:.2g} J variant (`energy-high`, {h['duration_s']:g} s) | – | std K = "
+        f"{h['std_K_J']:.1e} J ({h['std_K_over_K0']:.1e} K0), max \\|Φ\\| {h['max_phi']:.1e} |"])
+
+
+GAINS_FILES = {"settling_time_s": "gains_settling_time.png",
+               "peak_torque_Nm": "gains_peak_torque.png"}
+
+
+def _gains(write: bool, docs: Path) -> dict:
+    from ..studies import figures as sweep_figures
+    from ..studies import study as studies
+    from ..studies import sweep
+
+    sweep.single_thread_blas()
+    study = studies.load("gains")
+    points = sweep.resolve_points(study)
+    results = {p.key: sweep.run_point(p.scenario) for p in points}
+    cols = sweep.table_columns(study, points, results)
+    out = {"keys": list(study.grid), "values": [list(v) for v in study.grid.values()]}
+    for metric in ("settling_time_s", "peak_torque_Nm"):
+        grid, text = sweep_figures.heatmap_cells(study, cols, metric)
+        out[metric] = [[None if not math.isfinite(v) else float(v) for v in row] for row in grid]
+        out[metric + "_cells"] = text
+        if write:
+            sweep_figures.heatmap(study, cols, metric, docs / GAINS_FILES[metric])
+    status = cols["status"]
+    out["ok"], out["stopped"] = status.count("ok"), len(status) - status.count("ok")
+    out["stops"] = sorted({sweep_figures.stop_label(s, m).replace("\n", " ")
+                           for s, m in zip(status, cols["message"]) if s != "ok"})
+    paper = [i for i, (kp, kd) in enumerate(zip(cols["control.kp"], cols["control.kd"]))
+             if (kp, kd) == (5.0, 30.0)][0]
+    out["paper"] = {"settling_time_s": cols["settling_time_s"][paper],
+                    "peak_torque_Nm": cols["peak_torque_Nm"][paper]}
+    unit = [p for kp, p in zip(cols["control.kp"], cols["peak_torque_Nm"]) if kp == 1.0]
+    out["peak_per_unit_kp_Nm"] = unit[0]
+    out["saturated_kp"] = sorted({kp for kp, p in zip(cols["control.kp"], cols["peak_torque_Nm"])
+                                  if p is not None and p >= 50.0 - 1e-9})
+    return out
+
+
+def _render_gains(n: dict) -> str:
+    p = n["paper"]
+    kps = " and ".join(f"{k:g}" for k in n["saturated_kp"])
+    return "\n".join([
+        f"The peak torque is at t = 0, where the whole step is error: "
+        f"{n['peak_per_unit_kp_Nm']:.2f} N m on th1 per unit of Kp",
+        f"({p['peak_torque_Nm']:.1f} N m at the paper's gains, as in `docs/PHYSICS.md` §5), until "
+        f"the motors' 50 N m limit: every Kp = {kps} cell peaks there.",
+        f"Of the {n['ok'] + n['stopped']} points, {n['ok']} run to the end and {n['stopped']} stop "
+        f"early ({', '.join(n['stops'])}: the overshoot of a large Kp over a small Kd drives a "
+        "length into its end stop, where the run ends, as it should); their cells name the "
+        "reason.",
+        "The settling time (1 % band) is ln 100 ≈ 4.6 time constants of the slow pole Kp/Kd, "
+        f"4.6 Kd/Kp ({p['settling_time_s']:.1f} s at the paper's gains), until Kd is too small "
+        "to damp or the run too short (cells \"not settled\": not within 80 s)."])
+
+
+def _replay(write: bool, docs: Path) -> dict:
+    """The unfold's last sample, shown by the browser replay: the picture's numbers are its
+    configuration (the pixels are the browser's)."""
+    import tempfile
+
+    from .. import api
+
+    with tempfile.TemporaryDirectory() as tmp:
+        run = api.run("unfold", out=Path(tmp) / "unfold", plots=False)
+        q = run.arrays["q"][-1]
+        out = {"t_s": float(run.arrays["t"][-1]), "q_end": [float(v) for v in q]}
+        out["picture"] = "written" if write else "not checked"
+        if write:
+            out["picture"] = _screenshot(Path(tmp) / "unfold", docs / "replay.png")
+    return out
+
+
+def _screenshot(run_dir: Path, png: Path) -> str:
+    """docs/replay.png from the run's HTML replay at its last frame, or why not."""
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError:
+        return "left as it is: playwright is not installed (pip install -e \".[test]\")"
+    if not Path(CHROMIUM).is_file():
+        return f"left as it is: no {CHROMIUM} (apt-get install -y chromium)"
+    import tempfile
+
+    from .replay.viewer import write_replay_html
+
+    html = run_dir / "replay.html"
+    write_replay_html(run_dir, html)
+    args = ["--headless", "--no-sandbox", "--disable-gpu", "--use-gl=swiftshader",
+            "--enable-unsafe-swiftshader"]
+    with sync_playwright() as p, tempfile.TemporaryDirectory() as profile:
+        ctx = p.chromium.launch_persistent_context(profile, executable_path=CHROMIUM, args=args,
+                                                   headless=True,
+                                                   viewport={"width": 1200, "height": 800})
+        page = ctx.new_page()
+        page.goto(html.as_uri())
+        page.wait_for_function("window.viewer && viewer.animator.actions.length > 0",
+                               timeout=60_000)
+        page.evaluate("viewer.animator.pause(); viewer.animator.seek(1e9); viewer.set_dirty()")
+        page.wait_for_timeout(500)
+        shot = page.locator("#meshcat-pane canvas").screenshot()
+        ctx.close()
+    tmp = png.with_suffix(".png.tmp")
+    tmp.write_bytes(shot)
+    tmp.replace(png)
+    return "written"
+
+
+ITEMS: dict[str, tuple[Callable[[bool, Path], dict], Callable[[dict], str] | None]] = {
+    "energy": (_energy, _render_energy),
+    "gains": (_gains, _render_gains),
+    "replay": (_replay, None),
+}
+
+
+def _block(name: str) -> re.Pattern:
+    return re.compile(rf"(<!-- docs:{name} -->\n)(.*?)(\n<!-- /docs:{name} -->)", re.S)
+
+
+def _close(a, b) -> bool:
+    """Numbers equal to RTOL (None, strings and structure exactly)."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(_close(a[k], b[k]) for k in a)
+    if isinstance(a, list) and isinstance(b, list):
+        return len(a) == len(b) and all(_close(x, y) for x, y in zip(a, b))
+    if isinstance(a, (int, float)) and isinstance(b, (int, float)) and not isinstance(a, bool):
+        return math.isclose(a, b, rel_tol=RTOL, abs_tol=1e-300)
+    return a == b
+
+
+def stale(root: Path = ROOT, numbers: dict | None = None) -> list[str]:
+    """What in ``root``'s docs/docs.json and README.md does not match the code: each item whose
+    recomputed numbers (``numbers``, computed here if None) differ from docs.json, and each
+    README part that is not the rendering of docs.json."""
+    committed = json.loads((root / "docs" / "docs.json").read_text())
+    if numbers is None:
+        numbers = {name: make(False, root / "docs") for name, (make, _) in ITEMS.items()}
+    problems = []
+    for name, value in numbers.items():
+        kept = dict(committed.get(name, {}))
+        value = dict(value)
+        kept.pop("picture", None), value.pop("picture", None)
+        if not _close(kept, value):
+            problems.append(f"docs/docs.json: {name}: the code now gives other numbers "
+                            "(run: python -m reconfsim docs)")
+    readme = (root / "README.md").read_text()
+    for name, (_, render) in ITEMS.items():
+        if render is None:
+            continue
+        found = _block(name).search(readme)
+        if found is None:
+            problems.append(f"README.md: no <!-- docs:{name} --> part")
+        elif name in committed and found.group(2) != render(committed[name]):
+            problems.append(f"README.md: docs:{name}: not what docs/docs.json renders "
+                            "(run: python -m reconfsim docs)")
+    return problems
+
+
+def write(root: Path = ROOT) -> dict:
+    """Compute every item, write its files, docs/docs.json and README's parts; returns the
+    numbers."""
+    from .store import write_json
+
+    docs = root / "docs"
+    numbers = {name: make(True, docs) for name, (make, _) in ITEMS.items()}
+    old = docs / "docs.json"
+    if "picture" in numbers["replay"] and numbers["replay"]["picture"] != "written" \
+            and old.is_file():  # the picture was not redrawn: keep the numbers it shows
+        numbers["replay"] = json.loads(old.read_text()).get("replay", numbers["replay"])
+    write_json(old, numbers)
+    readme = (root / "README.md").read_text()
+    for name, (_, render) in ITEMS.items():
+        if render is not None:
+            readme, n = _block(name).subn(lambda m, t=render(numbers[name]):
+                                          m.group(1) + t + m.group(3), readme)
+            if n != 1:
+                raise RuntimeError(f"README.md: expected one <!-- docs:{name} --> part")
+    tmp = root / "README.md.tmp"
+    tmp.write_text(readme)
+    tmp.replace(root / "README.md")
+    return numbers
+
+
+def docs_command(check: bool) -> int:
+    """The CLI: write (0), or check (0 when current, 1 with one line per stale item)."""
+    if not (ROOT / "README.md").is_file() or not (ROOT / "docs").is_dir():
+        print(f"error: {ROOT}: no README.md and docs/ here: the docs command works on a "
+              "checkout of the repository (an editable install)")
+        return 2
+    if check:
+        problems = stale()
+        for line in problems:
+            print(f"stale: {line}")
+        print("docs: current" if not problems else f"docs: {len(problems)} stale")
+        return 1 if problems else 0
+    numbers = write()
+    print(f"docs: wrote docs/docs.json, README.md's parts and the figures; replay.png "
+          f"{numbers['replay'].get('picture', '')}")
+    return 0
+
