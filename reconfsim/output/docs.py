@@ -47,7 +47,7 @@ def _energy(write: bool, docs: Path) -> dict:
 def _render_energy(n: dict) -> str:
     e, h = n["energy"], n["energy-high"]
     return "\n".join([
-        f"`python -m reconfsim run --scenario energy` (G = 0, τ = 0, q̇(0) ∈ null(A) scaled to",
+        "`python -m reconfsim run --scenario energy` (G = 0, τ = 0, q̇(0) ∈ null(A) scaled to",
         f"K0 = {e['K0_J']:.2g} J, {e['dt_s'] * 1e3:g} ms steps, {e['duration_s']:g} s, "
         f"{e['samples']} samples):",
         "",
