@@ -189,9 +189,18 @@ class Staging:
         return removed
 
     def write_trajectory(self, arrays: dict[str, np.ndarray]) -> None:
-        # uncompressed: the samples are float64 noise to zlib (it saves ~28 % of the size) and
-        # deflating them took 0.3 s of a 4 s unfold run; writing them takes 0.01 s
-        np.savez(self.path / TRAJECTORY, **arrays)
+        """``trajectory.npz``, deflated at zlib's level 1: lossless, 28 % smaller (the unfold's
+        1.93 MB to 1.40 MB) for 0.04 s; level 6, np.savez_compressed's, gains 1 % more in twice
+        the time. np.load reads it as any .npz."""
+        import zipfile
+
+        from numpy.lib import format as npy
+
+        with zipfile.ZipFile(self.path / TRAJECTORY, "w", zipfile.ZIP_DEFLATED,
+                             compresslevel=1) as archive:
+            for name, value in arrays.items():
+                with archive.open(f"{name}.npy", "w", force_zip64=True) as fh:
+                    npy.write_array(fh, np.asanyarray(value), allow_pickle=False)
         checkpoints.reached("wrote-trajectory")
 
     def write_summary(self, summary: dict[str, Any]) -> None:
