@@ -124,7 +124,7 @@ def main(argv: list[str] | None = None) -> int:
 
             return viz.replay_command(args.run_dir, speed=args.speed, html=args.html)
         if args.command == "docs":
-            from .output import docs as docs_output
+            from . import docs as docs_output
 
             return docs_output.docs_command(args.check)
         if args.command == "bench":

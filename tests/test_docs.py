@@ -8,7 +8,7 @@ import shutil
 
 import pytest
 
-from reconfsim.output import docs
+from reconfsim import docs
 
 
 @pytest.fixture(scope="module")

@@ -25,7 +25,7 @@ LAYERS = [
     ("docked", "mission", "mechanism"),  # the kinds of run: independent of each other
     ("api",),
     ("planning", "studies"),
-    ("bench",),
+    ("bench", "docs"),  # the measuring commands
     ("cli",),
     ("__main__", "__init__"),  # the package's names are imported on first use (strings)
 ]

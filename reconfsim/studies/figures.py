@@ -48,31 +48,37 @@ def stop_label(status: str, message: str) -> str:
 
 
 def heatmap_cells(study, cols: dict, metric: str) -> tuple[np.ndarray, list[list[str]]]:
-    """(values (rows: first grid key, columns: second), each cell's text): the value, the
-    reason a run stopped (:func:`stop_label`), or "not settled" for a complete run without the
-    value (a settling time that never came)."""
+    """(values (rows: first grid key, columns: second), each cell's text): the value, and under
+    it the reason a run stopped early (:func:`stop_label`; its figures cover the run until the
+    stop); "not settled" for a settling time that never came, "-" for another missing value."""
     (kx, xs), (ky, ys) = list(study.grid.items())[1], list(study.grid.items())[0]
     grid = np.full((len(ys), len(xs)), np.nan)
     text = [["" for _ in xs] for _ in ys]
     values = _finite_or_nan(cols[metric])
-    for x, y, v, status, message in zip(cols[kx], cols[ky], values, cols["status"],
-                                        cols["message"]):
+    n = len(values)
+    for x, y, v, status, message in zip(cols[kx], cols[ky], values,
+                                        cols.get("status", ["ok"] * n),
+                                        cols.get("message", [""] * n)):
         i, j = ys.index(y), xs.index(x)
+        if np.isfinite(v):
+            grid[i, j] = v
+        lines = [f"{v:.3g}"] if np.isfinite(v) else []
         if status != "ok":
-            text[i][j] = stop_label(status, message)  # its figures cover the run before the stop
-        elif np.isfinite(v):
-            grid[i, j], text[i][j] = v, f"{v:.3g}"
-        else:
-            text[i][j] = "not\nsettled" if metric == "settling_time_s" else "-"
+            lines.append(stop_label(status, message))
+        elif not lines:
+            lines.append("not\nsettled" if metric == "settling_time_s" else "-")
+        text[i][j] = "\n".join(lines)
     return grid, text
 
 
 def heatmap(study, cols: dict, metric: str, path: Path) -> Path:
     (kx, xs), (ky, ys) = list(study.grid.items())[1], list(study.grid.items())[0]
+    from matplotlib.patches import Rectangle
+
     grid, text = heatmap_cells(study, cols, metric)
     fig, (ax,) = figure(1)
     fig.set_size_inches(7.0, 5.2)
-    fig.subplots_adjust(left=0.12, right=0.97, bottom=0.11, top=0.92)
+    fig.subplots_adjust(left=0.12, right=0.97, bottom=0.11, top=0.90)
     image = ax.imshow(grid, origin="lower", aspect="auto", cmap="viridis")
     fig.colorbar(image, ax=ax, label=metric)
     # a grid may vary a string (sim.integrator = ["rk4", "radau"]): ":g" is for numbers only
@@ -87,13 +93,16 @@ def heatmap(study, cols: dict, metric: str, path: Path) -> Path:
         for j in range(len(xs)):
             v = grid[i, j]
             ax.text(j, i, text[i][j], ha="center", va="center",
-                    fontsize=7 if np.isfinite(v) else 6,
+                    fontsize=7 if "\n" not in text[i][j] else 6,
                     color="w" if np.isfinite(v) and v < middle else "k")
+            if not np.isfinite(v) and "settled" not in text[i][j]:  # stopped: hatched grey
+                ax.add_patch(Rectangle((j - 0.5, i - 0.5), 1, 1, fill=False, hatch="///",
+                                       ec="0.6", lw=0))
     mark = study.mark
-    title = f"{study.name}: {metric} (grey: the run stopped, and why; or it never settled)"
+    title = (f"{study.name}: {metric}\n(a stopped run's cell names why, hatched when it has no "
+             "value" + ("; plain grey: never settled" if metric == "settling_time_s" else "")
+             + ")")
     if kx in mark and ky in mark and mark[kx] in xs and mark[ky] in ys:
-        from matplotlib.patches import Rectangle
-
         ax.add_patch(Rectangle((xs.index(mark[kx]) - 0.5, ys.index(mark[ky]) - 0.5), 1, 1,
                                fill=False, ec="r", lw=2.5))
         title += f"; red: {study.mark_label or 'marked point'}"

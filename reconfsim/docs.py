@@ -4,6 +4,7 @@ code produces, produced by the code.
 Items, each computing the numbers it shows (and, unless checking, writing its files):
 
 - ``energy``: README's table of the energy test of Sec. 3.1 (runs ``energy`` and ``energy-high``);
+- ``contacts``: README's clearance lines of the unfold and where ``on_collision = "stop"`` ends it;
 - ``gains``: the built-in study ``gains``, run point by point in this process exactly as ``sweep``
   runs it (:func:`reconfsim.studies.sweep.run_point`, one BLAS thread): its two heatmaps
   ``docs/gains_settling_time.png`` and ``docs/gains_peak_torque.png`` and README's paragraph on it;
@@ -26,7 +27,7 @@ import re
 from pathlib import Path
 from typing import Callable
 
-ROOT = Path(__file__).resolve().parents[2]  # the repository (an editable install)
+ROOT = Path(__file__).resolve().parents[1]  # the repository (an editable install)
 # Relative agreement asked of a recomputed number: every run here is deterministic on one BLAS
 # thread (bit-identical on this machine); 1e-6 leaves room for another CPU's libm and BLAS.
 RTOL = 1e-6
@@ -34,7 +35,7 @@ CHROMIUM = "/usr/bin/chromium"
 
 
 def _energy(write: bool, docs: Path) -> dict:
-    from .. import api
+    from . import api
 
     out = {}
     for name in ("energy", "energy-high"):
@@ -65,9 +66,9 @@ GAINS_FILES = {"settling_time_s": "gains_settling_time.png",
 
 
 def _gains(write: bool, docs: Path) -> dict:
-    from ..studies import figures as sweep_figures
-    from ..studies import study as studies
-    from ..studies import sweep
+    from .studies import figures as sweep_figures
+    from .studies import study as studies
+    from .studies import sweep
 
     sweep.single_thread_blas()
     study = studies.load("gains")
@@ -101,16 +102,37 @@ def _render_gains(n: dict) -> str:
     kps = " and ".join(f"{k:g}" for k in n["saturated_kp"])
     return "\n".join([
         f"The peak torque is at t = 0, where the whole step is error: "
-        f"{n['peak_per_unit_kp_Nm']:.2f} N m on th1 per unit of Kp",
+        f"{n['peak_per_unit_kp_Nm']:.2f} N m per unit of Kp",
         f"({p['peak_torque_Nm']:.1f} N m at the paper's gains, as in `docs/PHYSICS.md` §5), until "
         f"the motors' 50 N m limit: every Kp = {kps} cell peaks there.",
         f"Of the {n['ok'] + n['stopped']} points, {n['ok']} run to the end and {n['stopped']} stop "
         f"early ({', '.join(n['stops'])}: the overshoot of a large Kp over a small Kd drives a "
         "length into its end stop, where the run ends, as it should); their cells name the "
-        "reason.",
+        "reason (hatched where the figure has no value; a stopped run's peak torque is its peak "
+        "until the stop).",
         "The settling time (1 % band) is ln 100 ≈ 4.6 time constants of the slow pole Kp/Kd, "
         f"4.6 Kd/Kp ({p['settling_time_s']:.1f} s at the paper's gains), until Kd is too small "
-        "to damp or the run too short (cells \"not settled\": not within 80 s)."])
+        "to damp (the end stops above) or the run too short for a large Kd over a small Kp "
+        "(plain grey, \"not settled\": not within 80 s)."])
+
+
+def _contacts(write: bool, docs: Path) -> dict:
+    """The unfold's clearance lines as its summary prints them, and where ``on_collision =
+    "stop"`` ends it."""
+    from . import api
+
+    lines = [line for line in api.run("unfold").format().splitlines()
+             if line.lstrip().startswith(("clearance", "CONTACT"))]
+    stopped = api.run("unfold", ['on_collision="stop"'])
+    return {"lines": lines, "stop_s": float(stopped.arrays["t"][-1]),
+            "stop_message": stopped.summary["message"].split(";")[0]}
+
+
+def _render_contacts(n: dict) -> str:
+    return "\n".join(["```", *n["lines"], "```", "",
+                      f"and `--set on_collision='\"stop\"'` ends it with exit 3 at "
+                      f"{n['stop_s']:g} s, the first sample in contact, which is the last one "
+                      f"kept (`{n['stop_message']}`)."])
 
 
 def _replay(write: bool, docs: Path) -> dict:
@@ -118,7 +140,7 @@ def _replay(write: bool, docs: Path) -> dict:
     configuration (the pixels are the browser's)."""
     import tempfile
 
-    from .. import api
+    from . import api
 
     with tempfile.TemporaryDirectory() as tmp:
         run = api.run("unfold", out=Path(tmp) / "unfold", plots=False)
@@ -140,7 +162,7 @@ def _screenshot(run_dir: Path, png: Path) -> str:
         return f"left as it is: no {CHROMIUM} (apt-get install -y chromium)"
     import tempfile
 
-    from .replay.viewer import write_replay_html
+    from .output.replay.viewer import write_replay_html
 
     html = run_dir / "replay.html"
     write_replay_html(run_dir, html)
@@ -167,6 +189,7 @@ def _screenshot(run_dir: Path, png: Path) -> str:
 ITEMS: dict[str, tuple[Callable[[bool, Path], dict], Callable[[dict], str] | None]] = {
     "energy": (_energy, _render_energy),
     "gains": (_gains, _render_gains),
+    "contacts": (_contacts, _render_contacts),
     "replay": (_replay, None),
 }
 
@@ -217,7 +240,7 @@ def stale(root: Path = ROOT, numbers: dict | None = None) -> list[str]:
 def write(root: Path = ROOT) -> dict:
     """Compute every item, write its files, docs/docs.json and README's parts; returns the
     numbers."""
-    from .store import write_json
+    from .output.store import write_json
 
     docs = root / "docs"
     numbers = {name: make(True, docs) for name, (make, _) in ITEMS.items()}
