@@ -31,6 +31,9 @@ ROOT = Path(__file__).resolve().parents[1]  # the repository (an editable instal
 # Relative agreement asked of a recomputed number: every run here is deterministic on one BLAS
 # thread (bit-identical on this machine); 1e-6 leaves room for another CPU's libm and BLAS.
 RTOL = 1e-6
+# Below this a figure is round-off (the energy test's std K ~ 4e-17 J, |Phi| ~ 1e-14): another
+# machine moves its digits, not its order of magnitude, so it is checked within a factor 3.
+ROUNDOFF = 1e-12
 CHROMIUM = "/usr/bin/chromium"
 
 
@@ -205,7 +208,9 @@ def _close(a, b) -> bool:
     if isinstance(a, list) and isinstance(b, list):
         return len(a) == len(b) and all(_close(x, y) for x, y in zip(a, b))
     if isinstance(a, (int, float)) and isinstance(b, (int, float)) and not isinstance(a, bool):
-        return math.isclose(a, b, rel_tol=RTOL, abs_tol=1e-300)
+        if max(abs(a), abs(b)) < ROUNDOFF:
+            return a == b or (a * b > 0 and 1 / 3 <= a / b <= 3)
+        return math.isclose(a, b, rel_tol=RTOL, abs_tol=0.0)
     return a == b
 
 

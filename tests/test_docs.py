@@ -55,3 +55,10 @@ def test_the_numbers_are_the_physics_they_claim(numbers):
     assert g["paper"]["settling_time_s"] == pytest.approx(4.6 * 30 / 5, rel=0.03)
     e = numbers["energy"]["energy"]
     assert e["std_K_over_K0"] < 1e-12 and e["max_phi"] < 1e-12
+
+
+def test_round_off_figures_are_checked_by_their_order_of_magnitude():
+    """std K = 4.4e-17 J is round-off: another CPU gives other digits, not another order."""
+    assert docs._close(4.4e-17, 5.0e-17) and not docs._close(4.4e-17, 4.4e-15)
+    assert docs._close(27.1, 27.1) and not docs._close(27.1, 27.1 * (1 + 1e-5))
+    assert not docs._close(1e-13, -1e-13) and docs._close(0.0, 0.0)
