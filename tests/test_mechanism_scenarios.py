@@ -83,18 +83,19 @@ def test_user_mechanism_runs_with_forces_and_balances_energy(user_files, tmp_pat
 
 
 def test_a_mechanism_at_rest_reports_its_balance_absolute(tmp_path, capsys):
-    """No force, no gravity, no initial velocity: no energy flows, and a ratio of |E - E0| to
-    the energy that flows (1e-34 J) would be a ratio of round-off; the summary gives the
-    absolute figure, energy_balance_rel is null."""
+    """No force, no gravity and a velocity of 1e-17 rad/s: K ~ 1e-34 J, and a ratio of
+    |E - E0| to the energy that flows would be a ratio of round-off (the issue's 9.2e-03 of
+    1.3e-34 J); the summary gives the absolute figure, energy_balance_rel is null."""
     (tmp_path / "parallelogram.urdf").write_text(parallelogram_urdf())
     text = SCENARIO.split("[[spring]]")[0] + SCENARIO[SCENARIO.index("[initial]"):]
-    text = text.replace("v = { c0 = 2.0, c1 = 2.0, c2 = 2.0, cp = -2.0 }", "")
+    text = text.replace("v = { c0 = 2.0, c1 = 2.0, c2 = 2.0, cp = -2.0 }",
+                        "v = { c0 = 1e-17, c1 = 1e-17, c2 = 1e-17, cp = -1e-17 }")
     path = tmp_path / "rest.toml"
     path.write_text(text.replace("gravity = [0.0, -9.81, 0.0]", "gravity = [0.0, 0.0, 0.0]"))
     out = tmp_path / "out"
     assert cli.main(["run", "--scenario", str(path), "--out", str(out), "--no-plots"]) == 0
     s = json.loads((out / "summary.json").read_text())
-    assert s["energy_scale_J"] < 1e-20 and s["energy_balance_rel"] is None
+    assert 0 < s["energy_scale_J"] < 1e-20 and s["energy_balance_rel"] is None
     assert s["energy_balance_J"] < 1e-20
     assert "no energy flows" in capsys.readouterr().out
 
