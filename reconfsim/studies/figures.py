@@ -11,7 +11,9 @@ from ..output.figures import DPI, figure, save
 
 # The metrics a sweep maps, when the table has them (summary.json names).
 SWEEP_METRICS = ("settling_time_s", "peak_torque_Nm", "max_abs_final_error", "peak_dock_force_N",
-                 "min_sigma_A_theta")
+                 "min_sigma_A_theta",
+                 "final_ee_error_m", "max_phi_docked",        # a mission's
+                 "max_residual", "energy_balance_rel")        # a mechanism's
 
 
 def _finite_or_nan(values) -> np.ndarray:
@@ -28,19 +30,55 @@ def sweep_figures(study, cols: dict, folder: Path) -> list[Path]:
     if not names or not numeric:
         return []
     if len(study.grid) == 2 and not study.random:
-        return [_heatmap(study, cols, m, folder / f"heatmap_{m}.png") for m in names]
+        return [heatmap(study, cols, m, folder / f"heatmap_{m}.png") for m in names]
     return [_scatter_matrix(study, cols, names, numeric, folder / "scatter_matrix.png")]
 
 
-def _heatmap(study, cols: dict, metric: str, path: Path) -> Path:
+def stop_label(status: str, message: str) -> str:
+    """A cell's short reason for a point that did not complete: "end stop" and the joint,
+    "step size", "contact", "singular", or the status ("error", "partial")."""
+    head = (message or "").split(":")[0].strip()
+    if head == "end stop":
+        return "end stop\n" + message.split(": ", 1)[1].split(" ")[0]
+    for key, label in (("step size", "step size"), ("contact", "contact"),
+                       ("singular", "singular"), ("interrupted", "interrupted")):
+        if key in (message or "").lower()[:80]:
+            return label
+    return status
+
+
+def heatmap_cells(study, cols: dict, metric: str) -> tuple[np.ndarray, list[list[str]]]:
+    """(values (rows: first grid key, columns: second), each cell's text): the value, and under
+    it the reason a run stopped early (:func:`stop_label`; its figures cover the run until the
+    stop); "not settled" for a settling time that never came, "-" for another missing value."""
     (kx, xs), (ky, ys) = list(study.grid.items())[1], list(study.grid.items())[0]
     grid = np.full((len(ys), len(xs)), np.nan)
+    text = [["" for _ in xs] for _ in ys]
     values = _finite_or_nan(cols[metric])
-    for x, y, v in zip(cols[kx], cols[ky], values):
-        grid[ys.index(y), xs.index(x)] = v
+    n = len(values)
+    for x, y, v, status, message in zip(cols[kx], cols[ky], values,
+                                        cols.get("status", ["ok"] * n),
+                                        cols.get("message", [""] * n)):
+        i, j = ys.index(y), xs.index(x)
+        if np.isfinite(v):
+            grid[i, j] = v
+        lines = [f"{v:.3g}"] if np.isfinite(v) else []
+        if status != "ok":
+            lines.append(stop_label(status, message))
+        elif not lines:
+            lines.append("not\nsettled" if metric == "settling_time_s" else "-")
+        text[i][j] = "\n".join(lines)
+    return grid, text
+
+
+def heatmap(study, cols: dict, metric: str, path: Path) -> Path:
+    (kx, xs), (ky, ys) = list(study.grid.items())[1], list(study.grid.items())[0]
+    from matplotlib.patches import Rectangle
+
+    grid, text = heatmap_cells(study, cols, metric)
     fig, (ax,) = figure(1)
     fig.set_size_inches(7.0, 5.2)
-    fig.subplots_adjust(left=0.12, right=0.97, bottom=0.11, top=0.92)
+    fig.subplots_adjust(left=0.12, right=0.97, bottom=0.11, top=0.90)
     image = ax.imshow(grid, origin="lower", aspect="auto", cmap="viridis")
     fig.colorbar(image, ax=ax, label=metric)
     # a grid may vary a string (sim.integrator = ["rk4", "radau"]): ":g" is for numbers only
@@ -48,18 +86,23 @@ def _heatmap(study, cols: dict, metric: str, path: Path) -> Path:
     ax.set_yticks(range(len(ys)), [f"{y:g}" if isinstance(y, (int, float)) else str(y) for y in ys])
     ax.set_xlabel(kx)
     ax.set_ylabel(ky)
-    ax.set_facecolor("0.85")  # failed or not settled cells
+    ax.set_facecolor("0.85")  # stopped or not settled cells
     finite = grid[np.isfinite(grid)]
     middle = 0.5 * (finite.min() + finite.max()) if finite.size else 0.0
     for i in range(len(ys)):
         for j in range(len(xs)):
             v = grid[i, j]
-            ax.text(j, i, "-" if not np.isfinite(v) else f"{v:.3g}", ha="center", va="center",
-                    fontsize=7, color="w" if np.isfinite(v) and v < middle else "k")
-    mark, title = study.mark, f"{study.name}: {metric} (-: failed or not settled)"
+            ax.text(j, i, text[i][j], ha="center", va="center",
+                    fontsize=7 if "\n" not in text[i][j] else 6,
+                    color="w" if np.isfinite(v) and v < middle else "k")
+            if not np.isfinite(v) and "settled" not in text[i][j]:  # stopped: hatched grey
+                ax.add_patch(Rectangle((j - 0.5, i - 0.5), 1, 1, fill=False, hatch="///",
+                                       ec="0.6", lw=0))
+    mark = study.mark
+    title = (f"{study.name}: {metric}\n(a stopped run's cell names why, hatched when it has no "
+             "value" + ("; plain grey: never settled" if metric == "settling_time_s" else "")
+             + ")")
     if kx in mark and ky in mark and mark[kx] in xs and mark[ky] in ys:
-        from matplotlib.patches import Rectangle
-
         ax.add_patch(Rectangle((xs.index(mark[kx]) - 0.5, ys.index(mark[ky]) - 0.5), 1, 1,
                                fill=False, ec="r", lw=2.5))
         title += f"; red: {study.mark_label or 'marked point'}"
