@@ -7,6 +7,8 @@ import sys
 import numpy as np
 import pytest
 
+from reconfsim.output.store import with_psi
+
 UNFOLD_HEAD = """
 [target]
 psi = { L1 = 1.9, alpha1 = 3.141592653589793, L2 = 1.9, alpha2 = 0.0 }
@@ -24,7 +26,9 @@ def test_energy_run_writes_a_self_contained_result(tmp_path):
     assert r.returncode == 0, r.stderr
     for label in ("K0", "std K", "max |K - K0|", "max |Phi|"):
         assert label in r.stdout
-    npz = np.load(out / "trajectory.npz")
+    raw = np.load(out / "trajectory.npz")
+    assert "psi" not in raw.files  # q's passive columns, not stored twice
+    npz = with_psi({k: raw[k] for k in raw.files})
     assert npz["t"].shape == (2001,) and npz["q"].shape == (2001, 10)
     for key, shape in (("v", (2001, 10)), ("tau", (2001, 10)), ("joint_names", (10,)),
                        ("passive_names", (4,)), ("psi", (2001, 4)), ("dock_pose", (4, 4)),

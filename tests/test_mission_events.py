@@ -15,6 +15,7 @@ import pinocchio as pin
 import pytest
 
 from reconfsim import cli
+from reconfsim.output.store import with_psi
 
 LOCAL = pin.ReferenceFrame.LOCAL
 DT = 0.005  # [s] the missions' sampling (sim.dt's default)
@@ -69,7 +70,7 @@ def run(tmp_path, name, text):
     out = tmp_path / name
     assert cli.main(["run", "--scenario", str(path), "--out", str(out), "--no-plots"]) == 0
     with np.load(out / "trajectory.npz") as npz:
-        arrays = {k: npz[k] for k in npz.files}
+        arrays = with_psi({k: npz[k] for k in npz.files})  # psi: q's passive columns
     return arrays, json.loads((out / "summary.json").read_text())
 
 

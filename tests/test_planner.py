@@ -15,6 +15,7 @@ import reconfsim as rs
 from reconfsim.arm.setpoint import QuinticPath
 from reconfsim.chain.stepping import IntegratorSettings, simulate
 from reconfsim.docked.experiment import prepare
+from reconfsim.output.store import with_psi
 from reconfsim.scenarios.arm import from_dict
 
 
@@ -196,6 +197,8 @@ def _run_keeps_margins(scenario: str, res) -> None:
     assert r.returncode == 0, r.stderr
     with np.load(res / "trajectory.npz") as d:
         d = {k: d[k] for k in d.files}
+    assert "psi" not in d  # q's passive columns are not stored twice
+    d = with_psi(d)
     urdf = str(d["model_urdf"])
     model = pin.buildModelFromXML(urdf)
     data = model.createData()

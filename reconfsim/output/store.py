@@ -41,10 +41,40 @@ _SIBLING = re.compile(r"^\.(?P<name>.+)\.(?:staging|old)-(?P<pid>\d+)$")
 # per-sample arrays of trajectory.npz: their first dimension is the sample count
 _PER_SAMPLE = ("q", "v", "tau", "psi", "psi_hat", "phi", "dock_wrench", "sigma_min_A_theta",
                "sigma_min_A_psi", "kinetic_energy", "closure_residual", "closure_wrench")
+# psi is checked after with_psi derives it (the file leaves it out)
 _REQUIRED = ("t", "q", "v", "joint_names", "passive_names", "psi", "dock_pose", "model_urdf",
              "locked_joints", "locked_values")
 # a mechanism's result (mode = "mechanism") has no arm: no passive joints, dock or locks
 _REQUIRED_MECHANISM = ("t", "q", "v", "joint_names", "model_urdf")
+
+
+def passive_columns(arrays: dict[str, np.ndarray]) -> np.ndarray | None:
+    """psi (N, k): q's columns of the passive joints, labelled by ``passive_names`` (the
+    canonical arm's L1 alpha1 L2 alpha2, another arm's joint names) and named through
+    ``arm_description``; None when the arrays do not say (a mechanism's, an older file's)."""
+    if not {"q", "joint_names", "passive_names", "arm_description"} <= set(arrays):
+        return None
+    from ..arm.description import from_json
+
+    try:
+        desc = from_json(str(arrays["arm_description"]))
+        joint_of = dict(zip(desc.labels, desc.passive_joints))
+        names = [str(n) for n in arrays["joint_names"]]
+        index = [names.index(joint_of[str(n)]) for n in arrays["passive_names"]]
+    except (ValueError, KeyError, TypeError):
+        return None
+    q = np.asarray(arrays["q"])
+    return q[:, index] if q.ndim == 2 and q.shape[1] == len(names) else None
+
+
+def with_psi(arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The arrays with ``psi`` (derived from q when the file does not store it: it is q's passive
+    columns, so ``trajectory.npz`` leaves it out)."""
+    if "psi" not in arrays:
+        psi = passive_columns(arrays)
+        if psi is not None:
+            arrays = {**arrays, "psi": psi}
+    return arrays
 
 
 # --- atomic files -----------------------------------------------------------------------------
@@ -190,12 +220,16 @@ class Staging:
 
     def write_trajectory(self, arrays: dict[str, np.ndarray]) -> None:
         """``trajectory.npz``, deflated at zlib's level 1: lossless, 28 % smaller (the unfold's
-        1.93 MB to 1.40 MB) for 0.04 s; level 6, np.savez_compressed's, gains 1 % more in twice
-        the time. np.load reads it as any .npz."""
+        1.93 MB to 1.40 MB, 1.29 MB without psi) for 0.04 s; level 6, np.savez_compressed's, gains 1 % more in twice
+        the time. np.load reads it as any .npz. ``psi``, q's passive columns, is not stored
+        (:func:`with_psi` gives it back; :func:`read_result` does)."""
         import zipfile
 
         from numpy.lib import format as npy
 
+        psi = passive_columns(arrays)
+        if psi is not None and "psi" in arrays and np.array_equal(psi, arrays["psi"]):
+            arrays = {k: v for k, v in arrays.items() if k != "psi"}  # not stored twice
         with zipfile.ZipFile(self.path / TRAJECTORY, "w", zipfile.ZIP_DEFLATED,
                              compresslevel=1) as archive:
             for name, value in arrays.items():
@@ -349,6 +383,8 @@ def _read_npz(path: Path, key: str, mechanism: bool = False) -> dict[str, np.nda
             arrays = {k: npz[k] for k in npz.files}
     except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error) as exc:
         raise ReconfsimError.at(str(path), key, f"unreadable trajectory: {exc}") from None
+    if not mechanism:
+        arrays = with_psi(arrays)
     missing = [k for k in (_REQUIRED_MECHANISM if mechanism else _REQUIRED) if k not in arrays]
     if missing:
         raise ReconfsimError.at(str(path), key, f"lacks the arrays {', '.join(missing)}")
