@@ -113,8 +113,9 @@ def _render_gains(n: dict) -> str:
         "length into its end stop, where the run ends, as it should); their cells name the "
         "reason (hatched where the figure has no value; a stopped run's peak torque is its peak "
         "until the stop).",
-        "The settling time (1 % band) is ln 100 ≈ 4.6 time constants of the slow pole Kp/Kd, "
-        f"4.6 Kd/Kp ({p['settling_time_s']:.1f} s at the paper's gains), until Kd is too small "
+        "The settling time (1 % band) is about ln 100 ≈ 4.6 time constants of the slow pole "
+        f"Kp/Kd, ≈ 4.6 Kd/Kp ({p['settling_time_s']:.1f} s at the paper's gains, where "
+        f"ln 100 Kd/Kp = {math.log(100) * 30 / 5:.1f} s), until Kd is too small "
         "to damp (the end stops above) or the run too short for a large Kd over a small Kp "
         "(plain grey, \"not settled\": not within 80 s)."])
 

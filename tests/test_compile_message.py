@@ -28,6 +28,6 @@ def test_the_first_run_of_a_kind_says_that_kernels_compile(tmp_path):
         return r.stdout.splitlines()
 
     first = run("--scenario", "unfold", "--set", "sim.duration=0.2")
-    assert first[1] == cache.COMPILING and (folder / ".compiled-ArmRun").is_file()
+    assert first[1] == cache.COMPILING and len(list(folder.glob(".compiled-ArmRun-*"))) == 1
     assert cache.COMPILING not in run("--scenario", "unfold", "--set", "sim.duration=0.2")
     assert cache.COMPILING in run("--scenario", "andrews")

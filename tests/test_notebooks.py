@@ -21,7 +21,7 @@ CELL_TIMEOUT = 300  # [s] per cell
 
 
 def test_notebooks_exist():
-    assert len(NOTEBOOKS) >= 3, f"expected the three tutorial notebooks, found {NOTEBOOKS}"
+    assert len(NOTEBOOKS) >= 4, f"expected the four tutorial notebooks, found {NOTEBOOKS}"
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])

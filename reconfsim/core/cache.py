@@ -116,9 +116,14 @@ COMPILING = ("compiling numerical kernels, once per version of reconfsim and per
 
 def compile_stamp(kind: str) -> Path | None:
     """The file that marks ``kind``'s kernels as compiled into numba's cache folder (a run of
-    that kind completed its first pass there), or None without a cache folder."""
+    that kind completed its first pass there), or None without a cache folder. Per checkout:
+    numba indexes its cache by each source file's path, so a second checkout of the same
+    sources (same folder) compiles again, and says so."""
     folder = os.environ.get("NUMBA_CACHE_DIR")
-    return Path(folder) / f".compiled-{kind}" if folder else None
+    if not folder:
+        return None
+    where = hashlib.sha256(str(PACKAGE).encode()).hexdigest()[:12]
+    return Path(folder) / f".compiled-{kind}-{where}"
 
 
 def announce_compile(kind: str) -> Path | None:

@@ -78,7 +78,7 @@ def heatmap(study, cols: dict, metric: str, path: Path) -> Path:
     grid, text = heatmap_cells(study, cols, metric)
     fig, (ax,) = figure(1)
     fig.set_size_inches(7.0, 5.2)
-    fig.subplots_adjust(left=0.12, right=0.97, bottom=0.11, top=0.90)
+    fig.subplots_adjust(left=0.12, right=0.97, bottom=0.11, top=0.87)
     image = ax.imshow(grid, origin="lower", aspect="auto", cmap="viridis")
     fig.colorbar(image, ax=ax, label=metric)
     # a grid may vary a string (sim.integrator = ["rk4", "radau"]): ":g" is for numbers only
@@ -99,13 +99,12 @@ def heatmap(study, cols: dict, metric: str, path: Path) -> Path:
                 ax.add_patch(Rectangle((j - 0.5, i - 0.5), 1, 1, fill=False, hatch="///",
                                        ec="0.6", lw=0))
     mark = study.mark
-    title = (f"{study.name}: {metric}\n(a stopped run's cell names why, hatched when it has no "
-             "value" + ("; plain grey: never settled" if metric == "settling_time_s" else "")
-             + ")")
+    title = (f"{study.name}: {metric}\n(a stopped run's cell names why, hatched without a value"
+             + ("; plain grey: never settled" if metric == "settling_time_s" else "") + ")")
     if kx in mark and ky in mark and mark[kx] in xs and mark[ky] in ys:
         ax.add_patch(Rectangle((xs.index(mark[kx]) - 0.5, ys.index(mark[ky]) - 0.5), 1, 1,
                                fill=False, ec="r", lw=2.5))
-        title += f"; red: {study.mark_label or 'marked point'}"
+        title += f"\nred: {study.mark_label or 'marked point'}"
     ax.set_title(title, fontsize=9, y=1.0)
     save(fig, path)
     return path
