@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..output.figures import Reused, clearance_figure, figure, lines, plot, save
+from ..output.figures import DASHES, Reused, clearance_figure, figure, lines, plot, save
 
 
 def energy_figures(run: dict, folder: Path) -> list[Path]:
@@ -47,17 +47,16 @@ def _torque_figure(t, tau, active, joints, path: Path) -> None:
     fig.subplots_adjust(left=0.11, right=0.97, top=0.94, bottom=0.08, hspace=0.45)
     early = t <= min(TRANSIENT_S, t[-1])
     # lines on top of each other stay apart: a dash pattern per joint, and a joint whose torque
-    # is zero throughout (the canonical unfold's th3, th4, th6) says so in the legend
-    styles = ["-", "--", "-.", ":", (0, (5, 1, 1, 1)), (0, (1, 2))]
+    # is zero throughout (a motor the reconfiguration does not use) says so in the legend
     for k, i in enumerate(active):
         zero = not np.any(np.nan_to_num(tau[:, i]))
-        plot(ax1, t[early], tau[early, i], ls=styles[k % len(styles)], lw=1.2,
+        plot(ax1, t[early], tau[early, i], ls=DASHES[k % len(DASHES)], lw=1.2,
              label=joints[i] + (" (0 throughout)" if zero else ""))
     lines(ax1, t, [], [], "tau [N m]", f"Fig. 7: active joint torques, first {t[early][-1]:g} s")
     ax1.legend(loc="lower right", fontsize=8, ncol=2)  # below the lines, which settle near 0
     ax1.set_xlabel("t [s]")
     for k, i in enumerate(active):  # same colours and dashes as the first panel, no legend
-        plot(ax2, t, tau[:, i], ls=styles[k % len(styles)], lw=1.2)
+        plot(ax2, t, tau[:, i], ls=DASHES[k % len(DASHES)], lw=1.2)
     lines(ax2, t, [], [], "tau [N m]", f"whole run, torque axis scaled to t > {TRANSIENT_S:g} s")
     late = tau[~early][:, active]
     late = late[np.isfinite(late)]  # an interrupted diagnosis leaves NaN after its last sample

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..output.figures import clearance_figure, figure, save
+from ..output.figures import DASHES, clearance_figure, figure, save
 
 # one shade per phase kind (timed phases only: events have no duration)
 SHADES = {"move": "#dbe9f6", "reconfigure": "#fde8cf", "lock": "#fbd3d3", "hold": "#e6e6e6"}
@@ -70,10 +70,9 @@ def timeline(arrays: dict, summary: dict, folder: Path) -> list[Path]:
                         color=line.get_color(), label=n)
     ax_psi.set_ylabel("psi [m, rad]\n(dotted: psi_hat)")
     ax_est.set_ylabel("|psi_hat - psi|\n[m, rad]")
-    styles = ["-", "--", "-.", ":", (0, (5, 1, 1, 1)), (0, (1, 2))]
     for k, i in enumerate(active):
         ax_th.plot(t, arrays["q"][:, i], label=names[i])
-        ax_tau.plot(t, arrays["tau"][:, i], ls=styles[k % len(styles)], label=names[i])
+        ax_tau.plot(t, arrays["tau"][:, i], ls=DASHES[k % len(DASHES)], label=names[i])
     ax_th.set_ylabel("theta [rad]")
     ax_tau.set_ylabel("tau [N m]")
     _scale_torques(ax_tau, t, arrays["tau"][:, active], summary)

@@ -21,6 +21,9 @@ from .store import write_bytes_atomic
 # per pixel column is kept.
 MAX_POINTS = 2000
 DPI = 110
+# A dash pattern per line, for lines that lie on top of each other (Fig. 7's torques, the
+# mission's): cycled with the colours.
+DASHES = ("-", "--", "-.", ":", (0, (5, 1, 1, 1)), (0, (1, 2)))
 
 
 def decimate(t: np.ndarray, y: np.ndarray, n: int = MAX_POINTS) -> tuple[np.ndarray, np.ndarray]:
