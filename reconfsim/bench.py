@@ -20,6 +20,7 @@ from .arm.model import Arm, expand_urdf
 from .chain.dynamics import ClosedChainDynamics
 from .chain.oracles import ProximalWeld, kkt_acceleration
 from .chain.stepping import INTEGRATORS, IntegratorSettings, simulate
+from .core.blas import single_thread_blas
 from .docked.experiment import diagnose, prepare
 from .docked.summary import summarize
 from .scenarios.load import load
@@ -261,7 +262,7 @@ def sweep_speed() -> dict[str, float]:
         spec.write_text(f'scenario = "unfold"\nset = {json.dumps(SWEEP_SET)}\n[grid]\n'
                         + "".join(f'"{k}" = {json.dumps(v)}\n' for k, v in SWEEP_GRID.items()))
         points = sweep.resolve_points(study.load(str(spec)))
-        sweep.single_thread_blas()  # as in the workers
+        single_thread_blas()  # as in the workers
         sweep.warm_worker(points[0].scenario)
         start = time.perf_counter()
         serial = [sweep.run_point(p.scenario) for p in points]

@@ -240,9 +240,6 @@ def _run(args: argparse.Namespace) -> int:
     from .output import paths as outpaths
     from .output import store
     from .runs import pipeline
-    from .studies.sweep import single_thread_blas
-
-    single_thread_blas()  # a run's numbers must not depend on the core count (sweep.py)
     checkpoints.enter("loading")
     sc = scenarios.load(args.scenario, args.set)
     kind = kinds.kind_of(sc)

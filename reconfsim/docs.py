@@ -5,6 +5,11 @@ Items, each computing the numbers it shows (and, unless checking, writing its fi
 
 - ``energy``: README's table of the energy test of Sec. 3.1 (runs ``energy`` and ``energy-high``);
 - ``contacts``: README's clearance lines of the unfold and where ``on_collision = "stop"`` ends it;
+- ``andrews``: README's table of the Andrews mechanism against the Test Set at three tolerances;
+- ``a02``: README's figures of the IFToMM benchmark A02 against its exact solution;
+- ``four_bar``: README's table of the N-four-bar through its singular passages
+  (:mod:`reconfsim.mechanism.four_bar`, the runs ``tests/test_singular_passage.py`` asserts on);
+- ``mission``: README's table of the built-in mission (events, closure, estimate, clearances);
 - ``gains``: the built-in study ``gains``, run point by point in this process exactly as ``sweep``
   runs it (:func:`reconfsim.studies.sweep.run_point`, one BLAS thread): its two heatmaps
   ``docs/gains_settling_time.png`` and ``docs/gains_peak_torque.png`` and README's paragraph on it;
@@ -15,8 +20,9 @@ Items, each computing the numbers it shows (and, unless checking, writing its fi
 ``<!-- docs:NAME -->`` and ``<!-- /docs:NAME -->`` and are rendered from those numbers. ``--check``
 recomputes the numbers without writing anything and exits 1, naming each item, when one differs
 from docs.json beyond :data:`RTOL` (numbers, not pixels) or when README's parts are not the
-rendering of docs.json. The bench's timings are machine-dependent: ``bench`` prints them, this
-command does not check them.
+rendering of docs.json. Wall times (keys ``wall_s``) are rendered from the same run and not
+checked; the bench's timings are machine-dependent: ``bench`` prints them, this command does not
+check them.
 """
 
 from __future__ import annotations
@@ -31,8 +37,9 @@ ROOT = Path(__file__).resolve().parents[1]  # the repository (an editable instal
 # Relative agreement asked of a recomputed number: every run here is deterministic on one BLAS
 # thread (bit-identical on this machine); 1e-6 leaves room for another CPU's libm and BLAS.
 RTOL = 1e-6
-# Below this a figure is round-off (the energy test's std K ~ 4e-17 J, |Phi| ~ 1e-14): another
-# machine moves its digits, not its order of magnitude, so it is checked within a factor 3.
+# Below this a figure is round-off (the energy test's std K ~ 4e-17 J, |Phi| ~ 1e-14, Andrews'
+# q''(0) against the Test Set ~ 1e-14): another machine moves its digits, not its order of
+# magnitude, so it is checked within a factor 10.
 ROUNDOFF = 1e-12
 CHROMIUM = "/usr/bin/chromium"
 
@@ -73,7 +80,6 @@ def _gains(write: bool, docs: Path) -> dict:
     from .studies import study as studies
     from .studies import sweep
 
-    sweep.single_thread_blas()
     study = studies.load("gains")
     points = sweep.resolve_points(study)
     results = {p.key: sweep.run_point(p.scenario) for p in points}
@@ -118,6 +124,177 @@ def _render_gains(n: dict) -> str:
         f"ln 100 Kd/Kp = {math.log(100) * 30 / 5:.1f} s), until Kd is too small "
         "to damp (the end stops above) or the run too short for a large Kd over a small Kp "
         "(plain grey, \"not settled\": not within 80 s)."])
+
+
+ANDREWS_TOLERANCES = ((1e-5, 1e-7), (1e-9, 1e-11), (1e-12, 1e-12))  # (rtol, atol): defaults first
+
+
+def _andrews(write: bool, docs: Path) -> dict:
+    """The Andrews mechanism against the Test Set at three Radau tolerances."""
+    from . import api
+
+    rows = []
+    for rtol, atol in ANDREWS_TOLERANCES:
+        s = api.run("andrews", [f"sim.rtol={rtol!r}", f"sim.atol={atol!r}"], plots=False).summary
+        t = s["testset"]
+        rows.append({"rtol": rtol, "atol": atol, "digits": t["digits"],
+                     "energy_balance_rel": s["energy_balance_rel"],
+                     "qdd0_rel_error": t["qdd0_rel_error"],
+                     "lambda0_rel_error": t["lambda0_rel_error"], "steps": s["steps"],
+                     "evaluations": s["rhs_evaluations"], "wall_s": s["wall_s"]})
+    return {"rows": rows}
+
+
+def _render_andrews(n: dict) -> str:
+    lines = ["| Radau rtol, atol | digits at 0.03 s | energy balance | q̈(0), λ(0) vs reference "
+             "| steps | evaluations | wall [s] |",
+             "| --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    for i, r in enumerate(n["rows"]):
+        label = f"{r['rtol']:g}, {r['atol']:g}" + (" (the defaults)" if i == 0 else "")
+        lines.append(f"| {label} | {r['digits']:.2f} | {r['energy_balance_rel']:.1e} | "
+                     f"{r['qdd0_rel_error']:.1e}, {r['lambda0_rel_error']:.1e} | {r['steps']} | "
+                     f"{r['evaluations']} | {r['wall_s']:.2g} |")
+    tight = n["rows"][1:]
+    lines += ["", f"Beyond {tight[0]['rtol']:g} the digits stay at "
+              + " and ".join(sorted({f"{r['digits']:.2f}" for r in tight}))]
+    return "\n".join(lines)
+
+
+def _a02(write: bool, docs: Path) -> dict:
+    """The IFToMM benchmark A02 (N = 40) against its exact straight-branch solution."""
+    from . import api
+
+    run = api.run("a02", plots=False)
+    s, b = run.summary, run.summary["branch"]
+    err = run.arrays["branch_point"] - run.arrays["branch_point_reference"]
+    return {"max_error_m": b["max_error_m"],
+            "final_error_m": float(abs(err[-1]).max()) if err.ndim == 2 else None,
+            "steps": s["steps"], "evaluations": s["rhs_evaluations"],
+            "max_residual": s["max_residual"], "rank_min": s["rank_min"],
+            "rank_max": s["rank_max"], "nv": s["nv"], "closure_rows": s["closure_rows"],
+            "wall_s": s["wall_s"]}
+
+
+def _render_a02(n: dict) -> str:
+    rank = (f"rank {n['rank_min']} at every sample" if n["rank_min"] == n["rank_max"]
+            else f"rank {n['rank_min']}–{n['rank_max']}")
+    return "\n".join([
+        "Measured, `python -m reconfsim run --scenario a02` (Dormand–Prince, rtol 1e-9, atol "
+        f"1e-11): B0 within **{n['max_error_m']:.1e} m** of the exact solution "
+        f"({n['final_error_m']:.1e} m at 20 s),",
+        f"{n['steps']} steps, {n['evaluations']} evaluations, **{n['wall_s']:.2g} s** wall time "
+        f"({n['wall_s'] / n['evaluations'] * 1e3:.1f} ms per evaluation, projections included; "
+        "most of it the closures' rows stacked in Python),",
+        f"max |g| {n['max_residual']:.1e}, {rank}."])
+
+
+FOUR_BAR_NS = (1, 2)
+
+
+def _four_bar(write: bool, docs: Path) -> dict:
+    """The N-four-bar over ten turns from A02's start (the runs tests/test_singular_passage.py
+    asserts on)."""
+    from .chain.stepping import IntegratorSettings
+    from .mechanism.four_bar import run_through_passages
+
+    settings = IntegratorSettings(method="adaptive", dt=0.01, rtol=1e-11, atol=1e-13)
+    rows = []
+    for n in FOUR_BAR_NS:
+        r = run_through_passages(n, 20.0, settings, budget=60000)
+        rows.append({"N": n, "passages": len(r.passages), "crank_error_rad": r.crank_error_rad,
+                     "spread_rad": max(r.spread_rad, r.tilt_rad), "rate_near": r.rate_near,
+                     "rate_away": r.rate_away, "steps": r.trajectory.steps,
+                     "evaluations": r.trajectory.evaluations, "wall_s": r.wall_s})
+    return {"rows": rows}
+
+
+def _render_four_bar(n: dict) -> str:
+    lines = ["| N | passages | crank vs exact [rad] | cranks' spread, couplers' tilt [rad] | "
+             "evaluations / simulated s near passages (±0.05 s) vs away | steps | wall [s] |",
+             "| ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    for r in n["rows"]:
+        lines.append(f"| {r['N']} | {r['passages']} | {r['crank_error_rad']:.1e} | "
+                     f"{r['spread_rad']:.0e} | {r['rate_near']:.0f} vs {r['rate_away']:.0f} | "
+                     f"{r['steps']} | {r['wall_s']:.2g} |")
+    return "\n".join(lines)
+
+
+def _mission(write: bool, docs: Path) -> dict:
+    """The built-in mission's figures: its events, closure, estimate, last move and
+    surroundings."""
+    from . import api
+
+    run = api.run("mission", plots=False)
+    s, a = run.summary, run.arrays
+    events = {e["kind"]: e for e in s["events"]}
+    dock, lock = events["dock"], events["lock"]
+    # the lock's impulse on the port (6 components) and on each lock (a joint of psi)
+    lock_impulse, largest = max((abs(v), "port" if group == "port" else name)
+                                for group, comp in lock["impulse"].items()
+                                for name, v in comp.items())
+    phases = {p["name"]: p for p in s["phases"]}
+    wait = phases["lock"]["t_end_s"] - phases["lock"]["t_start_s"]
+    per_phase = {}
+    for i, name in enumerate(a["phase_names"]):
+        rows = a["phase"] == i
+        if rows.any() and str(a["phase_kinds"][i]) in ("move", "reconfigure", "lock"):
+            per_phase[str(name)] = float(a["clearance_satellite"][rows].min())
+    sat = s["saturation"]
+    return {"duration_s": s["duration_s"], "samples": s["samples"],
+            "dock_impulse": max(abs(v) for c in dock["impulse"].values() for v in c.values()),
+            "dock_energy_lost_J": dock["energy_lost_J"],
+            "dock_misalignment_m": dock["misalignment"]["position_m"],
+            "lock_wait_s": wait, "lock_impulse": lock_impulse, "lock_impulse_on": largest,
+            "lock_energy_lost_J": lock["energy_lost_J"],
+            "max_phi_docked": s["max_phi_docked"],
+            "max_psi_change_locked": s["max_psi_change_locked"],
+            "psi_hat_error_at_lock": max(abs(v) for v in lock["psi_hat_error"].values()),
+            "final_ee_error_m": s["final_ee_error_m"],
+            "reach_from_shoulder_m": s["moves"][-1]["goal_distance_from_shoulder_m"],
+            "clearance_by_phase_m": per_phase,
+            "clearance_satellite_m": s["clearance"]["satellite"]["min_m"],
+            "clearance_self_m": s["clearance"]["self"]["min_m"],
+            "contacts": len(s["clearance"]["contacts"]),
+            "saturated_samples": sat["samples"],
+            "wall_s": s["wall_s"]}
+
+
+def _render_mission(n: dict) -> str:
+    phases = ", ".join(n["clearance_by_phase_m"])
+    values = ", ".join(f"{v:.2f}" for v in n["clearance_by_phase_m"].values())
+    return "\n".join([
+        f"Measured on the built-in `mission` ({n['duration_s']:.1f} s simulated, "
+        f"{n['samples']} samples):",
+        "",
+        "| | |",
+        "| --- | --- |",
+        f"| capture: impulse on the port, energy lost, misalignment | {n['dock_impulse']:.1e} N s, "
+        f"{n['dock_energy_lost_J']:.1e} J, {n['dock_misalignment_m']:.1e} m (the approach ends "
+        "at rest) |",
+        f"| lock after {n['lock_wait_s']:.1f} s of waiting (\\|ψ̂ − ψ_d\\| ≤ 1e-3 for 1 s) | "
+        f"largest impulse {n['lock_impulse']:.1e} N s (" + (
+            "on the port" if n["lock_impulse_on"] == "port" else f"{n['lock_impulse_on']}'s lock")
+        + f"), "
+        f"{n['lock_energy_lost_J']:.1e} J lost |",
+        f"| max \\|Φ\\| while docked; ψ change while locked | {n['max_phi_docked']:.1e}; "
+        + ("0 (exactly)" if n["max_psi_change_locked"] == 0 else
+           f"{n['max_psi_change_locked']:.1e}") + " |",
+        f"| ψ̂ − ψ at the lock (the estimator's accuracy) | ≤ {n['psi_hat_error_at_lock']:.1e} "
+        "m, rad |",
+        f"| final EE error of the last move (goal {n['reach_from_shoulder_m']:.2f} m from the "
+        f"shoulder) | {n['final_ee_error_m']:.1e} m |",
+        "| clearance to the satellite (coal, every sample, recomputed from the saved q in "
+        "`tests/test_phases.py`, which asserts ≥ 5 cm, σ_min(A_θ) ≥ 0.2, σ_min(A_ψ) ≥ 0.3 docked "
+        f"and every joint in range): {phases} | {values} m (minimum "
+        f"{n['clearance_satellite_m']:.3f} m) |",
+        "| self clearance; contacts; motor saturation (`tests/test_mission_surroundings.py`) | "
+        f"{n['clearance_self_m'] * 100:.1f} cm (the elbow's two outer tubes at the stowed start, "
+        "see [Clearance](#clearance)); "
+        + ("none" if n["contacts"] == 0 else f"{n['contacts']}") + "; "
+        + ("never" if n["saturated_samples"] == 0 else f"{n['saturated_samples']} samples")
+        + " |",
+        f"| simulation wall time of the phases (this run of `python -m reconfsim docs`; `bench` "
+        f"measures it too) | {n['wall_s']:.2f} s |"])
 
 
 def _contacts(write: bool, docs: Path) -> dict:
@@ -194,12 +371,36 @@ ITEMS: dict[str, tuple[Callable[[bool, Path], dict], Callable[[dict], str] | Non
     "energy": (_energy, _render_energy),
     "gains": (_gains, _render_gains),
     "contacts": (_contacts, _render_contacts),
+    "andrews": (_andrews, _render_andrews),
+    "a02": (_a02, _render_a02),
+    "four_bar": (_four_bar, _render_four_bar),
+    "mission": (_mission, _render_mission),
     "replay": (_replay, None),
 }
 
 
+def _short_exponents(text: str) -> str:
+    """1e-05 -> 1e-5, 4.5e-06 -> 4.5e-6 (as README writes them)."""
+    return re.sub(r"(\d)e([+-]?)0(\d)\b", lambda m: m.group(1) + "e" + m.group(2).replace("+", "")
+                  + m.group(3), text)
+
+
 def _block(name: str) -> re.Pattern:
     return re.compile(rf"(<!-- docs:{name} -->\n)(.*?)(\n<!-- /docs:{name} -->)", re.S)
+
+
+# Keys not compared: the machine's timings (rendered from the same run, never checked) and the
+# replay's picture status.
+UNCHECKED = ("wall_s", "picture")
+
+
+def _checked(value):
+    """``value`` without its :data:`UNCHECKED` keys, at any depth."""
+    if isinstance(value, dict):
+        return {k: _checked(v) for k, v in value.items() if k not in UNCHECKED}
+    if isinstance(value, list):
+        return [_checked(v) for v in value]
+    return value
 
 
 def _close(a, b) -> bool:
@@ -210,7 +411,7 @@ def _close(a, b) -> bool:
         return len(a) == len(b) and all(_close(x, y) for x, y in zip(a, b))
     if isinstance(a, (int, float)) and isinstance(b, (int, float)) and not isinstance(a, bool):
         if max(abs(a), abs(b)) < ROUNDOFF:
-            return a == b or (a * b > 0 and 1 / 3 <= a / b <= 3)
+            return a == b or (a * b > 0 and 1 / 10 <= a / b <= 10)
         return math.isclose(a, b, rel_tol=RTOL, abs_tol=0.0)
     return a == b
 
@@ -224,10 +425,7 @@ def stale(root: Path = ROOT, numbers: dict | None = None) -> list[str]:
         numbers = {name: make(False, root / "docs") for name, (make, _) in ITEMS.items()}
     problems = []
     for name, value in numbers.items():
-        kept = dict(committed.get(name, {}))
-        value = dict(value)
-        kept.pop("picture", None), value.pop("picture", None)
-        if not _close(kept, value):
+        if not _close(_checked(committed.get(name, {})), _checked(value)):
             problems.append(f"docs/docs.json: {name}: the code now gives other numbers "
                             "(run: python -m reconfsim docs)")
     readme = (root / "README.md").read_text()
@@ -237,7 +435,7 @@ def stale(root: Path = ROOT, numbers: dict | None = None) -> list[str]:
         found = _block(name).search(readme)
         if found is None:
             problems.append(f"README.md: no <!-- docs:{name} --> part")
-        elif name in committed and found.group(2) != render(committed[name]):
+        elif name in committed and found.group(2) != _short_exponents(render(committed[name])):
             problems.append(f"README.md: docs:{name}: not what docs/docs.json renders "
                             "(run: python -m reconfsim docs)")
     return problems
@@ -258,7 +456,7 @@ def write(root: Path = ROOT) -> dict:
     readme = (root / "README.md").read_text()
     for name, (_, render) in ITEMS.items():
         if render is not None:
-            readme, n = _block(name).subn(lambda m, t=render(numbers[name]):
+            readme, n = _block(name).subn(lambda m, t=_short_exponents(render(numbers[name])):
                                           m.group(1) + t + m.group(3), readme)
             if n != 1:
                 raise RuntimeError(f"README.md: expected one <!-- docs:{name} --> part")

@@ -13,7 +13,8 @@ from reconfsim import docs
 
 @pytest.fixture(scope="module")
 def numbers():
-    """Every item's numbers, recomputed (no file written): ~35 s, the gains study's 36 runs."""
+    """Every item's numbers, recomputed (no file written): ~90 s, the gains study's 36 runs,
+    Andrews at three tolerances, A02, the N-four-bar and the mission."""
     return {name: make(False, docs.ROOT / "docs") for name, (make, _) in docs.ITEMS.items()}
 
 
@@ -31,6 +32,8 @@ def test_a_stale_figure_or_table_is_caught(numbers, tmp_path):
     committed = json.loads((tmp_path / "docs" / "docs.json").read_text())
     committed["gains"]["settling_time_s"][2][2] *= 1.01  # the paper's cell moved by 1 %, in
     committed["gains"]["paper"]["settling_time_s"] *= 1.01  # the heatmap and in the text
+    committed["four_bar"]["rows"][0]["steps"] += 1  # an integrator's cost moved by one step
+    committed["mission"]["wall_s"] *= 2  # a timing is not checked
     (tmp_path / "docs" / "docs.json").write_text(json.dumps(committed))
     readme = (tmp_path / "README.md").read_text()
     row = "| std K | 2.4e-5 J (7.5e-4 K0) | "
@@ -40,6 +43,8 @@ def test_a_stale_figure_or_table_is_caught(numbers, tmp_path):
     assert any(p.startswith("docs/docs.json: gains:") for p in problems), problems
     assert any(p.startswith("README.md: docs:energy:") for p in problems), problems
     assert any(p.startswith("README.md: docs:gains:") for p in problems), problems
+    assert any(p.startswith("docs/docs.json: four_bar:") for p in problems), problems
+    assert not any(p.startswith("docs/docs.json: mission:") for p in problems), problems
 
 
 def test_the_numbers_are_the_physics_they_claim(numbers):
@@ -55,6 +60,26 @@ def test_the_numbers_are_the_physics_they_claim(numbers):
     assert g["paper"]["settling_time_s"] == pytest.approx(4.6 * 30 / 5, rel=0.03)
     e = numbers["energy"]["energy"]
     assert e["std_K_over_K0"] < 1e-12 and e["max_phi"] < 1e-12
+
+
+def test_the_mechanism_and_mission_tables_show_what_they_claim(numbers):
+    """The new tables' claims against their references, not against themselves: Andrews' digits
+    grow with the tolerance until the reference's own ~10 digits (Test Set, q(0.03 s)) and its
+    energy balance falls with rtol (Radau order 5: at least 100x from 1e-5 to 1e-9); the
+    N-four-bar's crank follows the exact 1-DOF solution (module four_bar) to 1e-6 rad on the
+    parallelogram branch without stalling at its passages; A02 inside the benchmark's 1e-3 m
+    bar; the mission keeps its closure to Gauss-Newton's 1e-12 (x10) and 5 cm from the
+    satellite."""
+    rows = numbers["andrews"]["rows"]
+    assert 7.0 < rows[0]["digits"] < rows[1]["digits"] and 9.5 < rows[2]["digits"] < 11.0
+    assert rows[1]["energy_balance_rel"] < rows[0]["energy_balance_rel"] / 100
+    for r in numbers["four_bar"]["rows"]:
+        assert r["passages"] >= 20 and r["crank_error_rad"] < 1e-6 and r["spread_rad"] < 1e-8
+        assert r["rate_near"] <= 3 * r["rate_away"]
+    assert numbers["a02"]["max_error_m"] < 1e-3 and numbers["a02"]["rank_min"] == 80
+    m = numbers["mission"]
+    assert m["max_phi_docked"] < 1e-11 and m["max_psi_change_locked"] == 0.0
+    assert min(m["clearance_by_phase_m"].values()) >= 0.05 and m["contacts"] == 0
 
 
 def test_round_off_figures_are_checked_by_their_order_of_magnitude():

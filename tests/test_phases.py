@@ -206,9 +206,6 @@ def test_a_two_phase_mission_reproduces_the_unfold(tmp_path):
     """unlock + reconfigure from the canonical docked start is today's unfold: the runner
     hands the same x0 and dock pose to the same ClosedLoop and Radau: the samples are identical
     (any change of an input by one ulp moves Radau's step sequence, and the samples by ~1e-7)."""
-    from reconfsim.studies.sweep import single_thread_blas
-
-    single_thread_blas()  # as the CLI below: BLAS's threading moves round-off (4e-10 in q)
     ref = rs.run("unfold", ["sim.duration=10", "sim.dt=0.005"])  # the mission's 5 ms
     path = tmp_path / "two.toml"
     path.write_text("""

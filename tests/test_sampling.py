@@ -52,9 +52,12 @@ def test_20_ms_gives_the_figures_of_5_ms(name):
         assert (x is None) == (y is None), key  # None: nothing of that kind (no satellite)
         if x is not None:
             assert y == pytest.approx(x, rel=1e-3), key
+    # abs: a coordinate that ends at its target 0 (alpha2) ends at Radau's accuracy there, ~1e-7
+    # (its atol): the two runs' values 9.56e-8 and 9.74e-8 differ by round-off of the steps, so
+    # they are compared to atol / 10
     for group in ("peak_passive_speed", "final_psi"):
         for joint, value in a[group].items():
-            assert b[group][joint] == pytest.approx(value, rel=1e-3, abs=1e-9), (group, joint)
+            assert b[group][joint] == pytest.approx(value, rel=1e-3, abs=1e-8), (group, joint)
     for key in TIMES:
         x, y = _get(a, key), _get(b, key)
         assert (x is None) == (y is None), key

@@ -1,23 +1,13 @@
 """Through singular positions: the parallelogram N-four-bar (the IFToMM multibody benchmark's
 A02, lim.ii.udc.es/mbsbenchmark/dist/A02/A02_specification.xml) against its exact 1-DOF solution,
-not against its energy alone.
-
-N four-bar windows: N + 1 cranks pinned to the ground 1 m apart, N couplers joining their tips;
-2N + 1 uniform thin rods of L = 1 m and m = 1 kg; gravity -y (reconfsim/models/
-n_four_bar.urdf.xacro). At every horizontal passage (crank angle 0 or pi) each window's closure
-loses one row of rank: the mechanism has N + 1 instantaneous DOF, and the anti-parallelogram
-(and, at 0, the folded) branch crosses the parallelogram one. With no impulse the motion stays
-on the parallelogram branch: every crank at the same angle theta, every coupler translating.
-There the mechanism has one DOF. Cranks turn about their pivots (kinetic energy 1/2 m L^2 / 3
-theta'^2 each, centre of mass at height L/2 sin theta); couplers translate with the crank tips
-(1/2 m L^2 theta'^2 each, centre at height L sin theta). So
-    J theta'' = -g m L ((N + 1)/2 + N) cos theta,   J = (N + 1) m L^2 / 3 + N m L^2,
-which the tests integrate tightly (DOP853, rtol 1e-12) as the reference.
+not against its energy alone. The mechanism, its branch and the exact equation
+J theta'' = -g m L ((N + 1)/2 + N) cos theta are :mod:`reconfsim.mechanism.four_bar`'s
+(README's table renders the same runs); ``test_the_exact_equation_is_the_models`` checks that
+hand-derived equation against Pinocchio's CRBA and RNEA of the open chain.
 """
 
 import json
 import math
-import time
 from importlib import resources
 from pathlib import Path
 
@@ -25,69 +15,12 @@ import numpy as np
 import pinocchio as pin
 import pytest
 from helpers import refused_edit
-from scipy.integrate import solve_ivp
 
 from reconfsim import cli
-from reconfsim.arm.model import expand_urdf
-from reconfsim.chain.closures import Closure
-from reconfsim.chain.mechanism import Mechanism, MechanismSystem, initial_state
-from reconfsim.chain.stepping import IntegratorSettings, simulate
-from reconfsim.core.errors import SingularConfigurationError
+from reconfsim.chain.stepping import IntegratorSettings
+from reconfsim.mechanism.four_bar import G, L, MASS, four_bar, on_branch, run_through_passages
 
-G, L, MASS = 9.81, 1.0, 1.0
-XACRO = Path(str(resources.files("reconfsim.models") / "n_four_bar.urdf.xacro"))
 A02 = Path(str(resources.files("reconfsim.scenario_files") / "a02.toml"))
-THETA0, OMEGA0 = math.pi / 2, -1.0  # A02's start: cranks vertical, B0's x velocity 1 m/s
-
-
-def four_bar(n):
-    """(system, crank indices, coupler indices) of the N-four-bar with N = n."""
-    model = pin.buildModelFromXML(expand_urdf({"N": n}, XACRO))
-    model.gravity = pin.Motion(np.array([0.0, -G, 0.0]), np.zeros(3))
-    closures = tuple(Closure(f"coupler{i}_end", f"B{i + 1}", "point", ("x", "y"),
-                             name=f"window{i}") for i in range(n))
-    system = MechanismSystem(Mechanism(model, closures))
-
-    def index(name):
-        return model.joints[model.getJointId(name)].idx_q
-
-    return (system, np.array([index(f"theta{i}") for i in range(n + 1)]),
-            np.array([index(f"phi{i}") for i in range(n)]))
-
-
-def on_branch(system, cranks, couplers, theta, omega):
-    """(q, v) on the parallelogram branch: cranks at theta, couplers horizontal."""
-    q, v = np.zeros(system.nv), np.zeros(system.nv)
-    q[cranks], q[couplers] = theta, -theta
-    v[cranks], v[couplers] = omega, -omega
-    return q, v
-
-
-def exact_crank(n, t):
-    """theta(t) on the parallelogram branch (module docstring), DOP853 at rtol = atol = 1e-12."""
-    J = (n + 1) * MASS * L**2 / 3 + n * MASS * L**2
-    c = G * MASS * L * ((n + 1) / 2 + n)
-    sol = solve_ivp(lambda _, y: [y[1], -c * math.cos(y[0]) / J], (0.0, t[-1]),
-                    [THETA0, OMEGA0], method="DOP853", rtol=1e-12, atol=1e-12,
-                    dense_output=True)
-    return sol.sol
-
-
-def run_counted(system, x0, duration, settings, budget):
-    """simulate, recording the crank-0 angle of every right-hand-side evaluation; stopped (as
-    partial) after ``budget`` evaluations, so a stalling bug fails instead of hanging."""
-    rhs, angles = system.rhs, []
-
-    def counted(x):
-        if system.evaluations >= budget:
-            raise SingularConfigurationError(f"evaluation budget {budget} spent")
-        angles.append(x[0])  # theta0 is Pinocchio's first joint
-        return rhs(x)
-
-    system.rhs = counted
-    start = time.perf_counter()
-    traj = simulate(system, x0, duration, settings)
-    return traj, np.array(angles), time.perf_counter() - start
 
 
 @pytest.mark.parametrize("n", [1, 2])
@@ -103,41 +36,19 @@ def test_crank_follows_the_exact_solution_through_singular_positions(n):
       away from the passages (measured 0.92 for both): no stall, the step recovers. 0.05 s is
       ~0.25 rad at the passage speed and ~6 steps away from them (8 ms).
     """
-    system, cranks, couplers = four_bar(n)
-    assert cranks[0] == 0
-    x0 = initial_state(system, *on_branch(system, cranks, couplers, THETA0, OMEGA0))
     settings = IntegratorSettings(method="adaptive", dt=0.01, rtol=1e-11, atol=1e-13)
-    traj, angles, wall = run_counted(system, x0, 20.0, settings, budget=60000)
+    run = run_through_passages(n, 20.0, settings, budget=60000)
+    traj = run.trajectory
     assert not traj.partial, traj.message
-    nv = system.nv
-    q = traj.x[:, :nv]
-    exact = exact_crank(n, traj.t)
-    theta = exact(traj.t)[0]
-    assert (theta[0] - theta[-1]) / (2 * math.pi) >= 10  # turns
-
-    assert np.abs(q[:, cranks[0]] - theta).max() < 1e-6
-    assert np.abs(q[:, cranks] - q[:, cranks[:1]]).max() < 1e-8
-    assert np.abs(q[:, couplers] + q[:, cranks[:-1]]).max() < 1e-8
-
-    # evaluations against time: theta(t) decreases monotonically (the cranks never stop)
-    fine = np.linspace(0.0, traj.t[-1], 200001)
-    th = exact(fine)[0]
-    assert np.all(np.diff(th) < 0)
-    when = np.interp(-angles, -th, fine)
-    k = np.arange(math.ceil(th[-1] / math.pi), math.floor(th[0] / math.pi) + 1)
-    passages = np.interp(-k * math.pi, -th, fine)
-    near = np.zeros(len(when), dtype=bool)
-    for t_k in passages:
-        near |= np.abs(when - t_k) < 0.05
-    t_near = 2 * 0.05 * len(passages)
-    rate_near = near.sum() / t_near
-    rate_away = (~near).sum() / (traj.t[-1] - t_near)
-    print(f"N = {n}: {len(passages)} passages, {traj.steps} steps, {traj.evaluations} "
-          f"evaluations, wall {wall:.2f} s (integration {traj.wall_s:.2f} s); evaluations per "
-          f"simulated second {rate_near:.0f} near the passages, {rate_away:.0f} away; crank "
-          f"error {np.abs(q[:, cranks[0]] - theta).max():.2e} rad")
-    assert len(passages) >= 20
-    assert rate_near <= 3 * rate_away
+    assert run.turns >= 10
+    assert run.crank_error_rad < 1e-6
+    assert run.spread_rad < 1e-8 and run.tilt_rad < 1e-8
+    print(f"N = {n}: {len(run.passages)} passages, {traj.steps} steps, {traj.evaluations} "
+          f"evaluations, wall {run.wall_s:.2f} s; evaluations per simulated second "
+          f"{run.rate_near:.0f} near the passages, {run.rate_away:.0f} away; crank error "
+          f"{run.crank_error_rad:.2e} rad")
+    assert len(run.passages) >= 20
+    assert run.rate_near <= 3 * run.rate_away
 
 
 @pytest.mark.parametrize("n", [1, 2])
@@ -150,18 +61,14 @@ def test_radau_stays_on_the_branch_too(n):
     1e-12; without the soft band N = 1 ends 23 rad off, on another branch, and N = 2 stalls at
     its first passage). Its passages cost more evaluations than Dormand-Prince's (not
     asserted: reported in README.md)."""
-    system, cranks, couplers = four_bar(n)
-    x0 = initial_state(system, *on_branch(system, cranks, couplers, THETA0, OMEGA0))
     settings = IntegratorSettings(method="radau", dt=0.01, rtol=1e-8, atol=1e-10)
-    traj, _, wall = run_counted(system, x0, 10.0, settings, budget=100000)
+    run = run_through_passages(n, 10.0, settings, budget=100000)
+    traj = run.trajectory
     assert not traj.partial, traj.message
-    q = traj.x[:, :system.nv]
-    theta = exact_crank(n, traj.t)(traj.t)[0]
     print(f"N = {n}, Radau: {traj.steps} steps, {traj.evaluations} evaluations, wall "
-          f"{wall:.2f} s; crank error {np.abs(q[:, cranks[0]] - theta).max():.2e} rad")
-    assert np.abs(q[:, cranks[0]] - theta).max() < 1e-6
-    assert np.abs(q[:, cranks] - q[:, cranks[:1]]).max() < 1e-8
-    assert np.abs(q[:, couplers] + q[:, cranks[:-1]]).max() < 1e-8
+          f"{run.wall_s:.2f} s; crank error {run.crank_error_rad:.2e} rad")
+    assert run.crank_error_rad < 1e-6
+    assert run.spread_rad < 1e-8 and run.tilt_rad < 1e-8
 
 
 def test_the_exact_equation_is_the_models():

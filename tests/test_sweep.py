@@ -569,7 +569,6 @@ def test_a_sweep_varies_a_mission_or_a_mechanism_as_run_does(tmp_path, capsys, s
     cols = table(tmp_path / "out")
     study = studies.load(str(path))
     key = study.keys[0]
-    sweep.single_thread_blas()  # as on the workers (sweep.py: round-off of threaded BLAS)
     for value, got in zip(cols[key], cols[metric]):
         sc = scenarios.load(study.scenario, [f"{key}={studies.toml_value(value)}"])
         assert api.run(sc).summary[metric] == got

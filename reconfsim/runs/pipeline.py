@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from ..core import checkpoints
+from ..core.blas import single_thread_blas
 from ..core.cache import announce_compile, mark_compiled
 from ..core.errors import SingularConfigurationError
 from .kind import RunKind
@@ -131,6 +132,7 @@ def prepare(kind: RunKind, sc, interrupts: Interrupts):
     """The kind's preparation with Ctrl-C held (the run then keeps its initial state)."""
     interrupts.hold()
     checkpoints.enter("preparing")
+    single_thread_blas()  # a run's numbers must not depend on the core count (core/blas.py)
     return kind.prepare(sc)
 
 

@@ -12,10 +12,8 @@ core, or an existing scheduler (``--scheduler tcp://HOST:8786``, started with ``
 scheduler`` and ``dask worker``). Workers keep their caches between points: the expanded URDF per
 model-argument set (:func:`reconfsim.arm.model.expand_urdf`) and numba's compiled kernels.
 
-BLAS runs on one thread in every worker and in ``run`` (:func:`single_thread_blas`): OpenBLAS
-splits even small products across threads, which changes their round-off and, through Radau's
-error control, the evaluation count (4149 with one thread, 4176 with two on the unfold). With
-one thread everywhere a point's metrics are bit-identical in a sweep, on any worker, or alone.
+BLAS runs on one thread in every worker and in every run (:mod:`reconfsim.core.blas`): with one
+thread everywhere a point's metrics are bit-identical in a sweep, on any worker, or alone.
 """
 
 from __future__ import annotations
@@ -31,6 +29,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from ..core.blas import single_thread_blas
 from ..core.errors import ReconfsimError
 from ..core.validation import show
 from . import study as studies
@@ -41,7 +40,6 @@ TIMING_METRICS = ("wall_s", "realtime_factor")
 NOT_METRICS = ("versions", "scenario", "description", "mode", "source", "integrator",
                "unlocked", "constrained_directions", "partial", "message", "targets")
 CONNECT_TIMEOUT_S = 5.0
-_THREADS_PINNED = False
 # What a warm worker process holds (Python, numpy, Pinocchio, numba's kernels, a point's
 # arrays): 470 MB measured; a LocalCluster starts no more workers than the memory holds.
 WORKER_MEMORY = 512 * 2**20  # [bytes]
@@ -49,19 +47,6 @@ WORKER_MEMORY = 512 * 2**20  # [bytes]
 SCHEMES = ("tcp", "tls", "ws", "wss")
 _HOSTNAME = re.compile(r"^(?=.{1,253}$)[A-Za-z0-9]([A-Za-z0-9-]*[A-Za-z0-9])?"
                        r"(\.[A-Za-z0-9]([A-Za-z0-9-]*[A-Za-z0-9])?)*$")
-
-
-def single_thread_blas() -> None:
-    """Limit numpy's and scipy's OpenBLAS (and OpenMP) to one thread in this process, once.
-
-    See the module docstring: the thread count changes round-off, so every run pins it.
-    """
-    global _THREADS_PINNED
-    if not _THREADS_PINNED:
-        from threadpoolctl import threadpool_limits
-
-        threadpool_limits(1)
-        _THREADS_PINNED = True
 
 
 def package_version() -> str:
