@@ -5,9 +5,9 @@ Manipulator with Lockable Cylindrical Joints". Corrections: docs/PHYSICS.md.
 
 The library's entry points, one per command: :func:`run` (a scenario of any kind: a single run
 of the docked arm, a mission, a mechanism), :func:`plan`, :func:`sweep`,
-:func:`write_replay_html`, :func:`read_result` and :func:`load_scenario`. Importing the package
-defines these names only: each is imported on first use (PEP 562), so ``python -m reconfsim``
-has its Ctrl-C handlers in place before numpy, Pinocchio and numba load.
+:func:`write_replay_html`, :func:`read_result`, :func:`load_scenario` and :func:`bench_peers`.
+Importing the package defines these names only: each is imported on first use (PEP 562), so
+``python -m reconfsim`` has its Ctrl-C handlers in place before numpy, Pinocchio and numba load.
 
 Layers, each importing only from those before it (tests/test_layout.py checks the rule):
 ``core`` (errors, TOML validation, caches, checkpoints, small dense algebra, integrators),
@@ -15,7 +15,8 @@ Layers, each importing only from those before it (tests/test_layout.py checks th
 reconfigurable arm: model, dock, controller, estimator, closed loop, clearance, motions),
 ``output`` (result folders, figures, replay), ``scenarios`` (the files of every kind), ``runs``
 (the one pipeline), the kinds of run ``docked``, ``mission`` and ``mechanism``, :mod:`.api`
-(``run`` for any kind), ``planning`` and ``studies``; then the command line.
+(``run`` for any kind), ``planning`` and ``studies``; the measuring commands ``bench`` and
+``peers``; ``docs``; then the command line.
 """
 
 # name -> the module that defines it (and, after a colon, its name there)
@@ -41,6 +42,7 @@ _EXPORTS = {
     "sweep": "studies.sweep",
     "Result": "output.store", "read_result": "output.store",
     "write_replay_html": "output.replay.viewer",
+    "bench_peers": "peers.compare",
 }
 
 

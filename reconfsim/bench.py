@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import json
 import os
-import platform
 import time
 from importlib.metadata import version
 from pathlib import Path
@@ -339,15 +338,9 @@ def _children_cpu_s() -> float:
 
 def machine() -> dict[str, object]:
     """What the numbers were measured on."""
-    cpu = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo") as f:
-            cpu = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
-    return {"cpu": cpu, "cpus": os.cpu_count(), "system": platform.platform(),
-            "python": platform.python_version(),
-            **{pkg: version(pkg) for pkg in ("pin", "numpy", "scipy", "numba")}}
+    from .output.report import machine as this_machine
+
+    return {**this_machine(), **{pkg: version(pkg) for pkg in ("pin", "numpy", "scipy", "numba")}}
 
 
 def _targets(calls, ratios, runs, clear=None) -> dict[str, dict]:
@@ -378,11 +371,7 @@ def bench_command(json_path: Path | None = None, check: bool = False) -> int:
     result = measure()
     print_dynamics(result)
     print_runs(result)
-    print("targets")
-    for key, t in result["targets"].items():
-        extra = f" ({t['integrator']})" if "integrator" in t else ""
-        print(f"  {key:<16} {t['value']:8.3f} {'>=' if t.get('at_least') else '<='} "
-              f"{t['limit']:g}{extra}: {'met' if met(t) else 'MISSED'}")
+    print_targets(result)
     m = result["machine"]
     print(f"machine: {m['cpu']}, {m['cpus']} CPUs, Python {m['python']}, pin {m['pin']}; "
           f"bench took {time.perf_counter() - start:.1f} s")
@@ -390,6 +379,14 @@ def bench_command(json_path: Path | None = None, check: bool = False) -> int:
         write_json(Path(json_path), result)
     missed = [key for key, t in result["targets"].items() if not met(t)]
     return 1 if check and missed else 0
+
+
+def print_targets(result: dict) -> None:
+    print("targets")
+    for key, t in result["targets"].items():
+        extra = f" ({t['integrator']})" if "integrator" in t else ""
+        print(f"  {key:<16} {t['value']:8.3f} {'>=' if t.get('at_least') else '<='} "
+              f"{t['limit']:g}{extra}: {'met' if met(t) else 'MISSED'}")
 
 
 def met(target: dict) -> bool:

@@ -13,6 +13,10 @@ Commands:
       OUT/results.parquet, OUT/results.csv, OUT/figures/ and OUT/summary.json.
   bench [--json FILE] [--check]
       Time the dynamics against Pinocchio's own solvers and the unfold with each integrator.
+  bench --peers [--json FILE] [--figure PNG]
+      reconfsim beside MuJoCo, Drake and Pinocchio's constraintDynamics: accuracy and cost.
+  docs [--check] [--measure]
+      In a checkout: regenerate (or check) README's and docs/' generated figures and tables.
   plan --scenario NAME|FILE [--write FILE.toml] [--margin NAME=VALUE ...]
        [--dock-region x=LO:HI,y=LO:HI,z=LO:HI] [--dock-step M] [--no-dock-search]
       Margins along the scenario's path before moving; a path or a dock that keeps them
@@ -91,10 +95,18 @@ def _parser() -> argparse.ArgumentParser:
     bench.add_argument("--json", type=Path, metavar="FILE", help="also write the numbers as JSON")
     bench.add_argument("--check", action="store_true",
                        help="exit with code 1 if a speed target is missed (bench.TARGETS)")
+    bench.add_argument("--peers", action="store_true",
+                       help="instead: reconfsim beside MuJoCo, Drake and Pinocchio's "
+                       "constraintDynamics on the same arm (pip install -e \".[peers]\")")
+    bench.add_argument("--figure", type=Path, metavar="PNG",
+                       help="with --peers: also write the accuracy-against-cost figure")
     docs = sub.add_parser("docs", help="regenerate README's and docs/' figures and tables "
                           "from the code (a checkout)", parents=[common])
     docs.add_argument("--check", action="store_true",
                       help="write nothing; exit 1 if a committed figure or table is stale")
+    docs.add_argument("--measure", action="store_true",
+                      help="first run bench and bench --peers into docs/ (~5 min, a quiet "
+                      "machine), then render them")
     plan = sub.add_parser("plan", help="check and plan a reconfiguration's path and dock",
                           parents=[common])
     plan.add_argument("--scenario", required=True, help="built-in name or path to a .toml file")
@@ -126,8 +138,14 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "docs":
             from . import docs as docs_output
 
-            return docs_output.docs_command(args.check)
+            return docs_output.docs_command(args.check, measure_first=args.measure)
         if args.command == "bench":
+            if args.peers:
+                from .peers import compare
+
+                return compare.main(json_path=args.json, figure=args.figure)
+            if args.figure is not None:
+                raise ReconfsimError.at("bench", "--figure", "only with --peers")
             from . import bench
 
             return bench.bench_command(json_path=args.json, check=args.check)

@@ -27,7 +27,8 @@ def test_a_stale_figure_or_table_is_caught(numbers, tmp_path):
     change of the code shows: a figure's numbers (docs.json) and a README table."""
     (tmp_path / "docs").mkdir()
     shutil.copy(docs.ROOT / "README.md", tmp_path / "README.md")
-    shutil.copy(docs.ROOT / "docs" / "docs.json", tmp_path / "docs" / "docs.json")
+    for name in ("docs.json", "bench.json", "peers.json"):
+        shutil.copy(docs.ROOT / "docs" / name, tmp_path / "docs" / name)
     assert docs.stale(tmp_path, numbers) == []
     committed = json.loads((tmp_path / "docs" / "docs.json").read_text())
     committed["gains"]["settling_time_s"][2][2] *= 1.01  # the paper's cell moved by 1 %, in
@@ -39,12 +40,19 @@ def test_a_stale_figure_or_table_is_caught(numbers, tmp_path):
     row = "| std K | 2.4e-5 J (7.5e-4 K0) | "
     assert readme.count(row) == 1
     (tmp_path / "README.md").write_text(readme.replace(row, row + "1"))  # a table edited by hand
+    peers = json.loads((tmp_path / "docs" / "peers.json").read_text())
+    peers["free"]["rows"][0]["std_K_over_K0"] *= 2  # a new bench --peers, README not rendered
+    (tmp_path / "docs" / "peers.json").write_text(json.dumps(peers))
+    (tmp_path / "docs" / "bench.json").unlink()  # a bench file lost
     problems = docs.stale(tmp_path, numbers)
     assert any(p.startswith("docs/docs.json: gains:") for p in problems), problems
     assert any(p.startswith("README.md: docs:energy:") for p in problems), problems
     assert any(p.startswith("README.md: docs:gains:") for p in problems), problems
     assert any(p.startswith("docs/docs.json: four_bar:") for p in problems), problems
     assert not any(p.startswith("docs/docs.json: mission:") for p in problems), problems
+    assert "README.md: docs:peers: not what docs/peers.json renders (run: python -m reconfsim " \
+        "docs)" in problems, problems
+    assert any(p.startswith("docs/bench.json: missing") for p in problems), problems
 
 
 def test_the_numbers_are_the_physics_they_claim(numbers):
@@ -87,3 +95,11 @@ def test_round_off_figures_are_checked_by_their_order_of_magnitude():
     assert docs._close(4.4e-17, 5.0e-17) and not docs._close(4.4e-17, 4.4e-15)
     assert docs._close(27.1, 27.1) and not docs._close(27.1, 27.1 * (1 + 1e-5))
     assert not docs._close(1e-13, -1e-13) and docs._close(0.0, 0.0)
+
+
+def test_measure_with_check_is_refused_in_one_line(capsys):
+    from reconfsim import cli
+
+    assert cli.main(["docs", "--check", "--measure"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["error: docs: --measure writes the benches' files; --check only reads them"]

@@ -25,7 +25,8 @@ LAYERS = [
     ("docked", "mission", "mechanism"),  # the kinds of run: independent of each other
     ("api",),
     ("planning", "studies"),
-    ("bench", "docs"),  # the measuring commands
+    ("bench", "peers"),  # the measuring commands
+    ("docs",),  # renders what the code and the measuring commands give
     ("cli",),
     ("__main__", "__init__"),  # the package's names are imported on first use (strings)
 ]

@@ -29,13 +29,21 @@ class ProximalWeld:
     Args:
         model: the robot model.
         frame: the welded frame id; oM_dock: its fixed pose in the world.
+        baumgarte: None (the constraint's acceleration is zero: drift is left to the caller), or
+            (Kp [1/s^2], Kd [1/s]) of Baumgarte's stabilization: the constraint's acceleration is
+            asked to be -Kd Phi' - Kp Phi (Pinocchio's corrector), for integrating without a
+            projection.
     """
 
-    def __init__(self, model: pin.Model, frame: int, oM_dock: pin.SE3):
+    def __init__(self, model: pin.Model, frame: int, oM_dock: pin.SE3,
+                 baumgarte: tuple[float, float] | None = None):
         f = model.frames[frame]
         self.model, self.data = model, model.createData()
         constraint = pin.RigidConstraintModel(pin.ContactType.CONTACT_6D, model, f.parentJoint,
                                               f.placement, 0, oM_dock, LOCAL)
+        if baumgarte is not None:
+            constraint.setBaumgarteCorrectorParameters(
+                pin.BaumgarteCorrectorParameters(*map(float, baumgarte)))
         self.models = pin.StdVec_RigidConstraintModel()
         self.models.append(constraint)
         self.datas = pin.StdVec_RigidConstraintData()

@@ -13,15 +13,29 @@ import numpy as np
 from ..arm.model import Arm
 
 
-def package_versions() -> dict[str, str]:
-    """Versions of the packages that decide a run's numbers."""
+def package_versions(extra: tuple[str, ...] = ()) -> dict[str, str]:
+    """Versions of the packages that decide a run's numbers (and of ``extra`` distributions)."""
     out = {"python": platform.python_version()}
-    for name in ("reconfsim", "pin", "numpy", "scipy", "numba"):
+    for name in ("reconfsim", "pin", "numpy", "scipy", "numba") + tuple(extra):
         try:
             out[name] = metadata.version(name)
         except metadata.PackageNotFoundError:
             out[name] = "not installed"
     return out
+
+
+def machine() -> dict[str, object]:
+    """What a measurement ran on: the CPU's model name (Linux), its count and the system."""
+    import os
+
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as f:
+            cpu = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    return {"cpu": cpu, "cpus": os.cpu_count(), "system": platform.platform(),
+            "python": platform.python_version()}
 
 
 def motor_saturation(arm: Arm, t: np.ndarray, tau: np.ndarray,

@@ -1,51 +1,26 @@
-"""``python -m reconfsim docs [--check]``: the figures and tables of README.md and docs/ that the
-code produces, produced by the code.
-
-Items, each computing the numbers it shows (and, unless checking, writing its files):
-
-- ``energy``: README's table of the energy test of Sec. 3.1 (runs ``energy`` and ``energy-high``);
-- ``contacts``: README's clearance lines of the unfold and where ``on_collision = "stop"`` ends it;
-- ``andrews``: README's table of the Andrews mechanism against the Test Set at three tolerances;
-- ``a02``: README's figures of the IFToMM benchmark A02 against its exact solution;
-- ``four_bar``: README's table of the N-four-bar through its singular passages
-  (:mod:`reconfsim.mechanism.four_bar`, the runs ``tests/test_singular_passage.py`` asserts on);
-- ``mission``: README's table of the built-in mission (events, closure, estimate, clearances);
-- ``gains``: the built-in study ``gains``, run point by point in this process exactly as ``sweep``
-  runs it (:func:`reconfsim.studies.sweep.run_point`, one BLAS thread): its two heatmaps
-  ``docs/gains_settling_time.png`` and ``docs/gains_peak_torque.png`` and README's paragraph on it;
-- ``replay``: ``docs/replay.png``, the unfold's end in the browser replay (Chromium through
-  playwright, the test extra; without them the picture is left as it is and the command says so).
-
-``docs/docs.json`` keeps every item's numbers; README's generated parts sit between the lines
-``<!-- docs:NAME -->`` and ``<!-- /docs:NAME -->`` and are rendered from those numbers. ``--check``
-recomputes the numbers without writing anything and exits 1, naming each item, when one differs
-from docs.json beyond :data:`RTOL` (numbers, not pixels) or when README's parts are not the
-rendering of docs.json. Wall times (keys ``wall_s``) are rendered from the same run and not
-checked; the bench's timings are machine-dependent: ``bench`` prints them, this command does not
-check them.
-"""
+"""The items ``python -m reconfsim docs`` computes: each runs the code behind one of README's
+figures or tables and returns its numbers (``make(write, docs)``, writing its files when
+``write``), with the function that renders README's part from them (:data:`ITEMS`)."""
 
 from __future__ import annotations
 
-import json
 import math
 import re
 from pathlib import Path
 from typing import Callable
 
-ROOT = Path(__file__).resolve().parents[1]  # the repository (an editable install)
-# Relative agreement asked of a recomputed number: every run here is deterministic on one BLAS
-# thread (bit-identical on this machine); 1e-6 leaves room for another CPU's libm and BLAS.
-RTOL = 1e-6
-# Below this a figure is round-off (the energy test's std K ~ 4e-17 J, |Phi| ~ 1e-14, Andrews'
-# q''(0) against the Test Set ~ 1e-14): another machine moves its digits, not its order of
-# magnitude, so it is checked within a factor 10.
-ROUNDOFF = 1e-12
+def short_exponents(text: str) -> str:
+    """1e-05 -> 1e-5, 4.5e-06 -> 4.5e-6 (as README writes them)."""
+    text = re.sub(r"(\d)e[+-]?00\b", r"\1", text)  # 1.1e+00 -> 1.1
+    return re.sub(r"(\d)e([+-]?)0(\d)\b", lambda m: m.group(1) + "e" + m.group(2).replace("+", "")
+                  + m.group(3), text)
+
+
 CHROMIUM = "/usr/bin/chromium"
 
 
 def _energy(write: bool, docs: Path) -> dict:
-    from . import api
+    from .. import api
 
     out = {}
     for name in ("energy", "energy-high"):
@@ -76,9 +51,9 @@ GAINS_FILES = {"settling_time_s": "gains_settling_time.png",
 
 
 def _gains(write: bool, docs: Path) -> dict:
-    from .studies import figures as sweep_figures
-    from .studies import study as studies
-    from .studies import sweep
+    from ..studies import figures as sweep_figures
+    from ..studies import study as studies
+    from ..studies import sweep
 
     study = studies.load("gains")
     points = sweep.resolve_points(study)
@@ -131,7 +106,7 @@ ANDREWS_TOLERANCES = ((1e-5, 1e-7), (1e-9, 1e-11), (1e-12, 1e-12))  # (rtol, ato
 
 def _andrews(write: bool, docs: Path) -> dict:
     """The Andrews mechanism against the Test Set at three Radau tolerances."""
-    from . import api
+    from .. import api
 
     rows = []
     for rtol, atol in ANDREWS_TOLERANCES:
@@ -162,7 +137,7 @@ def _render_andrews(n: dict) -> str:
 
 def _a02(write: bool, docs: Path) -> dict:
     """The IFToMM benchmark A02 (N = 40) against its exact straight-branch solution."""
-    from . import api
+    from .. import api
 
     run = api.run("a02", plots=False)
     s, b = run.summary, run.summary["branch"]
@@ -194,8 +169,8 @@ FOUR_BAR_NS = (1, 2)
 def _four_bar(write: bool, docs: Path) -> dict:
     """The N-four-bar over ten turns from A02's start (the runs tests/test_singular_passage.py
     asserts on)."""
-    from .chain.stepping import IntegratorSettings
-    from .mechanism.four_bar import run_through_passages
+    from ..chain.stepping import IntegratorSettings
+    from ..mechanism.four_bar import run_through_passages
 
     settings = IntegratorSettings(method="adaptive", dt=0.01, rtol=1e-11, atol=1e-13)
     rows = []
@@ -222,7 +197,7 @@ def _render_four_bar(n: dict) -> str:
 def _mission(write: bool, docs: Path) -> dict:
     """The built-in mission's figures: its events, closure, estimate, last move and
     surroundings."""
-    from . import api
+    from .. import api
 
     run = api.run("mission", plots=False)
     s, a = run.summary, run.arrays
@@ -300,12 +275,21 @@ def _render_mission(n: dict) -> str:
 def _contacts(write: bool, docs: Path) -> dict:
     """The unfold's clearance lines as its summary prints them, and where ``on_collision =
     "stop"`` ends it."""
-    from . import api
+    from .. import api
 
-    lines = [line for line in api.run("unfold").format().splitlines()
+    run = api.run("unfold")
+    lines = [line for line in run.format().splitlines()
              if line.lstrip().startswith(("clearance", "CONTACT"))]
+    c = run.summary["clearance"]
     stopped = api.run("unfold", ['on_collision="stop"'])
-    return {"lines": lines, "stop_s": float(stopped.arrays["t"][-1]),
+    # The lines are rendered, not compared: they print the instants of the deepest points and of
+    # the self-clearance minimum, where the distance is flat and its extremum moves by samples
+    # with the CPU's round-off (17.24 or 17.26 s). The figures beside them are compared.
+    return {"lines": lines, "satellite_min_m": c["satellite"]["min_m"],
+            "self_min_m": c["self"]["min_m"],
+            "contacts": [{k: v for k, v in contact.items() if k != "deepest_at_s"}
+                         for contact in c["contacts"]],
+            "stop_s": float(stopped.arrays["t"][-1]),
             "stop_message": stopped.summary["message"].split(";")[0]}
 
 
@@ -321,7 +305,7 @@ def _replay(write: bool, docs: Path) -> dict:
     configuration (the pixels are the browser's)."""
     import tempfile
 
-    from . import api
+    from .. import api
 
     with tempfile.TemporaryDirectory() as tmp:
         run = api.run("unfold", out=Path(tmp) / "unfold", plots=False)
@@ -343,7 +327,7 @@ def _screenshot(run_dir: Path, png: Path) -> str:
         return f"left as it is: no {CHROMIUM} (apt-get install -y chromium)"
     import tempfile
 
-    from .output.replay.viewer import write_replay_html
+    from ..output.replay.viewer import write_replay_html
 
     html = run_dir / "replay.html"
     write_replay_html(run_dir, html)
@@ -378,108 +362,4 @@ ITEMS: dict[str, tuple[Callable[[bool, Path], dict], Callable[[dict], str] | Non
     "replay": (_replay, None),
 }
 
-
-def _short_exponents(text: str) -> str:
-    """1e-05 -> 1e-5, 4.5e-06 -> 4.5e-6 (as README writes them)."""
-    return re.sub(r"(\d)e([+-]?)0(\d)\b", lambda m: m.group(1) + "e" + m.group(2).replace("+", "")
-                  + m.group(3), text)
-
-
-def _block(name: str) -> re.Pattern:
-    return re.compile(rf"(<!-- docs:{name} -->\n)(.*?)(\n<!-- /docs:{name} -->)", re.S)
-
-
-# Keys not compared: the machine's timings (rendered from the same run, never checked) and the
-# replay's picture status.
-UNCHECKED = ("wall_s", "picture")
-
-
-def _checked(value):
-    """``value`` without its :data:`UNCHECKED` keys, at any depth."""
-    if isinstance(value, dict):
-        return {k: _checked(v) for k, v in value.items() if k not in UNCHECKED}
-    if isinstance(value, list):
-        return [_checked(v) for v in value]
-    return value
-
-
-def _close(a, b) -> bool:
-    """Numbers equal to RTOL (None, strings and structure exactly)."""
-    if isinstance(a, dict) and isinstance(b, dict):
-        return a.keys() == b.keys() and all(_close(a[k], b[k]) for k in a)
-    if isinstance(a, list) and isinstance(b, list):
-        return len(a) == len(b) and all(_close(x, y) for x, y in zip(a, b))
-    if isinstance(a, (int, float)) and isinstance(b, (int, float)) and not isinstance(a, bool):
-        if max(abs(a), abs(b)) < ROUNDOFF:
-            return a == b or (a * b > 0 and 1 / 10 <= a / b <= 10)
-        return math.isclose(a, b, rel_tol=RTOL, abs_tol=0.0)
-    return a == b
-
-
-def stale(root: Path = ROOT, numbers: dict | None = None) -> list[str]:
-    """What in ``root``'s docs/docs.json and README.md does not match the code: each item whose
-    recomputed numbers (``numbers``, computed here if None) differ from docs.json, and each
-    README part that is not the rendering of docs.json."""
-    committed = json.loads((root / "docs" / "docs.json").read_text())
-    if numbers is None:
-        numbers = {name: make(False, root / "docs") for name, (make, _) in ITEMS.items()}
-    problems = []
-    for name, value in numbers.items():
-        if not _close(_checked(committed.get(name, {})), _checked(value)):
-            problems.append(f"docs/docs.json: {name}: the code now gives other numbers "
-                            "(run: python -m reconfsim docs)")
-    readme = (root / "README.md").read_text()
-    for name, (_, render) in ITEMS.items():
-        if render is None:
-            continue
-        found = _block(name).search(readme)
-        if found is None:
-            problems.append(f"README.md: no <!-- docs:{name} --> part")
-        elif name in committed and found.group(2) != _short_exponents(render(committed[name])):
-            problems.append(f"README.md: docs:{name}: not what docs/docs.json renders "
-                            "(run: python -m reconfsim docs)")
-    return problems
-
-
-def write(root: Path = ROOT) -> dict:
-    """Compute every item, write its files, docs/docs.json and README's parts; returns the
-    numbers."""
-    from .output.store import write_json
-
-    docs = root / "docs"
-    numbers = {name: make(True, docs) for name, (make, _) in ITEMS.items()}
-    old = docs / "docs.json"
-    if "picture" in numbers["replay"] and numbers["replay"]["picture"] != "written" \
-            and old.is_file():  # the picture was not redrawn: keep the numbers it shows
-        numbers["replay"] = json.loads(old.read_text()).get("replay", numbers["replay"])
-    write_json(old, numbers)
-    readme = (root / "README.md").read_text()
-    for name, (_, render) in ITEMS.items():
-        if render is not None:
-            readme, n = _block(name).subn(lambda m, t=_short_exponents(render(numbers[name])):
-                                          m.group(1) + t + m.group(3), readme)
-            if n != 1:
-                raise RuntimeError(f"README.md: expected one <!-- docs:{name} --> part")
-    tmp = root / "README.md.tmp"
-    tmp.write_text(readme)
-    tmp.replace(root / "README.md")
-    return numbers
-
-
-def docs_command(check: bool) -> int:
-    """The CLI: write (0), or check (0 when current, 1 with one line per stale item)."""
-    if not (ROOT / "README.md").is_file() or not (ROOT / "docs").is_dir():
-        print(f"error: {ROOT}: no README.md and docs/ here: the docs command works on a "
-              "checkout of the repository (an editable install)")
-        return 2
-    if check:
-        problems = stale()
-        for line in problems:
-            print(f"stale: {line}")
-        print("docs: current" if not problems else f"docs: {len(problems)} stale")
-        return 1 if problems else 0
-    numbers = write()
-    print(f"docs: wrote docs/docs.json, README.md's parts and the figures; replay.png "
-          f"{numbers['replay'].get('picture', '')}")
-    return 0
 
