@@ -103,7 +103,7 @@ def model_checks(problem: Problem, seed: int = 0) -> dict:
 def run_case(problem: Problem, peers=PEERS, progress=print) -> dict:
     """Every (peer, value) on one case: the figures and the wall per simulated second."""
     measures = Measures(problem)
-    rows, reference = [], None
+    rows, reference, base = [], None, None
     if problem.tau is not None:
         Q, _, _ = reconfsim_peer.simulate(problem, *REFERENCE)
         reference = Q[:, problem.passive]
@@ -128,12 +128,13 @@ def run_case(problem: Problem, peers=PEERS, progress=print) -> dict:
                 row["max_psi_error"] = (float(np.abs(Q[:, problem.passive] - reference).max())
                                         if finite else math.nan)
             rows.append(row)
+            if peer == "reconfsim Radau" and value == RADAU_RTOLS[0]:  # the first row: the base
+                base = row["wall_per_simulated_s"]
+            if base is None:
+                raise RuntimeError("the cost base, reconfsim's Radau at rtol 1e-5, must run first "
+                                   "and succeed")
+            row["cost_ratio"] = row["wall_per_simulated_s"] / base
             progress(_line(problem.name, row))
-    base = next(r["wall_per_simulated_s"] for r in rows
-                if r["peer"] == "reconfsim Radau" and r["value"] == RADAU_RTOLS[0])
-    for r in rows:
-        if "wall_per_simulated_s" in r:
-            r["cost_ratio"] = r["wall_per_simulated_s"] / base
     out = {"rows": rows, "reconfsim_radau_wall_per_simulated_s": base}
     if reference is not None:
         out["reference"] = f"reconfsim {REFERENCE[0]} step {REFERENCE[1]:g} s"
@@ -150,7 +151,8 @@ def _line(case: str, r: dict) -> str:
            else f"std K/K0 {r['std_K_over_K0']:.1e}")
     return (f"  {case:<6} {r['peer']:<28} {r['setting']} {r['value']:<7g} {acc}  "
             f"max|Phi| {r['max_phi_position_m']:.1e} m {r['max_phi_orientation_rad']:.1e} rad  "
-            f"{r['wall_per_simulated_s'] * 1e3:8.2f} ms/s")
+            f"{r['wall_per_simulated_s'] * 1e3:8.2f} ms/s = {r['cost_ratio']:6.2f} x reconfsim "
+            "Radau 1e-5")
 
 
 def bench_peers(duration: float = 10.0, progress=print) -> dict:
