@@ -15,18 +15,18 @@ Items, each computing the numbers it shows (and, unless checking, writing its fi
   ``docs/gains_settling_time.png`` and ``docs/gains_peak_torque.png`` and README's paragraph on it;
 - ``replay``: ``docs/replay.png``, the unfold's end in the browser replay (Chromium through
   playwright, the test extra; without them the picture is left as it is and the command says so);
-- ``peers`` (:data:`FROM_FILES`): README's table of ``bench --peers``, rendered from
-  ``docs/peers.json``, which ``python -m reconfsim bench --peers --json docs/peers.json --figure
-  docs/peers.png`` writes (its timings are the machine's: the check is that README shows that
-  file, not that the peers give the same numbers again; tests/test_peers.py checks the peers).
+- ``peers``, ``bench_dynamics``, ``bench_runs`` (:data:`FROM_FILES`): README's tables of
+  ``bench --peers`` and ``bench``, rendered from ``docs/peers.json`` and ``docs/bench.json``,
+  which ``docs --measure`` (or the two benches with ``--json``) writes. Their timings are the
+  machine's: the check is that README shows those files, not that a new bench gives the same
+  numbers (tests/test_peers.py checks the peers' physics).
 
 ``docs/docs.json`` keeps every item's numbers; README's generated parts sit between the lines
 ``<!-- docs:NAME -->`` and ``<!-- /docs:NAME -->`` and are rendered from those numbers. ``--check``
 recomputes the numbers without writing anything and exits 1, naming each item, when one differs
 from docs.json beyond :data:`RTOL` (numbers, not pixels) or when README's parts are not the
 rendering of docs.json. Wall times (keys ``wall_s``) are rendered from the same run and not
-checked; the bench's timings are machine-dependent: ``bench`` prints them, this command does not
-check them.
+checked.
 """
 
 from __future__ import annotations
@@ -127,7 +127,6 @@ def write(root: Path = ROOT) -> dict:
     if "picture" in numbers["replay"] and numbers["replay"]["picture"] != "written" \
             and old.is_file():  # the picture was not redrawn: keep the numbers it shows
         numbers["replay"] = json.loads(old.read_text()).get("replay", numbers["replay"])
-    write_json(old, numbers)
     readme = (root / "README.md").read_text()
     rendered = {name: short_exponents(render(numbers[name]))
                 for name, (_, render) in ITEMS.items() if render is not None}
@@ -136,8 +135,11 @@ def write(root: Path = ROOT) -> dict:
             rendered[name] = render(json.loads((docs / file).read_text()))
     for name, text in rendered.items():
         readme, n = _block(name).subn(lambda m, t=text: m.group(1) + t + m.group(3), readme)
-        if n != 1:
-            raise RuntimeError(f"README.md: expected one <!-- docs:{name} --> part")
+        if n != 1:  # before anything is written: docs.json and README stay a pair
+            raise RuntimeError(f"README.md: expected one <!-- docs:{name} --> part, found {n} "
+                               f"(a part is the line <!-- docs:{name} -->, at least one line, "
+                               f"and <!-- /docs:{name} -->)")
+    write_json(old, numbers)
     tmp = root / "README.md.tmp"
     tmp.write_text(readme)
     tmp.replace(root / "README.md")

@@ -131,7 +131,7 @@ def _render_andrews(n: dict) -> str:
                      f"{r['evaluations']} | {r['wall_s']:.2g} |")
     tight = n["rows"][1:]
     lines += ["", f"Beyond {tight[0]['rtol']:g} the digits stay at "
-              + " and ".join(sorted({f"{r['digits']:.2f}" for r in tight}))]
+              + " and ".join(sorted({f"{r['digits']:.2f}" for r in tight})) + "."]
     return "\n".join(lines)
 
 
@@ -139,11 +139,9 @@ def _a02(write: bool, docs: Path) -> dict:
     """The IFToMM benchmark A02 (N = 40) against its exact straight-branch solution."""
     from .. import api
 
-    run = api.run("a02", plots=False)
-    s, b = run.summary, run.summary["branch"]
-    err = run.arrays["branch_point"] - run.arrays["branch_point_reference"]
-    return {"max_error_m": b["max_error_m"],
-            "final_error_m": float(abs(err[-1]).max()) if err.ndim == 2 else None,
+    s = api.run("a02", plots=False).summary
+    b = s["branch"]
+    return {"max_error_m": b["max_error_m"], "final_error_m": b["final_error_m"],
             "steps": s["steps"], "evaluations": s["rhs_evaluations"],
             "max_residual": s["max_residual"], "rank_min": s["rank_min"],
             "rank_max": s["rank_max"], "nv": s["nv"], "closure_rows": s["closure_rows"],
