@@ -18,7 +18,8 @@ from helpers import refused_edit
 
 from reconfsim import cli
 from reconfsim.chain.stepping import IntegratorSettings
-from reconfsim.mechanism.four_bar import G, L, MASS, four_bar, on_branch, run_through_passages
+from reconfsim.mechanism.four_bar import (G, L, MASS, four_bar, on_branch, run_through_passages,
+                                          ten_turns)
 
 A02 = Path(str(resources.files("reconfsim.scenario_files") / "a02.toml"))
 
@@ -36,8 +37,7 @@ def test_crank_follows_the_exact_solution_through_singular_positions(n):
       away from the passages (measured 0.92 for both): no stall, the step recovers. 0.05 s is
       ~0.25 rad at the passage speed and ~6 steps away from them (8 ms).
     """
-    settings = IntegratorSettings(method="adaptive", dt=0.01, rtol=1e-11, atol=1e-13)
-    run = run_through_passages(n, 20.0, settings, budget=60000)
+    run = ten_turns(n)
     traj = run.trajectory
     assert not traj.partial, traj.message
     assert run.turns >= 10

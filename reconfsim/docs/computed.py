@@ -167,13 +167,11 @@ FOUR_BAR_NS = (1, 2)
 def _four_bar(write: bool, docs: Path) -> dict:
     """The N-four-bar over ten turns from A02's start (the runs tests/test_singular_passage.py
     asserts on)."""
-    from ..chain.stepping import IntegratorSettings
-    from ..mechanism.four_bar import run_through_passages
+    from ..mechanism.four_bar import ten_turns
 
-    settings = IntegratorSettings(method="adaptive", dt=0.01, rtol=1e-11, atol=1e-13)
     rows = []
     for n in FOUR_BAR_NS:
-        r = run_through_passages(n, 20.0, settings, budget=60000)
+        r = ten_turns(n)
         rows.append({"N": n, "passages": len(r.passages), "crank_error_rad": r.crank_error_rad,
                      "spread_rad": max(r.spread_rad, r.tilt_rad), "rate_near": r.rate_near,
                      "rate_away": r.rate_away, "steps": r.trajectory.steps,

@@ -111,6 +111,15 @@ class PassageRun:
     wall_s: float
 
 
+def ten_turns(n: int) -> PassageRun:
+    """The run README's table shows and tests/test_singular_passage.py asserts on: 20 s from
+    A02's start (>= 10 turns, 20 passages), Dormand-Prince at rtol 1e-11, atol 1e-13."""
+    from ..chain.stepping import IntegratorSettings
+
+    settings = IntegratorSettings(method="adaptive", dt=0.01, rtol=1e-11, atol=1e-13)
+    return run_through_passages(n, 20.0, settings, budget=60000)
+
+
 def run_through_passages(n: int, duration: float, settings, budget: int) -> PassageRun:
     """Simulate the N-four-bar for ``duration`` [s] from A02's start with ``settings``
     (:class:`~reconfsim.chain.stepping.IntegratorSettings`), recording the crank angle of every

@@ -84,9 +84,7 @@ def simulate(problem: Problem, timestep: float, stiff: bool = False, integrator:
     data.qpos[qi], data.qvel[di] = problem.q0, problem.v0
     mujoco.mj_forward(model, data)
     times = problem.sample_times
-    per_sample = round(times[1] / timestep)
-    if abs(per_sample * timestep - times[1]) > 1e-12:
-        raise ValueError(f"the timestep {timestep} s does not divide the sampling {times[1]} s")
+    per_sample = problem.steps_per_sample(timestep)
     Q, V = np.empty((len(times), len(qi))), np.empty((len(times), len(di)))
     Q[0], V[0] = data.qpos[qi], data.qvel[di]
     tau = problem.tau

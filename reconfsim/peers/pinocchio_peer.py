@@ -61,24 +61,20 @@ def simulate_dop853(problem: Problem, rtol: float):
 
 def simulate_rk4(problem: Problem, step: float):
     """(Q, V) at the sample times and the wall time [s]: classical RK4 at a fixed step."""
+    from ..core.integrate import rk4_step
+
     system = ProximalDock(problem)
     times = problem.sample_times
-    per_sample = round(times[1] / step)
-    if abs(per_sample * step - times[1]) > 1e-12:
-        raise ValueError(f"the step {step} s does not divide the sampling {times[1]} s")
+    per_sample = problem.steps_per_sample(step)
     x = np.concatenate((problem.q0, problem.v0))
     X = np.empty((len(times), len(x)))
     X[0] = x
-    f, t, h = system.rhs, 0.0, step
+    f, t = (lambda x, t: system.rhs(t, x)), 0.0
     start = time.perf_counter()
     for k in range(1, len(times)):
         for _ in range(per_sample):
-            k1 = f(t, x)
-            k2 = f(t + h / 2, x + h / 2 * k1)
-            k3 = f(t + h / 2, x + h / 2 * k2)
-            k4 = f(t + h, x + h * k3)
-            x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-            t += h
+            x = rk4_step(f, x, step, t)
+            t += step
         X[k] = x
     wall = time.perf_counter() - start
     n = system.nv

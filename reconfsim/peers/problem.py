@@ -31,7 +31,6 @@ class Problem:
         urdf: the expanded URDF (unlocked cylinders; the locked model is not used here).
         joint_names: Pinocchio's joint order.
         ee_link: the URDF link of the EE frame (its frame is the link's origin).
-        ee_placement: the EE frame in its Pinocchio parent joint's frame.
         dock: the dock pose D in the world (= the satellite's base frame).
         q0, v0: the initial state [m, rad; m/s, rad/s] on the manifold.
         duration: simulated time [s].
@@ -45,7 +44,6 @@ class Problem:
     urdf: str
     joint_names: tuple[str, ...]
     ee_link: str
-    ee_placement: pin.SE3
     dock: pin.SE3
     q0: np.ndarray
     v0: np.ndarray
@@ -57,6 +55,13 @@ class Problem:
     @property
     def sample_times(self) -> np.ndarray:
         return np.arange(round(self.duration / SAMPLE_S) + 1) * SAMPLE_S
+
+    def steps_per_sample(self, step: float) -> int:
+        """How many fixed steps of ``step`` [s] make one sample; refused unless they divide it."""
+        count = round(SAMPLE_S / step)
+        if abs(count * step - SAMPLE_S) > 1e-12:
+            raise ValueError(f"the step {step} s does not divide the sampling {SAMPLE_S} s")
+        return count
 
 
 def piecewise_linear(times: np.ndarray, values: np.ndarray) -> Callable[[float], np.ndarray]:
@@ -94,7 +99,7 @@ def build_problems(duration: float = 10.0) -> dict[str, Problem]:
                  else None)
         out[name] = Problem(
             name=name, urdf=arm.urdf, joint_names=arm.joint_names, ee_link=frame.name,
-            ee_placement=pin.SE3(frame.placement), dock=pin.SE3(exp.constraint.oM_dock),
+            dock=pin.SE3(exp.constraint.oM_dock),
             q0=exp.x0[:nq].copy(), v0=exp.x0[nq:2 * nq].copy(), duration=duration,
             tau=None if knots is None else piecewise_linear(*knots), tau_knots=knots,
             passive=np.asarray(arm.passive))
