@@ -25,6 +25,8 @@ _EXPORTS = {
     "canonical_theta0": "arm.model", "expand_urdf": "arm.model", "load_arm": "arm.model",
     "DIRECTIONS": "arm.dock", "DockConstraint": "arm.dock",
     "ClosedLoop": "arm.closed_loop", "ControlLaw": "arm.closed_loop",
+    "DigitalControl": "arm.digital", "Sensors": "arm.digital", "JointFriction": "arm.friction",
+    "SampledLoop": "arm.sampled_loop",
     "Closure": "chain.closures", "ClosureSet": "chain.closures",
     "ClosedChainDynamics": "chain.dynamics",
     "projected_acceleration": "chain.projection:closed_chain_acceleration",

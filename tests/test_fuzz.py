@@ -28,7 +28,12 @@ KEYS = [("name",), ("mode",), ("unlock",), ("description",), ("model", "tube_den
         ("estimator", "initial_error"), ("free", "kinetic_energy"), ("free", "psi_rate"),
         ("sim", "duration"), ("sim", "dt"), ("sim", "rtol"), ("sim", "atol"),
         ("sim", "max_step"), ("sim", "integrator"), ("sim", "gravity"),
-        ("sim", "drift_compensation"), ("dock", "directions"), ("target",), ("sim",)]
+        ("sim", "drift_compensation"), ("dock", "directions"), ("target",), ("sim",),
+        ("control", "rate"), ("control", "delay"), ("control", "seed"),
+        ("sensors", "resolution"), ("sensors", "noise"), ("sensors", "rate"),
+        ("sensors", "bandwidth"), ("actuators", "torque_noise"), ("actuators", "coulomb"),
+        ("friction", "coulomb"), ("friction", "viscous"), ("friction", "velocity_scale"),
+        ("sensors",), ("friction",)]
 
 
 # plausible values of the numeric keys, scaled by the fuzz across the float range
@@ -40,7 +45,11 @@ PLAUSIBLE = {("model", "tube_density"): 1.0, ("model", "joint_mass"): 2.0,
              ("free", "kinetic_energy"): 0.032, ("free", "psi_rate"): {"L1": 1.0},
              ("sim", "duration"): 0.1, ("sim", "dt"): 0.005, ("sim", "rtol"): 1e-5,
              ("sim", "atol"): 1e-7, ("sim", "max_step"): 0.1,
-             ("sim", "gravity"): [0.0, 0.0, -9.81]}
+             ("sim", "gravity"): [0.0, 0.0, -9.81], ("control", "rate"): 200.0,
+             ("sensors", "resolution"): 16384.0, ("sensors", "noise"): 1e-5,
+             ("sensors", "bandwidth"): 100.0, ("actuators", "torque_noise"): 0.05,
+             ("actuators", "coulomb"): 0.1, ("friction", "coulomb"): 0.1,
+             ("friction", "viscous"): 0.1, ("friction", "velocity_scale"): 1e-4}
 SCALES = (1e-320, 1e-30, 1e-6, 0.1, 1.0, 3.0, 1e6, 1e30, 1e300, -1.0)
 
 

@@ -4,6 +4,11 @@ passive-joint estimator (13), or free (tau = 0, the energy test of Sec. 3.1).
 State x = [q (nq), q' (nv), psi_hat (k)] in Pinocchio's joint order; psi_hat (the estimator
 state, Eq. 13) is present only when the reconfiguration controller runs. Integrated by
 :func:`reconfsim.chain.stepping.simulate`.
+
+The plant may carry joint friction (:mod:`reconfsim.arm.friction`, a generalized force added to
+the motors' torques in Eq. 9), and the controller may be digital (:mod:`reconfsim.arm.digital`):
+the right-hand side is then the plant under the torque held since the last sampling instant,
+with psi_hat' = 0, and ``sample`` is the controller's step at an instant.
 """
 
 from __future__ import annotations
@@ -15,13 +20,15 @@ from typing import Callable
 import numpy as np
 import pinocchio as pin
 
-from ..chain.dynamics import ClosedChainDynamics
+from ..chain.dynamics import ClosedChainDynamics, slot_acceleration
 from ..chain.stepping import EndStopError, outside_range
 from ..core.errors import SingularConfigurationError
 from .control import PINV_RCOND, SELF_MOTION_DAMPING
+from .digital import DigitalControl, Sampler
 from .dock import DockConstraint, singular_values
+from .friction import JointFriction
 from .model import Arm
-from .rates import closed_loop_rates, control_rates, estimate_rows, free_rates
+from .rates import closed_loop_rates, control_rates, estimate_rows, free_rates, held_rates
 
 
 @dataclass(frozen=True)
@@ -59,16 +66,23 @@ class ClosedLoop:
         arm: the loaded arm; its model's gravity is what the plant feels.
         constraint: the docking constraint.
         law: the controller and estimator; None simulates the free system (tau = 0, Sec. 3.1).
+        friction: the joints' friction in the plant; None, or all coefficients 0: none.
+        digital: the controller sampled at a fixed rate (needs ``law``); None: continuous.
 
     Attributes:
         law_args, gains: what the compiled law takes after its per-sample inputs (the index
             arrays of theta and psi; Kp, Kd, K_omega, the pinv cut-off, the self-motion
             damping and the efforts), with the printed sign applied; step_setpoint: (psi_d,
             0), the setpoint of a law without a path.
+        control_period: the digital controller's T [s]; None: continuous.
+        held_tau: the torque (nv,) [N, N m] the digital controller holds.
     """
 
-    def __init__(self, arm: Arm, constraint: DockConstraint, law: ControlLaw | None = None):
+    def __init__(self, arm: Arm, constraint: DockConstraint, law: ControlLaw | None = None,
+                 friction: JointFriction | None = None, digital: DigitalControl | None = None):
         self.arm, self.constraint, self.law = arm, constraint, law
+        self.friction = friction if friction is not None and friction.any else None
+        self.digital = digital
         self.dynamics = ClosedChainDynamics(constraint)
         model = arm.model
         self.nq, self.nv = model.nq, model.nv
@@ -96,6 +110,13 @@ class ClosedLoop:
         self.timed = law is not None and law.path is not None
         self.evaluations = 0
         self.monitor: Callable[[np.ndarray, float], None] | None = None  # e.g. a contact stop
+        self.held_tau = np.zeros(self.nv)
+        self.control_period = None if digital is None else digital.period
+        self.check_control_rate = True
+        if digital is not None:
+            if law is None:
+                raise ValueError("a digital controller needs a law")
+            self.sampler = Sampler(self, digital)
 
     # --- views into x -------------------------------------------------------------------------
     def split(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -141,20 +162,48 @@ class ClosedLoop:
     def rhs(self, x: np.ndarray, t: float = 0.0) -> np.ndarray:
         """x' = [q', q'', psi_hat'] with q'' from Eq. (9): two Pinocchio passes (the plant at q,
         the controller at q_hat) and one compiled kernel (:mod:`reconfsim.arm.rates`); t [s] only
-        matters to a setpoint path."""
+        matters to a setpoint path. Digital: one pass, the held torque, psi_hat' = 0."""
         self.evaluations += 1
         model, data, c = self.arm.model, self._data, self.constraint
         nq = self.nq
         v = x[nq:nq + self.nv]
         pin.computeAllTerms(model, data, x[:nq], v)
         b = c.gather_motion(data, self._plant)
+        # M q'' + V = tau + f(v): friction enters as V - f (nothing is added without it)
+        V = data.nle if self.friction is None else data.nle - self.friction.force(v)
         if self.law is None:
-            return free_rates(x, data.M, data.nle, b.J, b.acc, b.R, b.p, c.layout)
+            return free_rates(x, data.M, V, b.J, b.acc, b.R, b.p, c.layout)
+        if self.digital is not None:
+            return held_rates(x, data.M, V, b.J, b.acc, b.R, b.p, c.layout, self.held_tau,
+                              self.k)
         psi_d, psi_d_dot = self.law.path(t) if self.timed else self.step_setpoint
         hat, g_hat = self._gather_estimate(x)
-        return closed_loop_rates(x, data.M, data.nle, b.J, b.acc, b.R, b.p, hat.J, hat.R,
+        return closed_loop_rates(x, data.M, V, b.J, b.acc, b.R, b.p, hat.J, hat.R,
                                  hat.p, hat.logs, g_hat, c.layout, c.ref_p, *self.law_args,
                                  psi_d, psi_d_dot, *self.gains)
+
+    def plant_acceleration(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """q'' (nv,) of Eq. (9) under the generalized force tau (nv,) and the plant's friction."""
+        data, c = self._data, self.constraint
+        pin.computeAllTerms(self.arm.model, data, q, v)
+        b = c.gather_motion(data, self._plant)
+        V = data.nle if self.friction is None else data.nle - self.friction.force(v)
+        return slot_acceleration(data.M, V, b.J, b.acc, b.R, b.p, v, c.layout, tau)[0]
+
+    def rate_monitor(self):
+        """The digital controller's stability check along a run
+        (:class:`reconfsim.arm.sampled_loop.SampledLoopMonitor`), or None when
+        ``check_control_rate`` is off (to watch an unstable rate diverge)."""
+        if self.digital is None or not self.check_control_rate:
+            return None
+        from .sampled_loop import SampledLoopMonitor
+
+        return SampledLoopMonitor(self)
+
+    def sample(self, x: np.ndarray, t: float) -> np.ndarray:
+        """The digital controller's instant t [s] (:meth:`reconfsim.arm.digital.Sampler.tick`):
+        x with the estimate of this instant; the torque it holds from now in ``held_tau``."""
+        return self.sampler.tick(x, t)
 
     def project(self, x: np.ndarray) -> np.ndarray:
         """x with (q, q') moved onto the constraint manifold, Eqs. (15)-(19); psi_hat untouched.
@@ -172,6 +221,10 @@ class ClosedLoop:
         """Compile, or load from numba's cache, every kernel the loop calls: a one-off cost of
         the process that should not count as simulation time. Resets ``evaluations``."""
         self.rhs(x)
+        if self.digital is not None:  # the law's kernels too, and a fresh controller
+            self.control(x)
+            self.sampler.reset()
+            self.held_tau = np.zeros(self.nv)
         off = x.copy()
         off[:self.nq] += 1e-9  # off the manifold, so the Gauss-Newton step runs too
         self.project(off)

@@ -52,6 +52,22 @@ def free_rates(x, M, V, J, acc, R, p, layout):
 
 
 @njit(cache=True)
+def held_rates(x, M, V, J, acc, R, p, layout, tau, k):
+    """x' = [q', q'', 0 (k,)] of the docked arm under a torque tau (nv,) held by a digital
+    controller (zero-order hold): Eq. (9) with tau fixed; the estimate psi_hat (k,) is the
+    controller's, updated at its sampling instants only."""
+    check_finite(x)
+    nv = M.shape[0]
+    v = x[nv:2 * nv]
+    A, gamma = stack_motion(J, acc, R, p, v, layout[0], layout[1], layout[2], layout[3],
+                            layout[4])
+    out = np.zeros(2 * nv + k)
+    out[:nv] = v
+    out[nv:2 * nv] = closed_chain_acceleration(M, V, A, gamma, tau)[0]
+    return out
+
+
+@njit(cache=True)
 def estimate_rows(Jh, Rh, ph, logs_h, layout, ref_p):
     """(A, Phi) at the estimate q_hat from its gathered slots: what the controller can compute."""
     kind, a, t, start, axes = layout

@@ -32,6 +32,8 @@ class StepSizeError(ReconfsimError):
         details: {"t_s", "dt_s", "stable_bound_s", "pole_re_1_s", "pole_im_1_s"} for the summary.
     """
 
+    key = "step_size"  # where the trajectory's extra and the summary keep the details
+
     def __init__(self, message: str, details: dict | None = None):
         super().__init__(message)
         self.details = details or {}
@@ -138,10 +140,14 @@ class StepSizeMonitor:
         rhs: the right-hand side x' = f(x) (counts as evaluations like any other call).
         dt: the RK4 step [s].
         system: the system, for its tangent space (:func:`tangent_basis`); None: all of x.
+        name: what the step is called in the error message; advice: what it says to do.
     """
 
-    def __init__(self, rhs: Callable[[np.ndarray], np.ndarray], dt: float, system=None):
-        self.rhs, self.dt, self.system = rhs, dt, system
+    def __init__(self, rhs: Callable[[np.ndarray], np.ndarray], dt: float, system=None,
+                 name: str = "sim.dt",
+                 advice: str = "use sim.dt <= that bound or sim.integrator = \"radau\""):
+        self.rhs, self.dt, self.system, self.name = rhs, dt, system, name
+        self.advice = advice
         self.next_t = 0.0
         self.checks = 0
         self.h_max, self.pole = math.inf, 0j
@@ -158,10 +164,9 @@ class StepSizeMonitor:
         """The StepSizeError naming dt, the stable bound and the pole."""
         what = "the state diverged" if diverged else "RK4 is unstable here"
         return StepSizeError(
-            f"step size: {what} at t = {t:g} s: sim.dt = {self.dt:g} s exceeds RK4's stable "
+            f"step size: {what} at t = {t:g} s: {self.name} = {self.dt:g} s exceeds RK4's stable "
             f"bound {h_max:.4g} s for the closed loop's fastest pole {_pole(pole)} "
-            f"(|R(dt lambda)| = {rk4_amplification(self.dt * pole):.6g} > 1); use sim.dt <= "
-            "that bound or sim.integrator = \"radau\"",
+            f"(|R(dt lambda)| = {rk4_amplification(self.dt * pole):.6g} > 1); {self.advice}",
             {"t_s": t, "dt_s": self.dt, "stable_bound_s": h_max, "pole_re_1_s": pole.real,
              "pole_im_1_s": pole.imag})
 

@@ -167,19 +167,35 @@ def simulate(system: System, x0: np.ndarray, duration: float,
     traj = Trajectory(t=t, x=X)
     check_every = max(1, int(round(SINGULAR_CHECK_PERIOD / dt)))
     report_every = max(1, n // 200)
-    monitor = StepSizeMonitor(system.rhs, dt, system) if settings.method == "rk4" else None
+    period = getattr(system, "control_period", None)
+    if period is not None:  # a digital controller: RK4 steps between its instants
+        monitor = StepSizeMonitor(system.rhs, digital_step(period, dt), system,
+                                  name="the RK4 step between the controller's instants",
+                                  advice="the plant's own poles moved faster than its checks "
+                                  "(a stiff friction: raise friction.velocity_scale)")
+        rate_monitor = system.rate_monitor()
+    else:
+        monitor = StepSizeMonitor(system.rhs, dt, system) if settings.method == "rk4" else None
+        rate_monitor = None
     stops = system.end_stops()
     start = time.perf_counter()
     filled = 1
     try:
         system.warm_up(x0)
         start = time.perf_counter()
+        if period is not None:  # the plant's own stiffness (friction) may need a shorter step
+            monitor.dt = plant_step(monitor, period, dt, x0, 0.0)
         if monitor is not None:
             monitor.check(x0, 0.0)
+        if rate_monitor is not None:
+            rate_monitor.check(x0, 0.0)
         if system.monitor is not None:
             system.monitor(x0, 0.0)
-        stepper = _STEPPERS[settings.method]
-        for i, x in stepper(system, x0, t, settings, traj):
+        if period is not None:
+            samples = _digital_samples(system, x0, t, settings, traj, monitor)
+        else:
+            samples = _STEPPERS[settings.method](system, x0, t, settings, traj)
+        for i, x in samples:
             if not math.isfinite(x @ x):  # NaN, inf or overflow anywhere in x
                 raise SingularConfigurationError(f"the state became non-finite at t = {t[i]:g} s")
             X[i] = x
@@ -191,7 +207,11 @@ def simulate(system: System, x0: np.ndarray, duration: float,
             if system.monitor is not None:  # at every sample: a run it stops ends at the first
                 system.monitor(x, t[i])     # sample that shows what it found (e.g. a contact)
             if monitor is not None and t[i] >= monitor.next_t:
+                if period is not None:  # a digital run's plant step follows the plant's poles
+                    monitor.dt = plant_step(monitor, period, dt, x, t[i])
                 monitor.check(x, t[i])
+            if rate_monitor is not None and t[i] >= rate_monitor.next_t:
+                rate_monitor.check(x, t[i])
             if progress is not None and i % report_every == 0:
                 progress(t[i], x)
     except KeyboardInterrupt:
@@ -199,9 +219,9 @@ def simulate(system: System, x0: np.ndarray, duration: float,
     except EndStopError as exc:
         traj.partial, traj.message = True, str(exc)
         traj.extra["end_stop"] = exc.details
-    except StepSizeError as exc:
+    except StepSizeError as exc:  # RK4's, or a digital controller's sampled loop
         traj.partial, traj.message = True, str(exc)
-        traj.extra["step_size"] = exc.details
+        traj.extra[exc.key] = exc.details
     except SingularConfigurationError as exc:
         traj.partial, traj.message = True, str(exc)
         if " t = " not in traj.message:
@@ -210,23 +230,30 @@ def simulate(system: System, x0: np.ndarray, duration: float,
         traj.partial = True
         traj.message = (f"a linear solve failed after t = {t[filled - 1]:g} s ({exc}): the "
                         "closed chain became singular or the state diverged")
-    if traj.partial and monitor is not None and _failed(traj.message):
-        # an RK4 run that blew up at an unstable step: say so, not "singular"
-        explained = monitor.explain(X[filled - 1], float(t[filled - 1]))
-        if explained is not None:
-            traj.message, traj.extra["step_size"] = str(explained), explained.details
-            traj.extra.pop("end_stop", None)
+    if traj.partial and _failed(traj.message):
+        # a run that blew up at an unstable step or control rate: say so, not "singular"
+        for check in (rate_monitor, monitor):
+            explained = (None if check is None
+                         else check.explain(X[filled - 1], float(t[filled - 1])))
+            if explained is not None:
+                traj.message, traj.extra[explained.key] = str(explained), explained.details
+                traj.extra.pop("end_stop", None)
+                break
     traj.wall_s = time.perf_counter() - start
     traj.evaluations = system.evaluations
     traj.extra["stability_checks"] = 0 if monitor is None else monitor.checks
+    if rate_monitor is not None:
+        traj.extra["control_rate_checks"] = rate_monitor.checks
     traj.t, traj.x = t[:filled], X[:filled]
+    for key, values in traj.extra.get("per_sample", {}).items():
+        traj.extra["per_sample"][key] = values[:filled]
     return traj
 
 
 def _failed(message: str) -> bool:
     """True for a stop that an unstable RK4 step can cause (a numerical failure or an end stop
     reached by a spurious oscillation), not Ctrl-C or the step check itself."""
-    return not message.startswith(("interrupted", "step size"))
+    return not message.startswith(("interrupted", "step size", "control rate"))
 
 
 # A joint that starts at the end of its range (boom7's stowed slides) moves past it by
@@ -368,6 +395,83 @@ def _radau_samples(system, x, t, settings, traj):
         if settings.drift_compensation:
             solver.y = project(solver.y)
             solver.f = f(solver.t, solver.y)
+
+
+# The fraction of RK4's stable step that a digital run's plant steps take (the plant's poles
+# move along the run; the step-size monitor re-checks them).
+PLANT_STEP_SAFETY = 0.5
+
+
+def digital_step(period: float, dt: float, plant_bound: float = math.inf) -> float:
+    """The largest RK4 step [s] of a run with a digital controller of period T: min(T, dt),
+    and at most half RK4's stable step for the plant's own fastest pole (``plant_bound`` [s]:
+    the plant under a held torque has none of the law's poles; a stiff friction has its own)."""
+    return min(period, dt, PLANT_STEP_SAFETY * plant_bound)
+
+
+# At most this many RK4 steps of the plant per controller period or output sample: a plant
+# stiffer than that (a Coulomb friction regularized over a tiny velocity scale) is refused.
+MAX_PLANT_STEPS = 1000
+
+
+def plant_step(monitor: StepSizeMonitor, period: float, dt: float, x: np.ndarray,
+               t: float) -> float:
+    """:func:`digital_step` at state x, time t [s] for the plant's poles there; raises
+    StepSizeError when that step is below 1 / :data:`MAX_PLANT_STEPS` of the period or sample."""
+    bound, pole = monitor.bound(x, t)
+    h = digital_step(period, dt, bound)
+    if h < min(period, dt) / MAX_PLANT_STEPS:
+        raise StepSizeError(
+            f"step size: the plant is too stiff at t = {t:g} s for RK4 between the "
+            f"controller's instants: its fastest pole {pole.real:.3g} 1/s needs steps below "
+            f"{bound:.3g} s, over {MAX_PLANT_STEPS} per period or sample; a regularized Coulomb "
+            "friction's "
+            "stiffness is F_c / v_s: raise friction.velocity_scale or lower the coefficients",
+            {"t_s": t, "dt_s": h, "stable_bound_s": bound, "pole_re_1_s": pole.real,
+             "pole_im_1_s": pole.imag})
+    return h
+
+
+# Two instants closer than this fraction of the controller's period are one (a sampling instant
+# k T and an output sample i dt that agree to round-off).
+SAME_INSTANT = 1e-9
+
+
+def _digital_samples(system, x, t, settings, traj, monitor):
+    """A digital controller's run: at each of its instants k T ``system.sample`` (the law, the
+    estimator's step, the held torque), between them fixed-step RK4 of the plant under that
+    torque, projected after every step. The steps end on every instant k T and every output
+    sample i dt (T and dt need not divide each other), at most ``monitor.dt`` [s] long
+    (:func:`digital_step`, updated by the loop as the plant's poles move).
+    Records per sample the torque held from that instant on (right-continuous, as psi_hat is)
+    and the motors' last encoder reading."""
+    period = system.control_period
+    tol = SAME_INSTANT * period
+    project = system.project if settings.drift_compensation else _identity
+    n, nv, n_motors = len(t), system.nv, len(system.arm.active)
+    tau, sensed = np.full((n, nv), np.nan), np.full((n, n_motors), np.nan)
+    traj.extra["per_sample"] = {"tau": tau, "theta_sensed": sensed}
+    x = system.sample(x, 0.0)
+    tau[0], sensed[0] = system.held_tau, system.sampler.sensed
+    t_now, k = 0.0, 0  # the time reached and the controller's instants passed
+    for i in range(1, n):
+        while True:
+            t_tick = (k + 1) * period
+            tick = t_tick <= t[i] + tol
+            target = t_tick if t_tick < t[i] - tol else t[i]
+            steps = max(1, math.ceil((target - t_now) / monitor.dt - 1e-9))
+            h = (target - t_now) / steps
+            for _ in range(steps):
+                x = project(integrate.rk4_step(system.rhs, x, h, None))
+            traj.steps += steps
+            t_now = target
+            if tick:
+                k += 1
+                x = system.sample(x, k * period)
+            if target == t[i]:
+                break
+        tau[i], sensed[i] = system.held_tau, system.sampler.sensed
+        yield i, x
 
 
 _STEPPERS = {"rk4": _rk4_samples, "adaptive": _adaptive_samples, "radau": _radau_samples}

@@ -16,6 +16,9 @@ import pinocchio as pin
 from numba import njit
 
 from ..arm.closed_loop import ClosedLoop, ControlLaw
+from ..arm.description import PRISMATIC
+from ..arm.digital import DigitalControl, Sensors
+from ..arm.friction import JointFriction
 from ..arm.collision import Clearance, along_or_stop
 from ..arm.dock import DockConstraint, singular_values, singular_values_batch
 from ..arm.estimator import estimator_gain
@@ -57,8 +60,13 @@ def _in_range(src: str, key: str, value: float, lo: float, hi: float, unit: str)
                                 f"[{lo:g}, {hi:g}] {unit}")
 
 
-def prepare(sc: Scenario) -> Experiment:
-    """Build the model and the closed loop; check ranges and the initial configuration."""
+def prepare(sc: Scenario, check_rate: bool = True) -> Experiment:
+    """Build the model and the closed loop; check ranges and the initial configuration.
+
+    Args:
+        check_rate: check a digital controller's sampled loop (at the start, refused as input;
+            along the run, a stop); False to watch an unstable rate diverge.
+    """
     src = sc.source
     locked = {n: v for n, v in sc.psi0.items() if n not in sc.unlocked_names}
     arm = load_arm(sc.model_args, sc.unlock, locked_psi=locked, gravity=sc.gravity,
@@ -101,8 +109,9 @@ def prepare(sc: Scenario) -> Experiment:
                                 f"sigma_min(A_theta) = {s_theta:.2e}, sigma_min(A_psi) = "
                                 f"{s_psi:.2e}; both must be >= {10 * SINGULAR_SIGMA:g}")
 
+    friction = joint_friction(sc, arm)
     if sc.mode == "free":
-        system = ClosedLoop(arm, constraint)
+        system = ClosedLoop(arm, constraint, friction=friction)
         v0 = _free_initial_velocity(sc, arm, constraint, system, q0)
         x0 = np.concatenate((q0, v0))
     else:
@@ -120,18 +129,58 @@ def prepare(sc: Scenario) -> Experiment:
             K_omega=estimator_gain(sc.estimator_gain, constraint.r),
             printed_sign=sc.printed_sign, path=path, self_motion_damping=sc.self_motion_damping,
             effort=model.effortLimit[arm.active].copy() if sc.saturate else None)
-        system = ClosedLoop(arm, constraint, law)
+        system = ClosedLoop(arm, constraint, law, friction, digital_control(sc, arm))
         psi_hat0 = np.array([sc.psi0[n] + sc.initial_error[n] for n in names])
         x0 = np.concatenate((q0, np.zeros(model.nv), psi_hat0))
     settings = IntegratorSettings(method=sc.integrator, dt=sc.dt, rtol=sc.rtol, atol=sc.atol,
                                   max_step=sc.max_step,
                                   drift_compensation=sc.drift_compensation)
-    if sc.integrator == "rk4":  # a step unstable from the start is bad input, not a run
+    if sc.integrator == "rk4" and sc.control_rate is None:
+        # a step unstable from the start is bad input, not a run
         check_initial_step(src, system, x0, sc.dt)
+    system.check_control_rate = check_rate
+    if system.digital is not None and check_rate:
+        from ..arm.sampled_loop import check_initial_rate
+
+        system.warm_up(x0)
+        check_initial_rate(src, system, x0)
     clearance = Clearance(arm)
     if sc.on_collision == "stop":
         system.monitor = clearance.monitor
     return Experiment(sc, arm, constraint, system, x0, settings, clearance)
+
+
+def joint_friction(sc: Scenario, arm: Arm) -> JointFriction:
+    """The plant's friction: the URDF's ``<dynamics damping friction>`` of each joint, the
+    scenario's ``[friction]`` (passive labels) and ``[actuators]`` (motors) over it."""
+    out = JointFriction.of_model(arm.model, sc.friction["velocity_scale"])
+    index = {**dict(zip(arm.passive_names, arm.passive)),
+             **dict(zip(arm.description.active, arm.active))}
+    for key, values in (("viscous", out.viscous), ("coulomb", out.coulomb)):
+        for name, value in sc.friction[key].items():
+            values[index[name]] = value
+    return out
+
+
+def digital_control(sc: Scenario, arm: Arm) -> DigitalControl | None:
+    """The scenario's digital controller, sensors and torque noise; None: continuous."""
+    if sc.control_rate is None:
+        return None
+    motors = arm.description.active
+    sensors = None
+    if sc.sensors is not None:
+        prismatic = [arm.model.joints[arm.model.getJointId(j)].shortname() in PRISMATIC
+                     for j in motors]
+        counts = np.array([sc.sensors["resolution"][j] for j in motors])
+        per_count = np.where(prismatic, 1.0, 2.0 * math.pi)  # a metre or a revolution
+        quantum = np.divide(per_count, counts, out=np.zeros(len(motors)), where=counts > 0)
+        sensors = Sensors(quantum=quantum, noise=np.array([sc.sensors["noise"][j]
+                                                           for j in motors]),
+                          rate=sc.sensors["rate"], bandwidth=sc.sensors["bandwidth"])
+    noise = np.array([sc.torque_noise.get(j, 0.0) for j in motors])
+    noise = noise if np.any(noise) else None  # no draw at all: the sensors' stream unchanged
+    return DigitalControl(rate=sc.control_rate, delay=sc.control_delay, sensors=sensors,
+                          torque_noise=noise, seed=sc.seed)
 
 
 def _closures_at(sc: Scenario, model: pin.Model, data: pin.Data) -> list[Closure]:
@@ -199,7 +248,8 @@ def _chunk_terms(X, M, V, J, acc, R, p, logs, J_hat, R_hat, p_hat, logs_hat, g_h
     The same kernels as the right-hand side (:mod:`reconfsim.chain.rows`,
     :func:`reconfsim.arm.rates.control_rates` for Eq. (12) corrected and
     :func:`reconfsim.chain.projection.closed_chain_acceleration` for Eq. (9)), so one sample's tau
-    and forces are what the integrator saw there; law = False: tau = 0 (free mode).
+    and forces are what the integrator saw there; law = 0: tau = 0 (free mode), 1: the
+    continuous law's, 2: tau as given (the torque a digital controller held there).
 
     Args:
         X: the chunk's states (S, nx); M, V: (S, nv, nv), (S, nv) at them.
@@ -214,13 +264,13 @@ def _chunk_terms(X, M, V, J, acc, R, p, logs, J_hat, R_hat, p_hat, logs_hat, g_h
         Ai, gamma = stack_motion(J[i], acc[i], R[i], p[i], v, kind, a, t, start, axes)
         A[i] = Ai
         residual[i] = stack_residual(p[i], logs[i], kind, a, t, ref_p, start, axes)
-        if law:
+        if law == 1:
             A_hat, phi_hat = estimate_rows(J_hat[i], R_hat[i], p_hat[i], logs_hat[i], layout,
                                            ref_p)
             tau[i] = control_rates(v, X[i, 2 * nv:], A_hat, phi_hat, g_hat[i], active, passive,
                                    psi_d[i], psi_d_dot[i], kp, kd, K_omega, rcond, damping,
                                    effort)[0]
-        else:
+        elif law == 0:
             tau[i] = 0.0
         qdd[i], wrench[i] = closed_chain_acceleration(M[i], V[i], Ai, gamma, tau[i])
         energy[i] = 0.5 * (v @ (M[i] @ v))
@@ -249,6 +299,8 @@ class _Chunk:
         model, nq, nv = exp.arm.model, system.nq, system.nv
         pin.computeAllTerms(model, data, x[:nq], x[nq:nq + nv])
         self.M[i], self.V[i] = data.M, data.nle
+        if system.friction is not None:  # M q'' + V = tau + f(v), as in the right-hand side
+            self.V[i] -= system.friction.force(x[nq:nq + nv])
         c.motion_into(data, self.J[i], self.acc[i], self.R[i], self.p[i])
         c.pose_into(data, None, self.R[i], self.p[i], self.logs[i])
         if system.law is not None:
@@ -279,6 +331,10 @@ def diagnose(exp: Experiment, traj: Trajectory) -> dict[str, np.ndarray]:
     law = system.law is not None
     gains, psi_d, psi_d_dot = _law_inputs(system, traj.t)
     tau, phi = np.full((n, nv), np.nan), np.full((n, 6), np.nan)
+    held = traj.extra.get("per_sample", {}).get("tau")
+    mode = 0 if not law else (1 if held is None else 2)
+    if held is not None:
+        tau[:] = held
     wrench, residual = np.full((n, m), np.nan), np.full((n, m), np.nan)
     sigma, energy = np.full((n, 2), np.nan), np.full(n, np.nan)
     qdd = np.full((n, nv), np.nan)
@@ -293,7 +349,7 @@ def diagnose(exp: Experiment, traj: Trajectory) -> dict[str, np.ndarray]:
         _chunk_terms(X[rows], chunk.M[rows], chunk.V[rows], chunk.J[rows], chunk.acc[rows],
                      chunk.R[rows], chunk.p[rows], chunk.logs[rows], chunk.J_hat[hat],
                      chunk.R_hat[hat], chunk.p_hat[hat], chunk.logs_hat[hat], chunk.g_hat[hat],
-                     c.layout, c.ref_p, law, arm.active, arm.passive,
+                     c.layout, c.ref_p, mode, arm.active, arm.passive,
                      np.ascontiguousarray(psi_d[out]), np.ascontiguousarray(psi_d_dot[out]),
                      *gains, chunk.A[rows], residual[out], tau[out], qdd[out], wrench[out],
                      energy[out])

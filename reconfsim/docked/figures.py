@@ -111,14 +111,31 @@ def reconfiguration_figures(run: dict, folder: Path) -> list[Path]:
     paths.append(folder / "fig7_torques.png")
     _torque_figure(t, run["tau"], active, joints, paths[-1])
 
-    fig, (ax,) = figure(1)
+    sensed = run.get("theta_sensed")
+    fig, axes = figure(1 if sensed is None else 2)
+    ax = axes[0]
     for i, n in enumerate(names):
         plot(ax, t, np.maximum(np.abs(psi_hat[:, i] - psi[:, i]), 1e-16), semilogy=True,
               label=n)
     lines(ax, t, [], [], "|psi_hat - psi| [m, rad]", "Estimator error, Eq. (13)")
-    ax.set_xlabel("t [s]")
+    if sensed is not None:  # a digital controller's encoders: what it read against the truth
+        theta = run["q"][:, active]
+        lines(axes[1], t, [sensed[:, k] - theta[:, k] for k in range(len(active))],
+              [joints[i] for i in active], "sensed - true theta [rad]",
+              "The encoders: quantization and noise the estimator and the law see")
+    axes[-1].set_xlabel("t [s]")
     paths.append(folder / "estimator_error.png")
     save(fig, paths[-1])
+
+    if "friction_force" in run:  # the joints' friction, each joint that has some
+        f = run["friction_force"]
+        rubbing = [i for i in range(f.shape[1]) if np.any(f[:, i] != 0.0)]
+        fig, (ax,) = figure(1)
+        lines(ax, t, [f[:, i] for i in rubbing], [joints[i] for i in rubbing],
+              "friction [N, N m]", "Joint friction, viscous + regularized Coulomb")
+        ax.set_xlabel("t [s]")
+        paths.append(folder / "friction.png")
+        save(fig, paths[-1])
 
     fig, (ax,) = figure(1)
     rows = run["constrained_directions"]

@@ -60,6 +60,13 @@ def trajectory_arrays(exp: Experiment, traj: Trajectory, diag: dict) -> dict[str
         arrays["psi_target"] = exp.psi_target
     if "psi_setpoint" in diag:
         arrays["psi_setpoint"] = diag["psi_setpoint"]  # psi_d(t) of the setpoint path
+    sensed = traj.extra.get("per_sample", {}).get("theta_sensed")
+    if sensed is not None and system.digital.sensors is not None:
+        arrays["theta_sensed"] = sensed  # what the digital controller read [rad or m]
+    if system.friction is not None:  # the joints' friction force f(q') [N, N m]
+        v = arrays["v"]
+        arrays["friction_force"] = np.array([system.friction.force(np.ascontiguousarray(row))
+                                             for row in v]) if len(v) else np.zeros((0, v.shape[1]))
     return arrays
 
 
@@ -110,6 +117,29 @@ def _tolerances(settings) -> dict[str, float | None]:
     return out
 
 
+def as_flown(exp: Experiment) -> dict:
+    """What of the controller as flown the run has (empty: the paper's continuous controller,
+    ideal sensors and motors, frictionless joints): the rate [Hz], the delay, the sensors, the
+    torque noise [N m] and the nonzero friction coefficients by joint [N s/m, N m s/rad; N, N m]."""
+    system, sc = exp.system, exp.scenario
+    out: dict[str, Any] = {}
+    if system.digital is not None:
+        d = system.digital
+        out.update({"control_rate_hz": d.rate, "delay": d.delay, "seed": d.seed})
+        if sc.sensors is not None:
+            out["sensors"] = {k: (v if not isinstance(v, float) or math.isfinite(v) else None)
+                              for k, v in sc.sensors.items()}
+        if sc.torque_noise:
+            out["torque_noise_Nm"] = dict(sc.torque_noise)
+    if system.friction is not None:
+        f, names = system.friction, exp.arm.joint_names
+        out["friction"] = {
+            "viscous": {names[i]: float(b) for i, b in enumerate(f.viscous) if b},
+            "coulomb": {names[i]: float(c) for i, c in enumerate(f.coulomb) if c},
+            "velocity_scale": f.velocity_scale}
+    return out
+
+
 def summarize(exp: Experiment, traj: Trajectory, diag: dict) -> dict[str, Any]:
     """The figures a run reports (SI units), for summary.json and the printed table."""
     sc, arm = exp.scenario, exp.arm
@@ -118,8 +148,12 @@ def summarize(exp: Experiment, traj: Trajectory, diag: dict) -> dict[str, Any]:
     out: dict[str, Any] = {
         "scenario": sc.name, "description": sc.description, "mode": sc.mode,
         "source": sc.source, "partial": traj.partial, "message": traj.message,
-        "duration_s": float(t[-1]), "samples": len(t), "integrator": sc.integrator,
-        "dt_s": sc.dt, **_tolerances(exp.settings),
+        "duration_s": float(t[-1]), "samples": len(t),
+        # a digital controller's plant is stepped by RK4 between its instants, whatever [sim]
+        "integrator": sc.integrator if exp.system.digital is None else "rk4",
+        "dt_s": sc.dt,
+        **(_tolerances(exp.settings) if exp.system.digital is None  # fixed-step RK4: none
+           else {"rtol": None, "atol": None, "max_step_s": None}),
         "steps": traj.steps, "rejected_steps": traj.rejected,
         "rhs_evaluations": traj.evaluations, "wall_s": traj.wall_s,
         "realtime_factor": float(t[-1] / traj.wall_s) if traj.wall_s > 0 else None,
@@ -133,6 +167,9 @@ def summarize(exp: Experiment, traj: Trajectory, diag: dict) -> dict[str, Any]:
         "limit_excursions": limit_excursions(exp, traj),
         "end_stop": traj.extra.get("end_stop"),
         "step_size_limit": traj.extra.get("step_size"),
+        **({"control_rate_limit": traj.extra["control_rate"]}
+           if "control_rate" in traj.extra else {}),
+        **({"as_flown": as_flown(exp)} if as_flown(exp) else {}),
     }
     if "clearance" in diag:
         from ..arm.collision import clearance_summary
@@ -214,6 +251,31 @@ def _decay_rate(t: np.ndarray, e: np.ndarray) -> float | None:
     return float(-np.polyfit(t[window], np.log(e[window]), 1)[0])
 
 
+def as_flown_text(f: dict) -> str:
+    """One line of what the run has of the controller as flown."""
+    parts = []
+    if "control_rate_hz" in f:
+        parts.append(f"digital {f['control_rate_hz']:g} Hz" + (" + 1 period delay"
+                                                            if f["delay"] else ""))
+    if "sensors" in f:
+        s = f["sensors"]
+        counts = sorted(set(s["resolution"].values()))
+        noise = max(s["noise"].values())
+        parts.append("encoders " + ("exact" if counts == [0.0] else
+                                    "/".join(f"{c:g}" for c in counts) + " counts")
+                     + (f", noise {noise:g}" if noise else "") + f", rate by {s['rate']}")
+    if "torque_noise_Nm" in f:
+        parts.append(f"torque noise {max(f['torque_noise_Nm'].values()):g} N m")
+    if "friction" in f:
+        fr = f["friction"]
+        parts.append("friction " + ", ".join(
+            [f"{j} {b:g} visc" for j, b in fr["viscous"].items()]
+            + [f"{j} {c:g} Coulomb" for j, c in fr["coulomb"].items()]))
+    if "seed" in f and ("sensors" in f or "torque_noise_Nm" in f):
+        parts.append(f"seed {f['seed']}")
+    return "; ".join(parts)
+
+
 def format_summary(s: dict[str, Any]) -> str:
     """A short plain-text table of a summary."""
     rows = [("scenario", s["scenario"]), ("simulated", f"{s['duration_s']:g} s, "
@@ -240,6 +302,8 @@ def format_summary(s: dict[str, Any]) -> str:
                  ("estimator |e|", f"{est['initial_error']:.2e} -> {est['final_error']:.2e}"),
                  ("min sigma", f"A_theta {s['min_sigma_A_theta']:.3f}, "
                   f"A_psi {s['min_sigma_A_psi']:.3f}")]
+    if s.get("as_flown"):
+        rows.append(("as flown", as_flown_text(s["as_flown"])))
     if s.get("limit_excursions"):
         rows.append(("JOINT LIMITS", "passed (active joints have no end stops): " + ", ".join(
             f"{k} by {v:.3g}" for k, v in s["limit_excursions"].items())))

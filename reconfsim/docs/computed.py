@@ -296,6 +296,57 @@ def _render_contacts(n: dict) -> str:
                       f"kept (`{n['stop_message']}`)."])
 
 
+def _flown(write: bool, docs: Path) -> dict:
+    """The digital controller's stable rates (the sampled loop, reconfsim.arm.sampled_loop) at
+    the stowed start and unfolded, an 80 Hz run that crosses the bound, and the Coulomb
+    friction's static balance (the runs tests/test_as_flown.py checks)."""
+    from .. import api, scenarios
+    from ..arm.sampled_loop import SampledLoop
+    from ..chain.stepping import simulate
+    from ..docked.experiment import prepare
+
+    exp = prepare(scenarios.load("unfold", ["sim.duration=40"]))
+    traj = simulate(exp.system, exp.x0, 40.0, exp.settings)
+    where = {}
+    for name, x in (("stowed", exp.x0), ("unfolded", traj.x[-1])):
+        loop = SampledLoop(exp.system, x)
+        where[name] = {"fast_pole_1_s": float(loop.continuous_poles().real.min()),
+                       "zoh_hz": loop.stable_above(), "delay_hz": loop.stable_above(delay=True),
+                       "difference_hz": loop.stable_above(rate="difference")}
+    crossing = api.run("unfold", ["control.rate=80"]).summary["control_rate_limit"]
+    # the first slide and the first twist the arm has (the canonical one's L1 and alpha1)
+    unit = exp.arm.description.unit
+    slide = next(n for n in exp.arm.passive_names if unit(n) == "m")
+    twist = next(n for n in exp.arm.passive_names if unit(n) == "rad")
+    forces = {slide: 0.5, twist: 0.3}  # [N], [N m]
+    kp = exp.system.law.kp[list(exp.arm.passive_names).index(slide)]
+    run = api.run("unfold", ["sim.duration=60", "friction.velocity_scale=1e-5"]
+                  + [f"friction.coulomb.{n}={f}" for n, f in forces.items()])
+    error = run.summary["final_error"]
+    return {**where, "crossing": crossing,
+            "coulomb": [{"name": n, "force": f, "error": error[n], "balance": -f / kp}
+                        for n, f in forces.items()]}
+
+
+def _render_flown(n: dict) -> str:
+    s, u, x = n["stowed"], n["unfolded"], n["crossing"]
+    (a, b) = n["coulomb"]
+    return "\n".join([
+        "| the unfold's loop | fastest pole | stable above: ZOH | ZOH + 1 period delay | rate "
+        "by difference |",
+        "| --- | --- | --- | --- | --- |",
+        *[f"| {name} | {w['fast_pole_1_s']:.1f} 1/s | {w['zoh_hz']:.1f} Hz | "
+          f"{w['delay_hz']:.1f} Hz | {w['difference_hz']:.1f} Hz |"
+          for name, w in (("stowed start", s), ("unfolded (40 s)", u))],
+        "",
+        f"`--set control.rate=80` starts stable and stops (exit 3) at t = {x['t_s']:g} s, where "
+        f"the unfolding loop needs {x['stable_above_hz']:.1f} Hz (spectral radius "
+        f"{x['spectral_radius']:.4f}). Coulomb friction of {a['force']:g} N on {a['name']} and "
+        f"{b['force']:g} N m on {b['name']} (v_s = 1e-5) leaves {a['name']} {a['error']:.4f} m "
+        f"and {b['name']} {b['error']:.4f} rad from their targets after 60 s, against the static "
+        f"balance -F_c / K_p = {a['balance']:g} m and {b['balance']:g} rad."])
+
+
 def _replay(write: bool, docs: Path) -> dict:
     """The unfold's last sample, shown by the browser replay: the picture's numbers are its
     configuration (the pixels are the browser's)."""
@@ -355,6 +406,7 @@ ITEMS: dict[str, tuple[Callable[[bool, Path], dict], Callable[[dict], str] | Non
     "a02": (_a02, _render_a02),
     "four_bar": (_four_bar, _render_four_bar),
     "mission": (_mission, _render_mission),
+    "flown": (_flown, _render_flown),
     "replay": (_replay, None),
 }
 

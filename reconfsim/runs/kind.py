@@ -82,8 +82,9 @@ class SimulatedRun(RunKind):
     ``exp.scenario.duration``): the docked arm's single run and a mechanism's."""
 
     def header(self, sc) -> str:
-        return (f"reconfsim: {sc.name} ({sc.source}): {sc.duration:g} s, {sc.integrator}, "
-                f"dt = {sc.dt:g} s")
+        rate = getattr(sc, "control_rate", None)  # a digital controller: RK4 between instants
+        method = sc.integrator if rate is None else f"digital control at {rate:g} Hz, rk4"
+        return f"reconfsim: {sc.name} ({sc.source}): {sc.duration:g} s, {method}, dt = {sc.dt:g} s"
 
     def warm_up(self, exp) -> None:
         exp.system.warm_up(exp.x0)

@@ -20,7 +20,20 @@ Schema (see README.md for the full example)::
     [control]    kp, kd: a number or a table per coordinate; printed_sign = false;
                  saturate = true (clip each motor at its URDF effort),
                  self_motion_damping = 3.0 [N m s/rad] (when the dock and closures leave the
-                 arm a self-motion, r < n: the joint damping of the motions that keep psi still)
+                 arm a self-motion, r < n: the joint damping of the motions that keep psi still),
+                 rate [Hz] (a digital controller: law and estimator sampled, torques held;
+                 absent: continuous), delay = false (one period of computation delay),
+                 seed = 0 (of the sensor and torque noise)
+    [sensors]    (needs control.rate) resolution = counts per revolution (revolute motors) or
+                 per metre (prismatic), a number or a table by motor (0: exact); noise = sigma
+                 [rad or m], a number or a table by motor; rate = "difference" | "filter",
+                 bandwidth [rad/s] (of "filter")
+    [actuators]  torque_noise = sigma [N m] (needs control.rate), viscous [N m s/rad], coulomb
+                 [N m]: each a number or a table by motor (the motors' friction)
+    [friction]   the unlocked passive joints' friction: viscous [N s/m, N m s/rad], coulomb
+                 [N, N m], each a number or a table by coordinate; velocity_scale [m/s, rad/s]
+                 of the Coulomb part's tanh (default 1e-4); over the URDF's <dynamics damping
+                 friction> (reconfsim.arm.friction)
     [estimator]  gain [1/s] (K_omega = gain I_r), initial_error = {...}
     [free]       kinetic_energy [J], psi_rate = {...} (the direction of the initial rates)
     [sim]        duration [s], integrator = "rk4" | "adaptive" | "radau", dt [s], rtol, atol,
@@ -50,6 +63,8 @@ from pathlib import Path
 from typing import Sequence
 
 from ..arm.control import SELF_MOTION_DAMPING
+from ..arm.digital import RATE_ESTIMATES
+from ..arm.friction import VELOCITY_SCALE
 from ..arm.dock import DIRECTIONS, check_counts, direction_rows
 from ..arm.description import CANONICAL, ArmDescription, check_roles, defaults_from
 from ..arm.model import default_model_path, xacro_defaults
@@ -57,7 +72,7 @@ from ..arm.obstacles import SIZES, Obstacle
 from ..chain.closures import KINDS, POINT_DIRECTIONS, WELD_DIRECTIONS
 from ..chain.stepping import INTEGRATORS
 from ..core.errors import ReconfsimError
-from ..core.validation import (Choice, Either, Fields, Flag, Groups, Number, Numbers,
+from ..core.validation import (Choice, Either, Fields, Flag, Groups, Integer, Number, Numbers,
                                NumberTable, Strings, Subset, Table, Tables, Text, show)
 from .model_file import read_model_file
 
@@ -115,6 +130,15 @@ THETA = Either(Numbers(Number((-100.0, 100.0))), NumberTable(Number((-100.0, 100
 PSI = PsiTable(Number((-100.0, 100.0)))                       # [m, rad]; likewise
 GAIN = Number((0.0, 1e6))                 # kp [N/m, N m/rad], kd [N s/m, N m s/rad], [1/s]
 GAINS = Either(GAIN, PsiTable(GAIN))      # one for every unlocked coordinate, or by name
+
+
+def per_motor(item: Number) -> Either:
+    """One number for every motor, or a table by motor joint name."""
+    return Either(item, NumberTable(item, "unknown motor"))
+
+
+# Friction coefficients [N s/m, N m s/rad] and [N, N m]: 1e4 times a harmonic drive's are allowed
+FRICTION = Number((0.0, 1e4))
 # The [sim] table of every kind of scenario (a mission's has no duration and no
 # drift_compensation)
 SIM = Table({
@@ -149,7 +173,18 @@ SCHEMA = Table({
                      "speed_limit": Either(Number((0.0, 1e3)),                 # [m/s, rad/s]
                                            PsiTable(Number((0.0, 1e3))))}),   # and > 0
     "control": Table({"kp": GAINS, "kd": GAINS, "printed_sign": Flag(), "saturate": Flag(),
-                      "self_motion_damping": Number((0.0, 1e6))}),         # [N m s/rad]
+                      "self_motion_damping": Number((0.0, 1e6)),           # [N m s/rad]
+                      "rate": Number((1e-2, 1e5), positive=True),           # [Hz]
+                      "delay": Flag(), "seed": Integer(0)}),
+    "sensors": Table({"resolution": per_motor(Number((0.0, 1e12))),  # counts per rev or per m
+                      "noise": per_motor(Number((0.0, 1.0))),         # [rad, m]
+                      "rate": Choice(RATE_ESTIMATES),
+                      "bandwidth": Number((1e-3, 1e9), positive=True)}),   # [rad/s]
+    "actuators": Table({"torque_noise": per_motor(Number((0.0, 1e4))),     # [N m]
+                        "viscous": per_motor(FRICTION), "coulomb": per_motor(FRICTION)}),
+    "friction": Table({"viscous": Either(FRICTION, PsiTable(FRICTION)),
+                       "coulomb": Either(FRICTION, PsiTable(FRICTION)),
+                       "velocity_scale": Number((1e-9, 1.0), positive=True)}),  # [m/s, rad/s]
     "estimator": Table({"gain": GAIN,
                         "initial_error": PsiTable(Number((-10.0, 10.0)))}),   # [m, rad]
     "free": Table({"kinetic_energy": Number((1e-12, 1e3)),   # [J]; the paper's K0 = 3.2e-2 J
@@ -186,6 +221,13 @@ class Scenario:
         closures: further closures after the dock, each a dict (name, frame, to, kind,
             directions), held where they are at the initial configuration.
         obstacles: :class:`reconfsim.arm.obstacles.Obstacle` s in B (``[[obstacle]]``).
+        control_rate: the digital controller's rate [Hz]; None: continuous; control_delay:
+            one period of computation delay; seed: of the noise.
+        sensors: None (the true theta, theta'), or {"resolution", "noise"} by motor [counts
+            per rev or per m, rad or m], "rate", "bandwidth" [rad/s].
+        torque_noise: sigma by motor [N m] (empty: none).
+        friction: {"viscous", "coulomb"}: by passive label (unlocked) and by motor joint name,
+            the values given (the others keep the URDF's); "velocity_scale" [m/s, rad/s].
         on_collision: "warn" (contacts are reported) or "stop" (the run also stops, partial).
         waypoints: intermediate setpoints, each a full psi dict of the unlocked coordinates
             (a coordinate left out holds its previous value); speed_limit: per unlocked
@@ -226,6 +268,13 @@ class Scenario:
     obstacles: tuple = ()
     arm: ArmDescription = CANONICAL
     arm_urdf: str | None = field(default=None, repr=False)
+    control_rate: float | None = None
+    control_delay: bool = False
+    seed: int = 0
+    sensors: dict | None = None
+    torque_noise: dict = field(default_factory=dict)
+    friction: dict = field(default_factory=lambda: {"viscous": {}, "coulomb": {},
+                                                    "velocity_scale": VELOCITY_SCALE})
 
     @property
     def unlocked_names(self) -> tuple[str, ...]:
@@ -282,6 +331,18 @@ def from_dict(raw: dict, src: str, default_name: str = "scenario",
     initial_error = {**{n: 0.0 for n in unlocked}, **est.read("initial_error", {}, unlocked)}
     kinetic_energy, psi_rate = _free(top.table("free"), mode, unlocked, arm)
     sim = _sim(top.table("sim"), mode)
+    flown = _as_flown(top, control, mode, unlocked, arm)
+    rate = flown["control_rate"]
+    for key in ("rtol", "atol", "max_step"):
+        if rate is not None and sim[key] is not None:
+            raise ReconfsimError.at(src, f"sim.{key}", "not used with control.rate: the plant "
+                                    "is stepped by RK4 between the controller's instants (its "
+                                    "step follows the plant's poles)")
+    if rate is not None and rate * sim["dt"] > MAX_STEPS_PER_SAMPLE:
+        raise ReconfsimError.at(src, "control.rate", f"{flown['control_rate']:g} Hz gives "
+                                f"{flown['control_rate'] * sim['dt']:.3g} controller periods per "
+                                f"sample of sim.dt = {sim['dt']:g} s; allowed: at most "
+                                f"{MAX_STEPS_PER_SAMPLE} (lower the rate or sim.dt)")
     rows = direction_rows(top.table("dock").get("directions", list(DIRECTIONS)), src)
     closures = _closures(top)
     check_counts(len(arm.active), len(unlocked),
@@ -295,7 +356,62 @@ def from_dict(raw: dict, src: str, default_name: str = "scenario",
         estimator_gain=gain, initial_error=initial_error, kinetic_energy=kinetic_energy,
         psi_rate=psi_rate, directions=tuple(DIRECTIONS[i] for i in rows),
         on_collision=on_collision, waypoints=waypoints, speed_limit=speed_limit,
-        closures=closures, obstacles=read_obstacles(top), arm=arm, arm_urdf=arm_urdf, **sim)
+        closures=closures, obstacles=read_obstacles(top), arm=arm, arm_urdf=arm_urdf,
+        **flown, **sim)
+
+
+def _as_flown(top: Fields, control: Fields, mode: str, unlocked: tuple[str, ...],
+              arm: ArmDescription) -> dict:
+    """The controller's rate, the sensors, the actuators and the joints' friction
+    (``[control]`` rate, delay and seed; ``[sensors]``, ``[actuators]``, ``[friction]``)."""
+    src = top.src
+    rate = control.read("rate") if "rate" in control else None
+    sensors, actuators, friction = (top.table(k) for k in ("sensors", "actuators", "friction"))
+    if mode == "free":
+        for key, where in (("control", top), ("sensors", top), ("torque_noise", actuators)):
+            if key in where:
+                name = key if where is top else f"actuators.{key}"
+                raise ReconfsimError.at(src, name, "not used in mode 'free' (no controller)")
+    if rate is None:
+        for name, key, where in (("sensors", "sensors", top),
+                                 ("actuators.torque_noise", "torque_noise", actuators),
+                                 ("control.delay", "delay", control),
+                                 ("control.seed", "seed", control)):
+            if key in where:
+                raise ReconfsimError.at(src, name, "needs control.rate: sensors and noise are "
+                                        "read at a digital controller's sampling instants")
+    read_sensors = None
+    if "sensors" in top:
+        read_sensors = {"resolution": per_coordinate_or(sensors, "resolution", arm.active, 0.0),
+                        "noise": per_coordinate_or(sensors, "noise", arm.active, 0.0),
+                        "rate": sensors.read("rate", "difference"),
+                        "bandwidth": (sensors.read("bandwidth") if "bandwidth" in sensors
+                                      else math.inf)}
+        if read_sensors["rate"] == "filter" and "bandwidth" not in sensors:
+            raise ReconfsimError.at(src, "sensors.bandwidth", "required with rate = \"filter\": "
+                                    "the filter's bandwidth [rad/s]")
+        if read_sensors["rate"] != "filter" and "bandwidth" in sensors:
+            raise ReconfsimError.at(src, "sensors.bandwidth", "only with rate = \"filter\"")
+    torque_noise = (per_coordinate_or(actuators, "torque_noise", arm.active, 0.0)
+                    if "torque_noise" in actuators else {})
+    coefficients = {}
+    for key in ("viscous", "coulomb"):
+        coefficients[key] = {**(per_coordinate(friction, key, unlocked) if key in friction
+                                else {}),
+                             **(per_coordinate(actuators, key, arm.active) if key in actuators
+                                else {})}
+    return {"control_rate": rate, "control_delay": control.read("delay", False),
+            "seed": control.read("seed", 0), "sensors": read_sensors,
+            "torque_noise": torque_noise,
+            "friction": {**coefficients,
+                         "velocity_scale": friction.read("velocity_scale", VELOCITY_SCALE)}}
+
+
+def per_coordinate_or(fields: Fields, key: str, names: Sequence[str], default: float) -> dict:
+    """:func:`per_coordinate` with every name present (``default`` where a table leaves one out
+    or the key is absent)."""
+    given = per_coordinate(fields, key, tuple(names)) if key in fields else {}
+    return {n: given.get(n, default) for n in names}
 
 
 def read_arm(top: Fields, folder: Path) -> tuple[ArmDescription, str | None, dict]:

@@ -1,5 +1,6 @@
 """A study's figures: a heatmap per metric over two grid keys, or a scatter matrix of the
-metrics against the varied keys (PNG files, written atomically)."""
+metrics against the varied keys and, for random draws (a Monte Carlo study), a histogram of
+each metric (PNG files, written atomically)."""
 
 from __future__ import annotations
 
@@ -31,7 +32,61 @@ def sweep_figures(study, cols: dict, folder: Path) -> list[Path]:
         return []
     if len(study.grid) == 2 and not study.random:
         return [heatmap(study, cols, m, folder / f"heatmap_{m}.png") for m in names]
-    return [_scatter_matrix(study, cols, names, numeric, folder / "scatter_matrix.png")]
+    out = [_scatter_matrix(study, cols, names, numeric, folder / "scatter_matrix.png")]
+    if study.random:
+        out.append(histograms(study, cols, names, folder / "histograms.png"))
+    return out
+
+
+def spread(cols: dict, metrics=SWEEP_METRICS) -> dict[str, dict]:
+    """Per metric over the points that completed: count, mean, std, min, the 5th, 50th and 95th
+    percentiles and max (SI units, as the metric)."""
+    ok = np.array([s == "ok" for s in cols.get("status", [])], dtype=bool)
+    out = {}
+    for m in metrics:
+        if m not in cols or not ok.any():
+            continue
+        x = _finite_or_nan(cols[m])[ok]
+        x = x[np.isfinite(x)]
+        if len(x):
+            p5, p50, p95 = np.percentile(x, [5, 50, 95])
+            out[m] = {"n": int(len(x)), "mean": float(x.mean()), "std": float(x.std(ddof=1))
+                      if len(x) > 1 else 0.0, "min": float(x.min()), "p5": float(p5),
+                      "median": float(p50), "p95": float(p95), "max": float(x.max())}
+    return out
+
+
+def histograms(study, cols: dict, metrics: list[str], path: Path) -> Path:
+    """A histogram per metric over the completed points, its mean and the 5-95 % band marked."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    stats = spread(cols, metrics)
+    shown = [m for m in metrics if m in stats and stats[m]["max"] > stats[m]["min"]]  # varied
+    fig = Figure(figsize=(3.2 * max(1, len(shown)), 2.8), dpi=DPI)
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, max(1, len(shown)), squeeze=False)[0]
+    ok = np.array([s == "ok" for s in cols["status"]])
+    for ax, m in zip(axes, shown):
+        x = _finite_or_nan(cols[m])[ok]
+        x = x[np.isfinite(x)]
+        st = stats[m]
+        ax.hist(x, bins=min(20, max(5, len(x) // 5)), color="C0", alpha=0.8)
+        ax.axvline(st["mean"], color="k", lw=1.0, label=f"mean {st['mean']:.4g}")
+        ax.axvspan(st["p5"], st["p95"], color="C1", alpha=0.15, label="5-95 %")
+        ax.set_xlabel(m if st["n"] == int(ok.sum()) else f"{m} ({st['n']} of {int(ok.sum())} "
+                      "have one)", fontsize=8)
+        ax.tick_params(labelsize=7)
+        ax.legend(fontsize=7)
+        ax.grid(True, alpha=0.3)
+    axes[0].set_ylabel("points", fontsize=8)
+    failed = int((~ok).sum())
+    fig.suptitle(f"{study.name}: {int(ok.sum())} draws" + (f" ({failed} failed or partial, "
+                                                            "not shown)" if failed else ""),
+                 fontsize=10)
+    fig.tight_layout()
+    save(fig, path)
+    return path
 
 
 def stop_label(status: str, message: str) -> str:
@@ -40,7 +95,8 @@ def stop_label(status: str, message: str) -> str:
     head = (message or "").split(":")[0].strip()
     if head == "end stop":
         return "end stop\n" + message.split(": ", 1)[1].split(" ")[0]
-    for key, label in (("step size", "step size"), ("contact", "contact"),
+    for key, label in (("step size", "step size"), ("control rate", "control rate"),
+                       ("contact", "contact"),
                        ("singular", "singular"), ("interrupted", "interrupted")):
         if key in (message or "").lower()[:80]:
             return label

@@ -14,13 +14,15 @@ a mission's ``phase[N].KEY``, a mechanism's ``sim.*``); unknown keys are errors:
     count = 20
     seed = 1
     "model.tube_density" = { low = 0.5, high = 2.0, scale = "log" }   # or "linear"
+    "control.seed" = { low = 0, high = 1000000, scale = "integer" }  # a noise seed
     [mark]                           # optional: a point marked on the figures
     "control.kp" = 5.0
     label = "paper"
 
 With both [grid] and [random], every grid point is combined with every random draw. The draws
 are ``numpy.random.default_rng(seed)`` uniforms in the order the keys are written, mapped to
-[low, high] linearly or in log space. A point is a list of ``--set`` strings; its scenario is
+[low, high] linearly or in log space, or to the integers low..high (each equally likely: a
+Monte Carlo study's noise seeds). A point is a list of ``--set`` strings; its scenario is
 loaded exactly as ``run --scenario SCENARIO --set <set> --set <point>`` would load it.
 """
 
@@ -38,7 +40,7 @@ from ..core.errors import ReconfsimError
 from ..core.validation import (Choice, Fields, Integer, Key, Number, NumberTable, Strings, Table,
                                Tables, Text, one_of, read_toml, show)
 
-SCALES = ("linear", "log")
+SCALES = ("linear", "log", "integer")
 # A bound that keeps a study's table in memory (a row is ~1 kB) and its resolution quick.
 MAX_POINTS = 1_000_000
 MAX_NAME = 100          # characters of a study's name (it names the default result folder)
@@ -255,12 +257,21 @@ def _random(rnd: Fields, grid: dict, names) -> tuple[int | None, int, dict]:
         where = f"random.{key}"
         kind = _schema_kind(src, where, key, names)
         drawn = RANGE.open(src, where, table)
-        if float not in kind.types:
-            raise ReconfsimError.at(src, where, "draws numbers: the key must be numeric")
-        lo, hi = (_required(drawn, k) for k in ("low", "high"))
-        if isinstance(kind, LoaderKey):  # numeric: the loader takes a number there
-            kind.check_type(src, f"{where}.low", float(lo))
         scale = drawn.read("scale", "linear")
+        drawn_type = int if scale == "integer" else float
+        if drawn_type not in kind.types:
+            raise ReconfsimError.at(src, where, "draws integers: the key must take an integer"
+                                    if scale == "integer" else
+                                    "draws numbers: the key must be numeric")
+        lo, hi = (_required(drawn, k) for k in ("low", "high"))
+        if scale == "integer":
+            for name, bound in (("low", lo), ("high", hi)):
+                if not float(bound).is_integer():
+                    raise ReconfsimError.at(src, f"{where}.{name}", f"must be an integer for "
+                                            f"scale = \"integer\", got {bound:g}")
+            lo, hi = int(lo), int(hi)
+        if isinstance(kind, LoaderKey):  # numeric: the loader takes a number there
+            kind.check_type(src, f"{where}.low", drawn_type(lo))
         if lo > hi:
             raise ReconfsimError.at(src, where, f"low must be <= high, got low = {lo:g}, "
                                     f"high = {hi:g}")
@@ -353,6 +364,8 @@ def points(study: Study) -> list[dict[str, Any]]:
         for (key, (lo, hi, scale)), x in zip(study.random.items(), row):
             if scale == "log":
                 draw[key] = float(math.exp(math.log(lo) + x * (math.log(hi) - math.log(lo))))
+            elif scale == "integer":  # x in [0, 1): each of the hi - lo + 1 integers alike
+                draw[key] = min(hi, lo + int(math.floor(x * (hi - lo + 1))))
             else:
                 draw[key] = float(lo + x * (hi - lo))
         draws.append(draw)

@@ -477,6 +477,8 @@ def sweep(spec: str, out: Path | None = None, scheduler: str | None = None,
     from . import figures as sweep_figures
 
     sweep_figures.sweep_figures(study, cols, out / "figures")
+    if study.random:  # draws: the spread of each metric
+        summary["spread"] = sweep_figures.spread(cols)
     summary["wall_s"] = time.perf_counter() - start
     write_json(out / "summary.json", summary)
     return summary
@@ -509,6 +511,9 @@ def format_summary(s: dict) -> str:
              f"workers ({s['scheduler']})",
              f"  wall time   {s['wall_s']:.1f} s (start-up {s['startup_s']:.1f} s, points "
              f"{s['compute_wall_s']:.1f} s)"]
+    for metric, st in (s.get("spread") or {}).items():
+        lines.append(f"  spread      {metric}: mean {st['mean']:.4g}, std {st['std']:.3g}, "
+                     f"5-95 % [{st['p5']:.4g}, {st['p95']:.4g}] ({st['n']} points)")
     if s.get("worker_peak_rss_mb") is not None:
         lines.append(f"  memory      peak RSS {s['client_peak_rss_mb']:.0f} MiB here, "
                      f"{s['worker_peak_rss_mb']:.0f} MiB in the largest worker")
