@@ -57,8 +57,12 @@ class JointFriction:
         return bool(np.any(self.viscous) or np.any(self.coulomb))
 
     def force(self, v: np.ndarray) -> np.ndarray:
-        """f(v) (nv,) [N, N m]."""
+        """f(v) (nv,) [N, N m]: one compiled call (the right-hand side's)."""
         return friction_force(v, self.viscous, self.coulomb, self.velocity_scale)
+
+    def forces(self, V: np.ndarray) -> np.ndarray:
+        """f at every row of V (N, nv) [N, N m], as one array expression (the results')."""
+        return -self.viscous * V - self.coulomb * np.tanh(V / self.velocity_scale)
 
     @classmethod
     def of_model(cls, model, velocity_scale: float = VELOCITY_SCALE) -> "JointFriction":

@@ -141,13 +141,18 @@ class StepSizeMonitor:
         dt: the RK4 step [s].
         system: the system, for its tangent space (:func:`tangent_basis`); None: all of x.
         name: what the step is called in the error message; advice: what it says to do.
+        choose: when the stepper picks its step from the poles (a digital controller's plant
+            steps): dt = choose(the bound [s], its pole [1/s], t [s]) at every check (it may
+            raise); None: dt is fixed.
     """
 
     def __init__(self, rhs: Callable[[np.ndarray], np.ndarray], dt: float, system=None,
                  name: str = "sim.dt",
-                 advice: str = "use sim.dt <= that bound or sim.integrator = \"radau\""):
+                 advice: str = "use sim.dt <= that bound or sim.integrator = \"radau\"",
+                 choose: Callable[[float, complex, float], float] | None = None):
         self.rhs, self.dt, self.system, self.name = rhs, dt, system, name
         self.advice = advice
+        self.choose = choose
         self.next_t = 0.0
         self.checks = 0
         self.h_max, self.pole = math.inf, 0j
@@ -171,8 +176,11 @@ class StepSizeMonitor:
              "pole_im_1_s": pole.imag})
 
     def check(self, x: np.ndarray, t: float) -> None:
-        """Raise StepSizeError if dt is outside RK4's region at x; schedule the next check."""
+        """Raise StepSizeError if dt is outside RK4's region at x; schedule the next check.
+        With ``choose``, dt is first set from the bound found here."""
         self.h_max, self.pole = self.bound(x, t)
+        if self.choose is not None:
+            self.dt = self.choose(self.h_max, self.pole, t)
         self.checks += 1
         if self.dt > self.h_max:
             raise self.error(t, self.h_max, self.pole)

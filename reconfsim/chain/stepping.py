@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import time
+from functools import partial
 from dataclasses import dataclass, field
 from typing import Callable, Protocol
 
@@ -172,7 +173,9 @@ def simulate(system: System, x0: np.ndarray, duration: float,
         monitor = StepSizeMonitor(system.rhs, digital_step(period, dt), system,
                                   name="the RK4 step between the controller's instants",
                                   advice="the plant's own poles moved faster than its checks "
-                                  "(a stiff friction: raise friction.velocity_scale)")
+                                  "(a stiff friction: raise friction.velocity_scale)",
+                                  # the plant step follows the plant's own poles (a friction's)
+                                  choose=partial(plant_step, period, dt))
         rate_monitor = system.rate_monitor()
     else:
         monitor = StepSizeMonitor(system.rhs, dt, system) if settings.method == "rk4" else None
@@ -183,8 +186,6 @@ def simulate(system: System, x0: np.ndarray, duration: float,
     try:
         system.warm_up(x0)
         start = time.perf_counter()
-        if period is not None:  # the plant's own stiffness (friction) may need a shorter step
-            monitor.dt = plant_step(monitor, period, dt, x0, 0.0)
         if monitor is not None:
             monitor.check(x0, 0.0)
         if rate_monitor is not None:
@@ -207,8 +208,6 @@ def simulate(system: System, x0: np.ndarray, duration: float,
             if system.monitor is not None:  # at every sample: a run it stops ends at the first
                 system.monitor(x, t[i])     # sample that shows what it found (e.g. a contact)
             if monitor is not None and t[i] >= monitor.next_t:
-                if period is not None:  # a digital run's plant step follows the plant's poles
-                    monitor.dt = plant_step(monitor, period, dt, x, t[i])
                 monitor.check(x, t[i])
             if rate_monitor is not None and t[i] >= rate_monitor.next_t:
                 rate_monitor.check(x, t[i])
@@ -414,11 +413,9 @@ def digital_step(period: float, dt: float, plant_bound: float = math.inf) -> flo
 MAX_PLANT_STEPS = 1000
 
 
-def plant_step(monitor: StepSizeMonitor, period: float, dt: float, x: np.ndarray,
-               t: float) -> float:
-    """:func:`digital_step` at state x, time t [s] for the plant's poles there; raises
+def plant_step(period: float, dt: float, bound: float, pole: complex, t: float) -> float:
+    """:func:`digital_step` for the plant's RK4 bound [s] and pole [1/s] at time t [s]; raises
     StepSizeError when that step is below 1 / :data:`MAX_PLANT_STEPS` of the period or sample."""
-    bound, pole = monitor.bound(x, t)
     h = digital_step(period, dt, bound)
     if h < min(period, dt) / MAX_PLANT_STEPS:
         raise StepSizeError(

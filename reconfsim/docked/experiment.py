@@ -142,7 +142,6 @@ def prepare(sc: Scenario, check_rate: bool = True) -> Experiment:
     if system.digital is not None and check_rate:
         from ..arm.sampled_loop import check_initial_rate
 
-        system.warm_up(x0)
         check_initial_rate(src, system, x0)
     clearance = Clearance(arm)
     if sc.on_collision == "stop":

@@ -64,9 +64,7 @@ def trajectory_arrays(exp: Experiment, traj: Trajectory, diag: dict) -> dict[str
     if sensed is not None and system.digital.sensors is not None:
         arrays["theta_sensed"] = sensed  # what the digital controller read [rad or m]
     if system.friction is not None:  # the joints' friction force f(q') [N, N m]
-        v = arrays["v"]
-        arrays["friction_force"] = np.array([system.friction.force(np.ascontiguousarray(row))
-                                             for row in v]) if len(v) else np.zeros((0, v.shape[1]))
+        arrays["friction_force"] = system.friction.forces(arrays["v"])
     return arrays
 
 
@@ -169,7 +167,7 @@ def summarize(exp: Experiment, traj: Trajectory, diag: dict) -> dict[str, Any]:
         "step_size_limit": traj.extra.get("step_size"),
         **({"control_rate_limit": traj.extra["control_rate"]}
            if "control_rate" in traj.extra else {}),
-        **({"as_flown": as_flown(exp)} if as_flown(exp) else {}),
+        **({"as_flown": flown} if (flown := as_flown(exp)) else {}),
     }
     if "clearance" in diag:
         from ..arm.collision import clearance_summary

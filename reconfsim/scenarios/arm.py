@@ -298,8 +298,8 @@ def per_coordinate(fields: Fields, key: str, names: tuple[str, ...]) -> dict:
 
 
 def gains(fields: Fields, key: str, names: tuple[str, ...], default: float) -> dict:
-    """A gain ``key`` (kp, kd) by unlocked coordinate; a coordinate not given keeps
-    ``default``."""
+    """A value ``key`` by name (a gain kp, kd by unlocked coordinate; an encoder's resolution
+    by motor), one number or a table; a name not given keeps ``default``."""
     given = per_coordinate(fields, key, names) if key in fields else {}
     return {**{n: default for n in names}, **given}
 
@@ -382,8 +382,8 @@ def _as_flown(top: Fields, control: Fields, mode: str, unlocked: tuple[str, ...]
                                         "read at a digital controller's sampling instants")
     read_sensors = None
     if "sensors" in top:
-        read_sensors = {"resolution": per_coordinate_or(sensors, "resolution", arm.active, 0.0),
-                        "noise": per_coordinate_or(sensors, "noise", arm.active, 0.0),
+        read_sensors = {"resolution": gains(sensors, "resolution", arm.active, 0.0),
+                        "noise": gains(sensors, "noise", arm.active, 0.0),
                         "rate": sensors.read("rate", "difference"),
                         "bandwidth": (sensors.read("bandwidth") if "bandwidth" in sensors
                                       else math.inf)}
@@ -392,7 +392,7 @@ def _as_flown(top: Fields, control: Fields, mode: str, unlocked: tuple[str, ...]
                                     "the filter's bandwidth [rad/s]")
         if read_sensors["rate"] != "filter" and "bandwidth" in sensors:
             raise ReconfsimError.at(src, "sensors.bandwidth", "only with rate = \"filter\"")
-    torque_noise = (per_coordinate_or(actuators, "torque_noise", arm.active, 0.0)
+    torque_noise = (gains(actuators, "torque_noise", arm.active, 0.0)
                     if "torque_noise" in actuators else {})
     coefficients = {}
     for key in ("viscous", "coulomb"):
@@ -405,13 +405,6 @@ def _as_flown(top: Fields, control: Fields, mode: str, unlocked: tuple[str, ...]
             "torque_noise": torque_noise,
             "friction": {**coefficients,
                          "velocity_scale": friction.read("velocity_scale", VELOCITY_SCALE)}}
-
-
-def per_coordinate_or(fields: Fields, key: str, names: Sequence[str], default: float) -> dict:
-    """:func:`per_coordinate` with every name present (``default`` where a table leaves one out
-    or the key is absent)."""
-    given = per_coordinate(fields, key, tuple(names)) if key in fields else {}
-    return {n: given.get(n, default) for n in names}
 
 
 def read_arm(top: Fields, folder: Path) -> tuple[ArmDescription, str | None, dict]:
