@@ -17,10 +17,12 @@ Commands:
       reconfsim beside MuJoCo, Drake and Pinocchio's constraintDynamics: accuracy and cost.
   docs [--check] [--measure]
       In a checkout: regenerate (or check) README's and docs/' generated figures and tables.
-  plan --scenario NAME|FILE [--write FILE.toml] [--margin NAME=VALUE ...]
+  plan --scenario NAME|FILE [--write FILE.toml] [--margin NAME=VALUE ...] [--time-optimal]
        [--dock-region x=LO:HI,y=LO:HI,z=LO:HI] [--dock-step M] [--no-dock-search]
+       [--figure FILE.png] [--max-speed JOINT=VALUE ...]
       Margins along the scenario's path before moving; a path or a dock that keeps them
-      (exit 1 if none does).
+      (exit 1 if none does); with --time-optimal, the fastest timing of those paths at the
+      motors' limits (--write then writes it, timed, with its feedforward).
 
 Exit codes: 0 done; 1 an internal error (one line naming the phase; --debug prints the
 traceback); 2 bad input, checked before anything is simulated (nothing written); 3 the run
@@ -118,6 +120,14 @@ def _parser() -> argparse.ArgumentParser:
     plan.add_argument("--dock-region", metavar="x=LO:HI,...", help="dock positions searched [m]")
     plan.add_argument("--dock-step", metavar="M", help="grid step of the dock search [m]")
     plan.add_argument("--no-dock-search", action="store_true")
+    plan.add_argument("--time-optimal", action="store_true",
+                      help="time the paths at the motors' limits (TOPP-RA); --write writes the "
+                           "fastest with its feedforward")
+    plan.add_argument("--figure", type=Path, metavar="FILE.png",
+                      help="with --time-optimal: draw the timing (s(t), s'(s), the torques)")
+    plan.add_argument("--max-speed", action="append", default=[], metavar="JOINT=VALUE",
+                      help="with --time-optimal: a joint's speed limit below its URDF velocity "
+                           "[rad/s, m/s]")
     return p
 
 
@@ -153,7 +163,8 @@ def main(argv: list[str] | None = None) -> int:
             from .planning import report as plan_report
 
             return plan_report.plan_command(args.scenario, args.set, args.margin, args.dock_region,
-                                        args.dock_step, args.write, not args.no_dock_search)
+                                        args.dock_step, args.write, not args.no_dock_search,
+                                        args.time_optimal, args.figure, args.max_speed)
         if args.command == "sweep":
             from .studies import sweep
 

@@ -58,6 +58,10 @@ def test_20_ms_gives_the_figures_of_5_ms(name):
     for group in ("peak_passive_speed", "final_psi"):
         for joint, value in a[group].items():
             assert b[group][joint] == pytest.approx(value, rel=1e-3, abs=1e-8), (group, joint)
+    if name == "unfold":  # the reference plan --time-optimal compares with
+        from reconfsim.planning.time_optimal import PD_UNFOLD_SETTLING_S
+
+        assert b["settling_time_s"] == pytest.approx(PD_UNFOLD_SETTLING_S, abs=0.02 + 1e-9)
     for key in TIMES:
         x, y = _get(a, key), _get(b, key)
         assert (x is None) == (y is None), key

@@ -23,7 +23,7 @@ import pinocchio as pin
 from ..chain.dynamics import ClosedChainDynamics, slot_acceleration
 from ..chain.stepping import EndStopError, outside_range
 from ..core.errors import SingularConfigurationError
-from .control import PINV_RCOND, SELF_MOTION_DAMPING
+from .control import PINV_RCOND, SELF_MOTION_DAMPING, feedforward_force
 from .digital import DigitalControl, Sampler
 from .dock import DockConstraint, singular_values
 from .friction import JointFriction
@@ -47,6 +47,11 @@ class ControlLaw:
             :func:`reconfsim.arm.control.self_motion_damping`).
         path: a setpoint psi_d(t), psi_d'(t) ending at psi_d (e.g. a
             :class:`reconfsim.arm.setpoint.QuinticPath`); None: a step to psi_d at t = 0.
+        feedforward: (the motors' torque on the path (n_a,) [N m], theta order, gravity's share
+            included, and its generalized force on psi (k,)) at t [s], or None when it is over:
+            compensated by the law in place of its gravity term, before the clip
+            (:func:`reconfsim.arm.control.feedforward_force`; a timed path's,
+            :meth:`reconfsim.arm.setpoint.TimedPath.feedforward`; needs r = n); None: none.
     """
 
     psi_d: np.ndarray
@@ -57,6 +62,7 @@ class ControlLaw:
     effort: np.ndarray | None = None
     self_motion_damping: float = SELF_MOTION_DAMPING
     path: Callable[[float], tuple[np.ndarray, np.ndarray]] | None = None
+    feedforward: Callable[[float], tuple[np.ndarray, np.ndarray]] | None = None
 
 
 class ClosedLoop:
@@ -108,6 +114,7 @@ class ClosedLoop:
             self.step_setpoint = (law.psi_d, np.zeros(self.k))
         # the right-hand side depends on t only through a setpoint path
         self.timed = law is not None and law.path is not None
+        self.feedforward = None if law is None else law.feedforward
         self.evaluations = 0
         self.monitor: Callable[[np.ndarray, float], None] | None = None  # e.g. a contact stop
         self.held_tau = np.zeros(self.nv)
@@ -129,20 +136,28 @@ class ClosedLoop:
         return x[self._q_hat_index]  # one gather: theta from q, psi from psi_hat
 
     # --- controller and estimator -------------------------------------------------------------
-    def _gather_estimate(self, x: np.ndarray):
-        """(the closures' slots, G) at q_hat: what the controller can compute."""
+    def _gather_estimate(self, x: np.ndarray, t: float = 0.0):
+        """(the closures' slots, G) at q_hat: what the controller can compute; while the law's
+        feedforward lasts (at t [s]), its generalized force in place of G: the torques on the
+        path, gravity's share included (the law compensates either the same way)."""
         model, data = self.arm.model, self._data_hat
         q_hat = self.q_hat(x)
         pin.computeJointJacobians(model, data, q_hat)
         hat = self.constraint.gather_pose(data, self._hat)
         g_hat = (pin.computeGeneralizedGravity(model, data, q_hat) if self.has_gravity
                  else self._zero_tau)
+        ff = None if self.feedforward is None else self.feedforward(t)
+        if ff is not None:  # in place of G while it lasts: it holds gravity's share
+            c = self.constraint
+            A_hat = estimate_rows(hat.J, hat.R, hat.p, hat.logs, c.layout, c.ref_p)[0]
+            g_hat = feedforward_force(A_hat, *ff, self.arm.active, self.arm.passive, self.nv)
         return hat, g_hat
 
-    def estimate_terms(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def estimate_terms(self, x: np.ndarray, t: float = 0.0
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(A (r x nv), Phi (r,), G (nv,)) at q_hat: the closures' stacked rows and residual
-        and gravity, as the controller computes them."""
-        hat, g_hat = self._gather_estimate(x)
+        and gravity (with the feedforward at t [s]), as the controller computes them."""
+        hat, g_hat = self._gather_estimate(x, t)
         A_hat, phi_hat = estimate_rows(hat.J, hat.R, hat.p, hat.logs, self.constraint.layout,
                                        self.constraint.ref_p)
         return A_hat, phi_hat, g_hat
@@ -156,7 +171,7 @@ class ClosedLoop:
         if self.law is None:
             return self._zero_tau, np.zeros(0)
         _, v, psi_hat = self.split(x)
-        return control_rates(v, psi_hat, *self.estimate_terms(x), *self.law_args,
+        return control_rates(v, psi_hat, *self.estimate_terms(x, t), *self.law_args,
                              *self.setpoint(t), *self.gains)
 
     def rhs(self, x: np.ndarray, t: float = 0.0) -> np.ndarray:
@@ -177,7 +192,7 @@ class ClosedLoop:
             return held_rates(x, data.M, V, b.J, b.acc, b.R, b.p, c.layout, self.held_tau,
                               self.k)
         psi_d, psi_d_dot = self.law.path(t) if self.timed else self.step_setpoint
-        hat, g_hat = self._gather_estimate(x)
+        hat, g_hat = self._gather_estimate(x, t)
         return closed_loop_rates(x, data.M, V, b.J, b.acc, b.R, b.p, hat.J, hat.R,
                                  hat.p, hat.logs, g_hat, c.layout, c.ref_p, *self.law_args,
                                  psi_d, psi_d_dot, *self.gains)

@@ -113,3 +113,32 @@ def _pinv_form(A_hat, u, active, passive, rcond):
     P_aa = P[active][:, active]
     P_ap = P[active][:, passive]
     return np.linalg.pinv(P_aa, rcond) @ (P_ap @ u)
+
+
+@njit(cache=True)
+def feedforward_force(A_hat, tau, force, active, passive, nv):
+    """The generalized force (nv,) that the law compensates as it does gravity (in place of
+    G(q_hat) while a timed path lasts) for a feedforward of motor torques ``tau`` (n_a,) meant to
+    give the generalized force ``force`` (k,) on psi: tau on the motors, and on psi the part of
+    ``force`` that tau does not give at the estimate, force - Q_hat^T tau (Q_hat = -A_theta^-1
+    A_psi at q_hat, r = n). The law's torque is then tau plus the minimum-norm torque of that
+    remainder (and of its PD force): exactly ``force`` on psi whatever internal forces tau
+    holds, so a feedforward interpolated between two points of a path keeps its force to second
+    order, where its internal forces (which differ from point to point) alone would spoil it at
+    first order."""
+    n = active.shape[0]
+    A_theta = np.empty((n, n))
+    for i in range(n):
+        for j in range(n):
+            A_theta[i, j] = A_hat[i, active[j]]
+    # Q^T tau = -A_psi^T A_theta^-T tau
+    w = np.linalg.solve(A_theta.T, tau)
+    out = np.zeros(nv)
+    for j in range(n):
+        out[active[j]] = tau[j]
+    for c in range(passive.shape[0]):
+        given = 0.0
+        for i in range(n):
+            given -= A_hat[i, passive[c]] * w[i]
+        out[passive[c]] = force[c] - given
+    return out

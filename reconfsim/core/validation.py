@@ -383,6 +383,36 @@ class NumberTable(Key):
         return out
 
 
+class ArrayTable(Key):
+    """A table of arrays of numbers by name (a timed path's values per coordinate or motor),
+    each entry an array of ``item`` numbers; the reader gives the names allowed and the length."""
+
+    label = "table of arrays of numbers"
+    types = (dict,)
+
+    def __init__(self, item: Number | None = None, unknown: str = "unknown key"):
+        self.item, self.unknown = Numbers(item or Number()), unknown
+
+    def accepts(self, value: Any) -> bool:
+        return isinstance(value, dict) and all(map(self.item.accepts, value.values()))
+
+    def read(self, src: str, where: str, value: Any, names: Sequence[str],
+             n: int) -> dict[str, tuple[float, ...]]:
+        """Exactly the entries ``names``, each of ``n`` numbers, named ``WHERE.NAME[i]``."""
+        if not isinstance(value, dict):
+            raise ReconfsimError.at(src, where, f"must be {article(self.label)}, got "
+                                    f"{show(value)}")
+        for name in value:
+            if name not in names:
+                raise ReconfsimError.at(src, f"{where}.{name}", f"{self.unknown}; allowed: "
+                                        + one_of(names))
+        missing = [x for x in names if x not in value]
+        if missing:
+            raise ReconfsimError.at(src, where, "needs every one of " + ", ".join(names)
+                                    + "; missing " + ", ".join(missing))
+        return {name: self.item.read(src, f"{where}.{name}", value[name], n) for name in names}
+
+
 class Groups(Key):
     """A table of arrays of strings by name (an arm's lock groups: a name -> its joints)."""
 

@@ -16,6 +16,7 @@ import pinocchio as pin
 from numba import njit
 
 from ..arm.closed_loop import ClosedLoop, ControlLaw
+from ..arm.control import feedforward_force
 from ..arm.description import PRISMATIC
 from ..arm.digital import DigitalControl, Sensors
 from ..arm.friction import JointFriction
@@ -123,12 +124,22 @@ def prepare(sc: Scenario, check_rate: bool = True) -> Experiment:
             points = [sc.psi0] + list(sc.waypoints) + [sc.target]
             path = QuinticPath.through(np.array([[p[n] for n in names] for p in points]),
                                        np.array([sc.speed_limit[n] for n in names]))
+        feedforward = None
+        if sc.timed_path is not None:  # psi_d(t) and the motors' feedforward along it
+            if constraint.r != len(arm.active):
+                raise ReconfsimError.at(src, "timed_path", f"needs a dock and closures "
+                                        f"holding {len(arm.active)} directions (A_theta "
+                                        f"square: the feedforward's force), got r = "
+                                        f"{constraint.r}")
+            path = timed_path(sc, arm)
+            feedforward = path.feedforward
         law = ControlLaw(
             psi_d=np.array([sc.target[n] for n in names]),
             kp=np.array([sc.kp[n] for n in names]), kd=np.array([sc.kd[n] for n in names]),
             K_omega=estimator_gain(sc.estimator_gain, constraint.r),
             printed_sign=sc.printed_sign, path=path, self_motion_damping=sc.self_motion_damping,
-            effort=model.effortLimit[arm.active].copy() if sc.saturate else None)
+            effort=model.effortLimit[arm.active].copy() if sc.saturate else None,
+            feedforward=feedforward)
         system = ClosedLoop(arm, constraint, law, friction, digital_control(sc, arm))
         psi_hat0 = np.array([sc.psi0[n] + sc.initial_error[n] for n in names])
         x0 = np.concatenate((q0, np.zeros(model.nv), psi_hat0))
@@ -147,6 +158,28 @@ def prepare(sc: Scenario, check_rate: bool = True) -> Experiment:
     if sc.on_collision == "stop":
         system.monitor = clearance.monitor
     return Experiment(sc, arm, constraint, system, x0, settings, clearance)
+
+
+def timed_path(sc: Scenario, arm: Arm):
+    """The scenario's ``[timed_path]`` as a :class:`reconfsim.arm.setpoint.TimedPath`, its
+    feedforward checked against the motors' effort (URDF; refused beyond it: the law would clip
+    it and leave the path)."""
+    from ..arm.setpoint import TimedPath
+
+    tp, names, motors = sc.timed_path, arm.passive_names, arm.description.active
+    effort = arm.model.effortLimit[arm.active]
+    for key in ("torque_start", "torque_end"):
+        for j, motor in enumerate(motors):
+            values = np.abs(np.array(tp[key][motor]))
+            i = int(values.argmax())
+            if values[i] > effort[j] * (1.0 + 1e-9):
+                raise ReconfsimError.at(sc.source, f"timed_path.{key}.{motor}[{i}]",
+                                        f"{values[i]:g} N m exceeds the motor's effort "
+                                        f"{effort[j]:g} N m; allowed: |torque| <= {effort[j]:g}")
+    column = lambda key, keys: np.array([tp[key][k] for k in keys], float).T  # noqa: E731
+    return TimedPath(np.array(tp["t"], float), column("psi", names), column("rate", names),
+                     column("torque_start", motors), column("torque_end", motors),
+                     column("force_start", names), column("force_end", names))
 
 
 def joint_friction(sc: Scenario, arm: Arm) -> JointFriction:
@@ -292,8 +325,11 @@ class _Chunk:
         self.g_hat = np.zeros((h, nv))
         self.A = np.zeros((size, m, nv))
 
-    def gather(self, exp: Experiment, i: int, x: np.ndarray, data, data_hat) -> None:
-        """Sample i of the chunk at state x: one Pinocchio pass at q (and one at q_hat)."""
+    def gather(self, exp: Experiment, i: int, x: np.ndarray, data, data_hat,
+               feedforward: np.ndarray | None = None) -> None:
+        """Sample i of the chunk at state x: one Pinocchio pass at q (and one at q_hat); the
+        law's feedforward there (torque (n_a,) [N m], force (k,); None: none) replaces G, as
+        in the right-hand side."""
         system, c = exp.system, exp.constraint
         model, nq, nv = exp.arm.model, system.nq, system.nv
         pin.computeAllTerms(model, data, x[:nq], x[nq:nq + nv])
@@ -309,6 +345,13 @@ class _Chunk:
                         self.logs_hat[i])
             if system.has_gravity:
                 self.g_hat[i] = pin.computeGeneralizedGravity(model, data_hat, q_hat)
+            elif system.feedforward is not None:  # a row an earlier chunk's feedforward took
+                self.g_hat[i] = 0.0
+            if feedforward is not None:  # in place of G, as ClosedLoop._gather_estimate
+                A_hat = estimate_rows(self.J_hat[i], self.R_hat[i], self.p_hat[i],
+                                      self.logs_hat[i], c.layout, c.ref_p)[0]
+                self.g_hat[i] = feedforward_force(A_hat, *feedforward, exp.arm.active,
+                                                  exp.arm.passive, nv)
 
 
 def diagnose(exp: Experiment, traj: Trajectory) -> dict[str, np.ndarray]:
@@ -340,6 +383,8 @@ def diagnose(exp: Experiment, traj: Trajectory) -> dict[str, np.ndarray]:
     size = min(n, SVD_CHUNK)
     chunk = _Chunk(size, exp)
     data, data_hat = arm.model.createData(), arm.model.createData()
+    ff = ([system.feedforward(ti) for ti in traj.t]
+          if law and system.feedforward is not None else None)
 
     def finish(first: int, lo: int, hi: int) -> None:
         """The compiled kernel and the SVDs for rows lo:hi of the chunk at sample ``first``."""
@@ -362,7 +407,7 @@ def diagnose(exp: Experiment, traj: Trajectory) -> dict[str, np.ndarray]:
             for j, x in enumerate(X):
                 if (first + j) % CHECKPOINT_EVERY == 0:
                     checkpoints.reached("diagnose")
-                chunk.gather(exp, j, x, data, data_hat)
+                chunk.gather(exp, j, x, data, data_hat, None if ff is None else ff[first + j])
             j = len(X)
             finish(first, 0, j)
             done, j = first + len(X), 0

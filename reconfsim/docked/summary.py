@@ -24,6 +24,9 @@ if TYPE_CHECKING:  # annotations only: experiment.py does not import this module
 # Settling band: 1 % of a coordinate's step, or this much [m or rad] for one that does not move.
 SETTLE_FRACTION = 0.01
 SETTLE_STILL = 0.01
+# "at the target at rest" of a path's run: |psi - psi_T| and |psi'| within this [m, rad; m/s,
+# rad/s] (a timed path's: the reconfiguration is done, lock the cylinders)
+REACHED_TOL = 1e-3
 
 
 def trajectory_arrays(exp: Experiment, traj: Trajectory, diag: dict) -> dict[str, np.ndarray]:
@@ -90,6 +93,19 @@ def hermite_peak(t: np.ndarray, y: np.ndarray, dy: np.ndarray) -> np.ndarray:
             value = np.abs(y0 + s * (m0 + s * (c2 + s * c3)))
             peak = np.maximum(peak, np.where(inside, value, -np.inf).max(axis=0))
     return peak
+
+
+def reached_at_rest(t: np.ndarray, psi: np.ndarray, psi_rate: np.ndarray,
+                    psi_d: np.ndarray, tol: float | None = None) -> float | None:
+    """The first sample time [s] from which every coordinate stays within ``tol`` of its target
+    and its rate within ``tol`` [m, rad; m/s, rad/s] (default :data:`REACHED_TOL`) to the end;
+    None if not at the last sample."""
+    tol = REACHED_TOL if tol is None else tol
+    outside = (np.abs(psi - psi_d) > tol).any(axis=1) | (np.abs(psi_rate) > tol).any(axis=1)
+    if not outside.any():
+        return float(t[0])
+    last = int(np.nonzero(outside)[0][-1])
+    return None if last == len(t) - 1 else float(t[last + 1])
 
 
 def settling_time(t: np.ndarray, psi: np.ndarray, psi0: np.ndarray,
@@ -193,7 +209,9 @@ def summarize(exp: Experiment, traj: Trajectory, diag: dict) -> dict[str, Any]:
             "settling_time_s": settling_time(t, psi, psi[0], psi_d),
             "path": None if "psi_setpoint" not in diag else {
                 "duration_s": exp.system.law.path.duration,
-                "max_abs_tracking_error": float(np.abs(psi - diag["psi_setpoint"]).max())},
+                "max_abs_tracking_error": float(np.abs(psi - diag["psi_setpoint"]).max()),
+                "reached_at_rest_s": reached_at_rest(t, psi, v[:, arm.passive], psi_d),
+                **({"timed": True} if exp.system.feedforward is not None else {})},
             "peak_torque_Nm": float(tau_act.max()),
             "peak_torque_joint": arm.joint_names[arm.active[int(tau_act.max(axis=0).argmax())]],
             "max_abs_passive_torque": float(np.abs(diag["tau"][:, arm.passive]).max()),
@@ -295,8 +313,13 @@ def format_summary(s: dict[str, Any]) -> str:
                   f"passive {s['max_abs_passive_torque']:g}"),
                  ("saturation", saturation_text(s["saturation"])),
                  ("peak speed", f"{s['peak_active_speed_rad_s']:.3f} rad/s (active)"),
-                 *([("path", f"{s['path']['duration_s']:.2f} s, max |psi - psi_d(t)| "
-                    f"{s['path']['max_abs_tracking_error']:.2e}")] if s.get("path") else []),
+                 *([("path", f"{s['path']['duration_s']:.3f} s"
+                    + (" (timed, with feedforward)" if s["path"].get("timed") else "")
+                    + f", max |psi - psi_d(t)| {s['path']['max_abs_tracking_error']:.2e}; "
+                    + ("target not reached at rest" if s["path"]["reached_at_rest_s"] is None
+                       else f"at the target at rest from {s['path']['reached_at_rest_s']:.3f} s")
+                    + f" (|psi - psi_T| <= {REACHED_TOL:g}, |psi'| <= {REACHED_TOL:g})")]
+                   if s.get("path") else []),
                  ("estimator |e|", f"{est['initial_error']:.2e} -> {est['final_error']:.2e}"),
                  ("min sigma", f"A_theta {s['min_sigma_A_theta']:.3f}, "
                   f"A_psi {s['min_sigma_A_psi']:.3f}")]

@@ -347,6 +347,67 @@ def _render_flown(n: dict) -> str:
         f"balance -F_c / K_p = {a['balance']:g} m and {b['balance']:g} rad."])
 
 
+def _fastest(write: bool, docs: Path) -> dict:
+    """``plan --time-optimal`` of unfold-safe: its own path and the fastest of the paths that
+    keep the margins, each written and run (the runs tests/test_time_optimal.py checks); the
+    figure of the fastest (docs/time_optimal.png)."""
+    import tempfile
+
+    import numpy as np
+
+    from .. import api
+    from ..planning.report import plan_scenario, planned_scenario_toml
+    from ..planning.time_optimal import time_optimal_plan
+
+    out = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for label in ("own", "fastest"):
+            path = Path(tmp) / f"{label}.toml"
+            figure = docs / "time_optimal.png" if write and label == "fastest" else None
+            planned = plan_scenario("unfold-safe", time_optimal=True, write=path,
+                                    figure=figure)
+            timed = planned.timed
+            if label == "own":
+                timed = time_optimal_plan(planned, search=False)
+                path.write_text(planned_scenario_toml(planned.scenario, timed.dock,
+                                                      tuple(planned.scenario.unlocked_names),
+                                                      label, timed))
+            s = api.run(str(path), out=Path(tmp) / f"run-{label}").summary
+            out[label] = {
+                "waypoints": np.round(timed.waypoints, 3).tolist(),
+                "optimal_s": timed.optimal.duration, "bound_s": timed.optimal.lower_bound,
+                "written_s": timed.written.duration, "tried": len(timed.tried),
+                "reached_s": s["path"]["reached_at_rest_s"],
+                "tracking": s["path"]["max_abs_tracking_error"],
+                "final": s["max_abs_final_error"], "peak_torque": s["peak_torque_Nm"],
+                "satellite_m": s["clearance"]["satellite"]["min_m"],
+                "sigma_theta": s["min_sigma_A_theta"], "sigma_psi": s["min_sigma_A_psi"]}
+    return out
+
+
+def _render_fastest(n: dict) -> str:
+    from ..planning.time_optimal import PD_UNFOLD_SETTLING_S
+
+    rows = []
+    for label, what in (("own", "unfold-safe's own path (twist, then lengths)"),
+                        ("fastest", "the fastest found (all at once)")):
+        r = n[label]
+        path = " → ".join("[" + ", ".join(f"{v:g}" for v in w) + "]" for w in r["waypoints"])
+        rows.append(f"| {what}: {path} | {r['optimal_s']:.3f} s | {r['bound_s']:.3f} s "
+                    f"({r['optimal_s'] / r['bound_s']:.2f}) | {133 / r['optimal_s']:.0f}× / "
+                    f"{PD_UNFOLD_SETTLING_S / r['optimal_s']:.1f}× | {r['written_s']:.3f} s | "
+                    f"{r['reached_s']:.3f} s ({r['reached_s'] / r['optimal_s']:.3f}) | "
+                    f"{r['tracking'] * 1e3:.2f} mm | {r['peak_torque']:.2f} N m | "
+                    f"{r['satellite_m'] * 100:.1f} cm | {r['sigma_theta']:.3f} / "
+                    f"{r['sigma_psi']:.3f} |")
+    return "\n".join([
+        "| path | optimal time | lower bound (optimum / bound) | speed-up over unfold-safe "
+        "(133 s) / the PD unfold (27.1 s) | written (95 % effort) | run: at the target at rest "
+        "from (/ optimum) | largest tracking error | peak torque | satellite clearance | "
+        "σ_min(A_θ) / σ_min(A_ψ) |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |", *rows])
+
+
 def _replay(write: bool, docs: Path) -> dict:
     """The unfold's last sample, shown by the browser replay: the picture's numbers are its
     configuration (the pixels are the browser's)."""
@@ -407,6 +468,7 @@ ITEMS: dict[str, tuple[Callable[[bool, Path], dict], Callable[[dict], str] | Non
     "four_bar": (_four_bar, _render_four_bar),
     "mission": (_mission, _render_mission),
     "flown": (_flown, _render_flown),
+    "fastest": (_fastest, _render_fastest),
     "replay": (_replay, None),
 }
 

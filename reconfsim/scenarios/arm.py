@@ -43,6 +43,8 @@ Schema (see README.md for the full example)::
     [[obstacle]] fixed shapes in B the clearance checks like the satellite: name, shape = "box"
                  | "cylinder" | "sphere", size ([x, y, z] | [radius, length] | [radius], m),
                  position [3 x m], rpy [3 x rad] (reconfsim.arm.obstacles)
+    [timed_path] instead of target.speed_limit: a timed setpoint with its feedforward
+                 (``plan --time-optimal --write``; its keys: reconfsim.scenarios.timed_path)
     [[closure]]  further loop closures after the dock, each held where it is at the initial
                  configuration: frame (a frame of the arm), to (a frame, or none: the world),
                  kind = "point" | "weld", directions, name (see reconfsim.chain.closures)
@@ -75,6 +77,7 @@ from ..core.errors import ReconfsimError
 from ..core.validation import (Choice, Either, Fields, Flag, Groups, Integer, Number, Numbers,
                                NumberTable, Strings, Subset, Table, Tables, Text, show)
 from .model_file import read_model_file
+from .timed_path import TIMED_PATH, read_timed_path
 
 PSI_NAMES = CANONICAL.labels  # the canonical arm's: L1 alpha1 L2 alpha2
 MODES = ("reconfigure", "free")
@@ -193,6 +196,7 @@ SCHEMA = Table({
     "dock": Table({"directions": Strings(DIRECTIONS)}),
     "closure": Tables(CLOSURE),
     "obstacle": Tables(OBSTACLE),
+    "timed_path": TIMED_PATH,
 })
 
 
@@ -232,6 +236,9 @@ class Scenario:
         waypoints: intermediate setpoints, each a full psi dict of the unlocked coordinates
             (a coordinate left out holds its previous value); speed_limit: per unlocked
             coordinate [m/s, rad/s]; empty: a step to ``target``.
+        timed_path: ``[timed_path]`` (None: none): {"t": knot times [s], "psi", "rate",
+            "force_start", "force_end": by unlocked label, "torque_start", "torque_end": by
+            motor [N m]}, each a tuple.
     """
 
     name: str
@@ -264,6 +271,7 @@ class Scenario:
     on_collision: str = "warn"
     waypoints: tuple = ()
     speed_limit: dict = field(default_factory=dict)
+    timed_path: dict | None = None
     closures: tuple = ()
     obstacles: tuple = ()
     arm: ArmDescription = CANONICAL
@@ -323,6 +331,7 @@ def from_dict(raw: dict, src: str, default_name: str = "scenario",
     psi0 = {**arm.psi0, **initial.read("psi", {}, arm.labels)}
     target = _target(top, mode, psi0, unlocked)
     waypoints, speed_limit = _path(top.table("target"), psi0, unlocked)
+    timed_path = read_timed_path(top, mode, psi0, target, unlocked, arm)
     control = top.table("control")
     est = top.table("estimator")
     kp, kd = gains(control, "kp", unlocked, 5.0), gains(control, "kd", unlocked, 30.0)
@@ -356,7 +365,7 @@ def from_dict(raw: dict, src: str, default_name: str = "scenario",
         estimator_gain=gain, initial_error=initial_error, kinetic_energy=kinetic_energy,
         psi_rate=psi_rate, directions=tuple(DIRECTIONS[i] for i in rows),
         on_collision=on_collision, waypoints=waypoints, speed_limit=speed_limit,
-        closures=closures, obstacles=read_obstacles(top), arm=arm, arm_urdf=arm_urdf,
+        timed_path=timed_path, closures=closures, obstacles=read_obstacles(top), arm=arm, arm_urdf=arm_urdf,
         **flown, **sim)
 
 
@@ -586,3 +595,4 @@ def _path(target: Fields, psi0: dict, unlocked: tuple[str, ...]) -> tuple[tuple,
         previous = {**previous, **PSI.read(src, f"target.waypoints[{i}]", wp, unlocked)}
         points.append(previous)
     return tuple(points), limits
+
