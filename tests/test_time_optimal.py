@@ -234,12 +234,12 @@ def test_the_search_finds_a_path_no_slower_than_the_scenarios_own(planned_runs):
     # the written timing keeps the headroom: slower than the optimum, by at most its 1/sqrt
     ratio = fastest.written.duration / fastest.optimal.duration
     assert 1.0 < ratio <= 1.0 / math.sqrt(1.0 - TRACKING_HEADROOM) + 1e-9
-    # its feedforward steps at a knot by the s.. step's minimum-norm torque, not by a change of
-    # internal forces (each knot's are those of its more demanding side): 32 effort-fractions
-    # summed over its ~800 knots, where each side's own split gives 168
-    for seg in fastest.written.segments:
-        jumps = np.abs(seg.torque_end[:-1] - seg.torque_start[1:]) / fastest.written.limit
-        assert jumps.sum() / len(jumps) < 0.06
+    # at full effort the torques step at a knot by the s.. step's minimum-norm torque, not by a
+    # change of internal forces (each knot's are those of its more demanding side): 0.0226 of
+    # the efforts a knot on average, 0.0350 with the leaving side's always
+    for seg in fastest.optimal.segments:
+        jumps = np.abs(seg.torque_end[:-1] - seg.torque_start[1:]) / fastest.optimal.limit
+        assert jumps.mean() < 0.028
 
 
 def test_plan_time_optimal_prints_the_figures(tmp_path, capsys):
