@@ -73,6 +73,19 @@ def test_run_writes_the_folder_and_the_replay_as_the_cli(tmp_path):
         rs.run("andrews", out=tmp_path / "a", html=tmp_path / "a.html")  # the arm only
 
 
+def test_a_run_leaves_the_callers_pyplot_as_it_was(tmp_path):
+    """A notebook's backend and open figures are its own: a run's figures neither switch the
+    backend (matplotlib.use) nor stay open in pyplot (a notebook's runs would pile them up)."""
+    code = ("import matplotlib; matplotlib.use('svg'); import matplotlib.pyplot as plt; "
+            "import reconfsim as rs; "
+            f"rs.run('unfold', sim__duration=0.2, out={str(tmp_path / 'out')!r}); "
+            "print(matplotlib.get_backend(), len(plt.get_fignums()))")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          check=True)
+    assert done.stdout.split()[-2:] == ["svg", "0"]
+    assert (tmp_path / "out" / "figures" / "fig7_torques.png").is_file()
+
+
 def test_load_scenario_gives_every_kind():
     assert rs.load_scenario("unfold", ["control.kp=8"]).kp["L1"] == 8.0
     assert rs.load_scenario("mission").mode == "mission"

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..output.figures import DASHES, Reused, clearance_figure, figure, lines, plot, save
+from ..output.figures import DASHES, DPI, Reused, clearance_figure, figure, lines, plot, save
 
 
 def energy_figures(run: dict, folder: Path) -> list[Path]:
@@ -38,12 +38,14 @@ TRANSIENT_S = 2.0
 
 def _torque_figure(t, tau, active, joints, path: Path) -> None:
     """Fig. 7 in two panels: the first TRANSIENT_S seconds, and the whole run scaled to t > that."""
-    import matplotlib
+    # a bare Figure on the Agg canvas, as every other figure: pyplot would keep each Figure
+    # open (a notebook's runs pile them up) and matplotlib.use would switch the user's backend
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")  # files only; never open a window
-    import matplotlib.pyplot as plt
-
-    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(7.0, 5.8))  # own time axes, not shared
+    fig = Figure(figsize=(7.0, 5.8), dpi=DPI)
+    FigureCanvasAgg(fig)
+    ax1, ax2 = fig.subplots(2, 1)  # own time axes, not shared
     fig.subplots_adjust(left=0.11, right=0.97, top=0.94, bottom=0.08, hspace=0.45)
     early = t <= min(TRANSIENT_S, t[-1])
     # lines on top of each other stay apart: a dash pattern per joint, and a joint whose torque
