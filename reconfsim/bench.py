@@ -183,6 +183,9 @@ def clearance_cost(seed: int = 2) -> dict[str, float]:
                                           np.random.default_rng(seed))]
     per_sample = _median_us({"clearance": clearance.distances}, states)["clearance"]
     traj = simulate(exp.system, exp.x0, UNFOLD_S, exp.settings)
+    # untimed first: on a fresh cache the first calls compile their kernels (~30 s)
+    diagnose(exp, traj)
+    clearance.along(traj.x[:2, :exp.system.nq])
     start = time.perf_counter()
     diagnose(exp, traj)
     diagnose_s = time.perf_counter() - start
