@@ -101,21 +101,11 @@ def singular_values(A: np.ndarray, arm: Arm) -> tuple[float, float]:
     """(sigma_min(A_theta), sigma_min(A_psi)): the smallest singular values of the active and
     passive column blocks of A; near zero is a singularity of the closed chain."""
     if not len(arm.passive):
-        return float(_sigma_min(A, arm.active)), math.inf
-    return float(_sigma_min(A, arm.active)), float(_sigma_min(A, arm.passive))
-
-
-def singular_values_batch(A: np.ndarray, arm: Arm) -> np.ndarray:
-    """(k, 2): :func:`singular_values` for a stack of k Jacobians (k, r, nv), in one batched
-    LAPACK call per block (for diagnostics over many samples)."""
-    out = np.full((len(A), 2), np.inf)
-    out[:, 0] = np.linalg.svd(A[:, :, arm.active], compute_uv=False).min(axis=1)
-    if len(arm.passive):
-        out[:, 1] = np.linalg.svd(A[:, :, arm.passive], compute_uv=False).min(axis=1)
-    return out
+        return float(sigma_min(A, arm.active)), math.inf
+    return float(sigma_min(A, arm.active)), float(sigma_min(A, arm.passive))
 
 
 @njit(cache=True)
-def _sigma_min(A, columns):
+def sigma_min(A, columns):
     """The smallest singular value of A[:, columns] (LAPACK gesdd through numba)."""
     return np.linalg.svd(np.ascontiguousarray(A[:, columns]))[1].min()

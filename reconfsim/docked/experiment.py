@@ -21,7 +21,7 @@ from ..arm.description import PRISMATIC
 from ..arm.digital import DigitalControl, Sensors
 from ..arm.friction import JointFriction
 from ..arm.collision import Clearance, along_or_stop
-from ..arm.dock import DockConstraint, singular_values, singular_values_batch
+from ..arm.dock import DockConstraint, sigma_min, singular_values
 from ..arm.estimator import estimator_gain
 from ..arm.model import Arm, load_arm
 from ..arm.rates import control_rates, estimate_rows
@@ -259,9 +259,9 @@ def _free_initial_velocity(sc: Scenario, arm: Arm, constraint: DockConstraint,
 
 
 # Samples per chunk in diagnose: Pinocchio's terms of a chunk are gathered, then one compiled
-# kernel and one batched SVD per block run over it; large enough to amortize the calls, small in
+# kernel runs over it; large enough to amortize the calls, small in
 # memory (the terms take ~2 kB per sample: 8 MB per chunk).
-SVD_CHUNK = 4096
+CHUNK = 4096
 # What a non-physical state makes the diagnostics raise (a factorization or an SVD of non-finite
 # numbers): the run is cut there, it is not an internal error.
 NUMERIC = (np.linalg.LinAlgError, ReconfsimError, ArithmeticError, ValueError)
@@ -272,10 +272,10 @@ CHECKPOINT_EVERY = 256
 @njit(cache=True)
 def _chunk_terms(X, M, V, J, acc, R, p, logs, J_hat, R_hat, p_hat, logs_hat, g_hat, layout,
                  ref_p, law, active, passive, psi_d, psi_d_dot, kp, kd, K_omega, rcond, damping,
-                 effort, A, residual, tau, qdd, wrench, energy):
+                 effort, A, residual, tau, qdd, wrench, energy, sigma):
     """For a chunk of samples, in place: the closures' rows A and residual g, tau, q'' and the
-    closures' forces lambda (9)-(10), and K = 1/2 q'^T M q' (20), from what Pinocchio gave per
-    sample.
+    closures' forces lambda (9)-(10), K = 1/2 q'^T M q' (20) and sigma_min of A_theta and A_psi
+    (inf without passive joints), from what Pinocchio gave per sample.
 
     The same kernels as the right-hand side (:mod:`reconfsim.chain.rows`,
     :func:`reconfsim.arm.rates.control_rates` for Eq. (12) corrected and
@@ -306,6 +306,8 @@ def _chunk_terms(X, M, V, J, acc, R, p, logs, J_hat, R_hat, p_hat, logs_hat, g_h
             tau[i] = 0.0
         qdd[i], wrench[i] = closed_chain_acceleration(M[i], V[i], Ai, gamma, tau[i])
         energy[i] = 0.5 * (v @ (M[i] @ v))
+        sigma[i, 0] = sigma_min(Ai, active)
+        sigma[i, 1] = sigma_min(Ai, passive) if len(passive) else np.inf
 
 
 class _Chunk:
@@ -360,7 +362,7 @@ def diagnose(exp: Experiment, traj: Trajectory) -> dict[str, np.ndarray]:
 
     Per sample, Pinocchio's passes only (``computeAllTerms`` at q, the joint Jacobians at the
     controller's q_hat); per chunk of samples, one compiled kernel (the closures' rows, tau,
-    the forces, K) and one batched SVD per block.
+    the forces, K, the SVDs).
 
     Stops early, never raising, on Ctrl-C or at the first sample whose diagnostics fail or are
     not finite (a state that is finite but no longer physical, e.g. after a gain of 1e308): the
@@ -380,7 +382,7 @@ def diagnose(exp: Experiment, traj: Trajectory) -> dict[str, np.ndarray]:
     wrench, residual = np.full((n, m), np.nan), np.full((n, m), np.nan)
     sigma, energy = np.full((n, 2), np.nan), np.full(n, np.nan)
     qdd = np.full((n, nv), np.nan)
-    size = min(n, SVD_CHUNK)
+    size = min(n, CHUNK)
     chunk = _Chunk(size, exp)
     data, data_hat = arm.model.createData(), arm.model.createData()
     ff = ([system.feedforward(ti) for ti in traj.t]
@@ -396,9 +398,8 @@ def diagnose(exp: Experiment, traj: Trajectory) -> dict[str, np.ndarray]:
                      c.layout, c.ref_p, mode, arm.active, arm.passive,
                      np.ascontiguousarray(psi_d[out]), np.ascontiguousarray(psi_d_dot[out]),
                      *gains, chunk.A[rows], residual[out], tau[out], qdd[out], wrench[out],
-                     energy[out])
+                     energy[out], sigma[out])
         phi[out] = chunk.logs[rows, 0]  # the dock, closure 0: all six of its log6
-        sigma[out] = singular_values_batch(chunk.A[rows], arm)
 
     done, stop, first, j = 0, None, 0, 0
     try:
