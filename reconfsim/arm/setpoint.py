@@ -46,8 +46,17 @@ def quintic_setpoint(t, times, points):
     return position, rate
 
 
+class _Setpoint:
+    """What every setpoint path does with its (position, rate) at t, ``path(t)``."""
+
+    def sample(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(psi_d (N, k), psi_d' (N, k)) at the times t (N,) [s]."""
+        out = [self(ti) for ti in t]
+        return np.array([a for a, _ in out]), np.array([b for _, b in out])
+
+
 @dataclass(frozen=True)
-class QuinticPath:
+class QuinticPath(_Setpoint):
     """A setpoint through waypoints, quintic on each segment.
 
     Attributes:
@@ -90,11 +99,6 @@ class QuinticPath:
     def state(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(position, rate, acceleration) at t [s]: q_d, q_d', q_d'' for computed torque."""
         return quintic_state(float(t), self.times, self.points)
-
-    def sample(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(psi_d (N, k), psi_d' (N, k)) at the times t (N,) [s]."""
-        out = [self(ti) for ti in t]
-        return np.array([a for a, _ in out]), np.array([b for _, b in out])
 
 
 @njit(cache=True)
@@ -141,7 +145,7 @@ def timed_setpoint(t, times, points, rates, torque_start, torque_end, force_star
 
 
 @dataclass(frozen=True)
-class TimedPath:
+class TimedPath(_Setpoint):
     """A setpoint with its feedforward: psi_d(t), psi_d'(t) through knots, and the motors'
     torques that drive the docked chain along it (a time-optimal timing,
     :mod:`reconfsim.planning.time_optimal`).
@@ -183,8 +187,3 @@ class TimedPath:
         if not 0.0 <= t < self.times[-1]:
             return None
         return timed_state(*self._args(t))[2:]
-
-    def sample(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(psi_d (N, k), psi_d' (N, k)) at the times t (N,) [s]."""
-        out = [self(ti) for ti in t]
-        return np.array([a for a, _ in out]), np.array([b for _, b in out])

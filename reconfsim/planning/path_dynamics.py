@@ -179,12 +179,13 @@ def minimax_split(Q: np.ndarray, force: np.ndarray, effort: np.ndarray
     return (tau[0], float(frac[0])) if one else (tau, frac)
 
 
-def split_torque(Q: np.ndarray, force: np.ndarray, effort: np.ndarray
-                 ) -> tuple[np.ndarray, np.ndarray]:
+def split_torque(Q: np.ndarray, force: np.ndarray, effort: np.ndarray,
+                 fraction: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """(tau (..., n_a), max_i |tau_i| / e_i (...)): the split of the generalized force ``force``
     (Q^T tau = force) among the motors: the least sum_i (tau_i / e_i)^2 within the limits
     |tau_i| <= c e_i, c = max(1, the smallest largest fraction the force allows,
-    :func:`minimax_split`), for one Q (n_a, k) or a stack (..., n_a, k).
+    :func:`minimax_split`; ``fraction`` if the caller has it), for one Q (n_a, k) or a stack
+    (..., n_a, k).
 
     A strictly convex program over the n_a - k internal forces mu (tau = tau_0 + N mu): its
     solution is unique and continuous along a path (the minimax split alone is not: where it
@@ -197,7 +198,9 @@ def split_torque(Q: np.ndarray, force: np.ndarray, effort: np.ndarray
     Q, force = np.asarray(Q, float), np.asarray(force, float)
     one = Q.ndim == 2
     Q, force = (Q[None], force[None]) if one else (Q, force)
-    cap = np.maximum(1.0, minimax_split(Q, force, effort)[1] * (1.0 + 1e-9))
+    if fraction is None:
+        fraction = minimax_split(Q, force, effort)[1]
+    cap = np.maximum(1.0, np.reshape(fraction, len(Q)) * (1.0 + 1e-9))
     QtQ = np.einsum("nak,nal->nkl", Q, Q)
     tau0 = np.einsum("nak,nk->na", Q, np.linalg.solve(QtQ, force[..., None])[..., 0])
     N = internal_forces(Q)  # (n, n_a, m)

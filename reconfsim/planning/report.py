@@ -42,10 +42,10 @@ def planned_scenario_toml(sc: Scenario, dp: DockPlan, names, name: str | None = 
     psi0 = {n: sc.psi0[n] for n in names}
     wps = dp.best.waypoints if timed is None else timed.waypoints
     limits = np.array([SPEED_LIMIT[sc.arm.unit(n)] for n in names])
-    path = QuinticPath.through(np.vstack([[psi0[n] for n in names], wps]), limits)
-    duration = math.ceil(path.duration + SETTLE_S)
-    dt, integrator = sc.dt, sc.integrator
-    if timed is not None:
+    if timed is None:  # the quintic path at the speed limit, then SETTLE_S to settle
+        path = QuinticPath.through(np.vstack([[psi0[n] for n in names], wps]), limits)
+        dt, integrator, duration = sc.dt, sc.integrator, math.ceil(path.duration + SETTLE_S)
+    else:
         dt, integrator = TIMED_DT, "rk4"
         duration = round(math.ceil((timed.written.duration + TIMED_SETTLE_S) / dt) * dt, 9)
 

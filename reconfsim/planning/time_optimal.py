@@ -122,7 +122,7 @@ class Timing:
             t_minus = minimax_split(p.Q, f_minus, self.effort)[1]
             t_plus = minimax_split(p.Q, f_plus, self.effort)[1]
             demanding = np.where((t_minus >= t_plus)[:, None], f_minus, f_plus)
-            tau = split_torque(p.Q, demanding, self.effort)[0]
+            tau = split_torque(p.Q, demanding, self.effort, np.maximum(t_minus, t_plus))[0]
             N = internal_forces(p.Q)
             internal = np.einsum("nam,nbm,nb->na", N, N, tau)
             QtQ = np.einsum("nak,nal->nkl", p.Q, p.Q)
