@@ -4,6 +4,7 @@ per-call cost grows with the chain's length (extra modules through the xacro arg
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import time
@@ -183,8 +184,8 @@ def clearance_cost(seed: int = 2) -> dict[str, float]:
                                           np.random.default_rng(seed))]
     per_sample = _median_us({"clearance": clearance.distances}, states)["clearance"]
     traj = simulate(exp.system, exp.x0, UNFOLD_S, exp.settings)
-    # untimed first: on a fresh cache the first calls compile their kernels (~30 s)
-    diagnose(exp, traj)
+    # untimed first, on two samples: on a fresh cache the first calls compile their kernels
+    diagnose(exp, dataclasses.replace(traj, t=traj.t[:2], x=traj.x[:2]))
     clearance.along(traj.x[:2, :exp.system.nq])
     start = time.perf_counter()
     diagnose(exp, traj)

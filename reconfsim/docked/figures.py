@@ -38,7 +38,7 @@ TRANSIENT_S = 2.0
 
 def _torque_figure(t, tau, active, joints, path: Path) -> None:
     """Fig. 7 in two panels: the first TRANSIENT_S seconds, and the whole run scaled to t > that."""
-    # a bare Figure on the Agg canvas, as every other figure: pyplot would keep each Figure
+    # a bare Figure on the Agg canvas, as the other figures: pyplot would keep each Figure
     # open (a notebook's runs pile them up) and matplotlib.use would switch the user's backend
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure

@@ -13,14 +13,14 @@ PANELS = (("free", "std_K_over_K0", "free: std K / K0"),
 
 def accuracy_against_cost(result: dict, path: Path) -> None:
     """Write the figure (PNG) atomically."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
     from ..output.figures import DASHES
 
-    fig, axes = plt.subplots(1, len(PANELS), figsize=(15, 4.6))
+    fig = Figure(figsize=(15, 4.6))  # no pyplot: the caller's backend and figures are its own
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, len(PANELS))
     peers = list(dict.fromkeys(r["peer"] for r in result["free"]["rows"]))
     for ax, (case, key, title) in zip(axes, PANELS):
         for i, peer in enumerate(peers):
@@ -49,5 +49,4 @@ def accuracy_against_cost(result: dict, path: Path) -> None:
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp.png")
     fig.savefig(tmp, dpi=110)
-    plt.close(fig)
     tmp.replace(path)

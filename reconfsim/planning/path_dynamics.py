@@ -184,8 +184,9 @@ def split_torque(Q: np.ndarray, force: np.ndarray, effort: np.ndarray,
     """(tau (..., n_a), max_i |tau_i| / e_i (...)): the split of the generalized force ``force``
     (Q^T tau = force) among the motors: the least sum_i (tau_i / e_i)^2 within the limits
     |tau_i| <= c e_i, c = max(1, the smallest largest fraction the force allows,
-    :func:`minimax_split`; ``fraction`` if the caller has it), for one Q (n_a, k) or a stack
-    (..., n_a, k).
+    :func:`minimax_split`), for one Q (n_a, k) or a stack (..., n_a, k). ``fraction`` (...):
+    that smallest largest fraction, ``minimax_split(Q, force, effort)[1]`` for this very force,
+    when the caller has it (any other value changes the limits).
 
     A strictly convex program over the n_a - k internal forces mu (tau = tau_0 + N mu): its
     solution is unique and continuous along a path (the minimax split alone is not: where it

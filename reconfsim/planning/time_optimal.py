@@ -122,7 +122,8 @@ class Timing:
             t_minus = minimax_split(p.Q, f_minus, self.effort)[1]
             t_plus = minimax_split(p.Q, f_plus, self.effort)[1]
             demanding = np.where((t_minus >= t_plus)[:, None], f_minus, f_plus)
-            tau = split_torque(p.Q, demanding, self.effort, np.maximum(t_minus, t_plus))[0]
+            tau = split_torque(p.Q, demanding, self.effort,
+                               np.where(t_minus >= t_plus, t_minus, t_plus))[0]
             N = internal_forces(p.Q)
             internal = np.einsum("nam,nbm,nb->na", N, N, tau)
             QtQ = np.einsum("nak,nal->nkl", p.Q, p.Q)
@@ -140,7 +141,7 @@ class Timing:
                 bound = np.maximum(1.0, t_own * np.max(self.effort / hard))
                 over = (np.abs(tau_f) / hard).max(axis=1) > bound + 1e-9
                 if over.any():
-                    tau_f[over] = split_torque(p.Q[over], f[over], self.effort)[0]
+                    tau_f[over] = split_torque(p.Q[over], f[over], self.effort, t_own[over])[0]
                 setattr(seg, key, tau_f[part])
 
     def knots(self) -> dict[str, np.ndarray]:
