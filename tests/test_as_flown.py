@@ -341,3 +341,28 @@ def test_a_digital_run_writes_the_torque_it_held_the_readings_and_the_friction(t
     assert result.summary["as_flown"]["friction"]["coulomb"] == {"cyl1_length": 0.2}
     for figure in ("friction.png", "estimator_error.png"):
         assert (tmp_path / "r" / "figures" / figure).stat().st_size > 10_000
+
+
+def test_the_peak_torque_and_the_saturation_see_every_hold_not_only_the_samples():
+    """At 200 Hz with a one-period delay the step's torque is held from 5 ms on, between two
+    20 ms samples: the summary's peak torque and saturation must be those of the same run
+    sampled at every instant (dt = T: each hold is a sample; the steps end on the same instants,
+    so the physics is the same to round-off). Sampled alone, 20 ms saw 9.8 N m of 14.1."""
+    from reconfsim import api
+
+    base = ["sim.duration=1", "control.rate=200", "control.delay=true"]
+    for effort, saturated in ((50.0, False), (12.0, True)):
+        sets = base + [f"model.shoulder_effort={effort}"]
+        every = api.run("unfold", sets + ["sim.dt=0.005"]).summary
+        coarse = api.run("unfold", sets + ["sim.dt=0.02"]).summary
+        assert every["saturation"]["active"] is saturated
+        assert coarse["peak_torque_Nm"] == pytest.approx(every["peak_torque_Nm"], rel=1e-12)
+        assert coarse["peak_torque_joint"] == every["peak_torque_joint"] == "th1"
+        assert (coarse["saturation"]["active"], coarse["saturation"]["joints"]) == \
+            (saturated, every["saturation"]["joints"])
+        if saturated:  # clipped at the effort; its first hold inside the first 20 ms sample
+            assert every["peak_torque_Nm"] == effort
+            assert 0.0 < every["saturation"]["first_s"] <= coarse["saturation"]["first_s"] \
+                <= every["saturation"]["first_s"] + 0.02
+        else:
+            assert every["peak_torque_Nm"] > 14.0

@@ -440,18 +440,24 @@ def _digital_samples(system, x, t, settings, traj, monitor):
     torque, projected after every step. The steps end on every instant k T and every output
     sample i dt (T and dt need not divide each other), at most ``monitor.dt`` [s] long
     (:func:`digital_step`, updated by the loop as the plant's poles move).
-    Records per sample the torque held from that instant on (right-continuous, as psi_hat is)
-    and the motors' last encoder reading."""
+    Records per sample the torque held from that instant on (right-continuous, as psi_hat is),
+    the motors' last encoder reading and ``tau_peak``: each motor's largest |torque| held at any
+    instant of [t[i-1], t[i]] (at 200 Hz a 20 ms sample sees one hold in four: the peak and the
+    saturation must not depend on the sampling)."""
     period = system.control_period
     tol = SAME_INSTANT * period
     project = system.project if settings.drift_compensation else _identity
-    n, nv, n_motors = len(t), system.nv, len(system.arm.active)
+    active = system.arm.active
+    n, nv, n_motors = len(t), system.nv, len(active)
     tau, sensed = np.full((n, nv), np.nan), np.full((n, n_motors), np.nan)
-    traj.extra["per_sample"] = {"tau": tau, "theta_sensed": sensed}
+    peak = np.full((n, n_motors), np.nan)
+    traj.extra["per_sample"] = {"tau": tau, "theta_sensed": sensed, "tau_peak": peak}
     x = system.sample(x, 0.0)
     tau[0], sensed[0] = system.held_tau, system.sampler.sensed
+    peak[0] = np.abs(tau[0, active])
     t_now, k = 0.0, 0  # the time reached and the controller's instants passed
     for i in range(1, n):
+        held = np.abs(tau[i - 1, active])  # the hold in effect from t[i-1]
         while True:
             t_tick = (k + 1) * period
             tick = t_tick <= t[i] + tol
@@ -465,9 +471,11 @@ def _digital_samples(system, x, t, settings, traj, monitor):
             if tick:
                 k += 1
                 x = system.sample(x, k * period)
+                np.maximum(held, np.abs(system.held_tau[active]), out=held)
             if target == t[i]:
                 break
         tau[i], sensed[i] = system.held_tau, system.sampler.sensed
+        peak[i] = held
         yield i, x
 
 

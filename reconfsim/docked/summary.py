@@ -200,7 +200,7 @@ def summarize(exp: Experiment, traj: Trajectory, diag: dict) -> dict[str, Any]:
         err = psi[-1] - psi_d
         est = np.linalg.norm(psi_hat - psi, axis=1)
         below = np.nonzero(est < 1e-6)[0]
-        tau_act = np.abs(diag["tau"][:, arm.active])
+        tau_act = held_peaks(traj, np.abs(diag["tau"][:, arm.active]))
         out.update({
             "targets": dict(zip(names, psi_d.tolist())),
             "final_psi": dict(zip(names, psi[-1].tolist())),
@@ -222,7 +222,7 @@ def summarize(exp: Experiment, traj: Trajectory, diag: dict) -> dict[str, Any]:
                                                                qdd[:, arm.passive]).tolist())),
             "peak_dock_force_N": float(np.linalg.norm(diag["wrench"][:, :3], axis=1).max()),
             "peak_dock_moment_Nm": float(np.linalg.norm(diag["wrench"][:, 3:], axis=1).max()),
-            "saturation": saturation(exp, t, diag["tau"]),
+            "saturation": saturation(exp, t, tau_act),
             "estimator": {
                 "initial_error": float(est[0]), "final_error": float(est[-1]),
                 "time_below_1e-6_s": float(t[below[0]]) if len(below) else None,
@@ -233,12 +233,23 @@ def summarize(exp: Experiment, traj: Trajectory, diag: dict) -> dict[str, Any]:
     return out
 
 
-def saturation(exp: Experiment, t: np.ndarray, tau: np.ndarray) -> dict[str, Any]:
+def held_peaks(traj: Trajectory, sampled: np.ndarray) -> np.ndarray:
+    """Each motor's |torque| (N, n_a) [N m] per sample for the peak and the saturation: a
+    digital controller's largest hold since the previous sample (``tau_peak`` of its run,
+    :func:`reconfsim.chain.stepping._digital_samples`), else the ``sampled`` torques."""
+    peak = traj.extra.get("per_sample", {}).get("tau_peak")
+    return sampled if peak is None else peak[:len(traj.t)]
+
+
+def saturation(exp: Experiment, t: np.ndarray, tau_active: np.ndarray) -> dict[str, Any]:
     """Whether the motor torque limits (URDF ``effort``, scenario ``control.saturate``) were
-    reached: when first and last [s], on which joints, and the limits [N m]."""
+    reached: when first and last [s], on which joints, and the limits [N m]; ``tau_active``
+    (N, n_a): the motors' |torque| per sample (:func:`held_peaks`)."""
     law, arm = exp.system.law, exp.arm
     if law is None or law.effort is None:
         return {"enabled": False, "active": False}
+    tau = np.zeros((len(t), arm.model.nv))
+    tau[:, arm.active] = tau_active
     return motor_saturation(arm, t, tau, np.asarray(law.effort, dtype=float))[0]
 
 
