@@ -23,12 +23,16 @@ import pinocchio as pin
 from ..chain.dynamics import ClosedChainDynamics, slot_acceleration
 from ..chain.stepping import EndStopError, outside_range
 from ..core.errors import SingularConfigurationError
-from .control import PINV_RCOND, SELF_MOTION_DAMPING, feedforward_force
+from .control import PINV_RCOND, SELF_MOTION_DAMPING
 from .digital import DigitalControl, Sampler
 from .dock import DockConstraint, singular_values
 from .friction import JointFriction
 from .model import Arm
-from .rates import closed_loop_rates, control_rates, estimate_rows, free_rates, held_rates
+from .rates import (closed_loop_rates, compensated_force, control_rates, estimate_rows,
+                    free_rates, held_rates)
+
+# The compiled law's "no feedforward" (a timed path's torques and force are (n_a,), (k,)).
+NO_FEEDFORWARD = (np.zeros(0), np.zeros(0))
 
 
 @dataclass(frozen=True)
@@ -137,9 +141,11 @@ class ClosedLoop:
 
     # --- controller and estimator -------------------------------------------------------------
     def _gather_estimate(self, x: np.ndarray, t: float = 0.0):
-        """(the closures' slots, G) at q_hat: what the controller can compute; while the law's
-        feedforward lasts (at t [s]), its generalized force in place of G: the torques on the
-        path, gravity's share included (the law compensates either the same way)."""
+        """(the closures' slots, G, the feedforward) at q_hat: what the controller can compute.
+        The feedforward at t [s] is (the motors' torques on the path, their generalized force)
+        while the law's path lasts, else two empty arrays: the compiled law then compensates its
+        force in place of G (:func:`reconfsim.arm.rates.compensated_force`; it holds gravity's
+        share)."""
         model, data = self.arm.model, self._data_hat
         q_hat = self.q_hat(x)
         pin.computeJointJacobians(model, data, q_hat)
@@ -147,20 +153,17 @@ class ClosedLoop:
         g_hat = (pin.computeGeneralizedGravity(model, data, q_hat) if self.has_gravity
                  else self._zero_tau)
         ff = None if self.feedforward is None else self.feedforward(t)
-        if ff is not None:  # in place of G while it lasts: it holds gravity's share
-            c = self.constraint
-            A_hat = estimate_rows(hat.J, hat.R, hat.p, hat.logs, c.layout, c.ref_p)[0]
-            g_hat = feedforward_force(A_hat, *ff, self.arm.active, self.arm.passive, self.nv)
-        return hat, g_hat
+        return hat, g_hat, (NO_FEEDFORWARD if ff is None else ff)
 
     def estimate_terms(self, x: np.ndarray, t: float = 0.0
                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(A (r x nv), Phi (r,), G (nv,)) at q_hat: the closures' stacked rows and residual
         and gravity (with the feedforward at t [s]), as the controller computes them."""
-        hat, g_hat = self._gather_estimate(x, t)
+        hat, g_hat, ff = self._gather_estimate(x, t)
         A_hat, phi_hat = estimate_rows(hat.J, hat.R, hat.p, hat.logs, self.constraint.layout,
                                        self.constraint.ref_p)
-        return A_hat, phi_hat, g_hat
+        return A_hat, phi_hat, compensated_force(A_hat, g_hat, *ff, self.arm.active,
+                                                 self.arm.passive)
 
     def setpoint(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """(psi_d, psi_d') at t [s]: the law's path, or its step."""
@@ -192,10 +195,10 @@ class ClosedLoop:
             return held_rates(x, data.M, V, b.J, b.acc, b.R, b.p, c.layout, self.held_tau,
                               self.k)
         psi_d, psi_d_dot = self.law.path(t) if self.timed else self.step_setpoint
-        hat, g_hat = self._gather_estimate(x, t)
+        hat, g_hat, ff = self._gather_estimate(x, t)
         return closed_loop_rates(x, data.M, V, b.J, b.acc, b.R, b.p, hat.J, hat.R,
-                                 hat.p, hat.logs, g_hat, c.layout, c.ref_p, *self.law_args,
-                                 psi_d, psi_d_dot, *self.gains)
+                                 hat.p, hat.logs, g_hat, *ff, c.layout, c.ref_p,
+                                 *self.law_args, psi_d, psi_d_dot, *self.gains)
 
     def plant_acceleration(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """q'' (nv,) of Eq. (9) under the generalized force tau (nv,) and the plant's friction."""

@@ -17,7 +17,7 @@ from numba import njit
 from ..chain.projection import closed_chain_acceleration
 from ..chain.rows import stack_jacobian, stack_motion, stack_residual
 from ..core.errors import SingularConfigurationError
-from .control import reconfiguration_torque
+from .control import feedforward_force, reconfiguration_torque
 from .estimator import passive_rate_terms
 
 @njit(cache=True)
@@ -104,8 +104,19 @@ def control_rates(v, psi_hat, A_hat, phi_hat, g_hat, active, passive, psi_d, psi
 
 
 @njit(cache=True)
-def closed_loop_rates(x, M, V, J, acc, R, p, Jh, Rh, ph, logs_h, g_hat, layout, ref_p, active,
-                      passive, psi_d, psi_d_dot, kp, kd, K_omega, rcond, damping, effort):
+def compensated_force(A_hat, g_hat, ff_tau, ff_force, active, passive):
+    """What the law compensates at q_hat: G(q_hat), or while a timed path lasts (``ff_tau``
+    not empty) its feedforward's generalized force in its place
+    (:func:`reconfsim.arm.control.feedforward_force`)."""
+    if ff_tau.shape[0] == 0:
+        return g_hat
+    return feedforward_force(A_hat, ff_tau, ff_force, active, passive, g_hat.shape[0])
+
+
+@njit(cache=True)
+def closed_loop_rates(x, M, V, J, acc, R, p, Jh, Rh, ph, logs_h, g_hat, ff_tau, ff_force, layout,
+                      ref_p, active, passive, psi_d, psi_d_dot, kp, kd, K_omega, rcond, damping,
+                      effort):
     """x' = [q', q'', psi_hat'] under the corrected reconfiguration law and estimator.
 
     Args:
@@ -113,6 +124,8 @@ def closed_loop_rates(x, M, V, J, acc, R, p, Jh, Rh, ph, logs_h, g_hat, layout, 
         M, V, J, acc, R, p, layout: as in :func:`free_rates`, at the true (q, q').
         Jh, Rh, ph, logs_h: the closures' slots at the estimate q_hat; g_hat: G(q_hat);
             ref_p: the closure set's fixed reference points.
+        ff_tau, ff_force: a timed path's feedforward at this instant ((n_a,), (k,)), or empty:
+            :func:`compensated_force`.
         active, passive, psi_d, psi_d_dot, kp, kd, K_omega, rcond, damping, effort: as in
             :func:`control_rates`.
     """
@@ -121,7 +134,8 @@ def closed_loop_rates(x, M, V, J, acc, R, p, Jh, Rh, ph, logs_h, g_hat, layout, 
     k = passive.shape[0]
     v = x[nv:2 * nv]
     A_hat, phi_hat = estimate_rows(Jh, Rh, ph, logs_h, layout, ref_p)
-    tau, psi_hat_dot = control_rates(v, x[2 * nv:], A_hat, phi_hat, g_hat, active, passive,
+    g = compensated_force(A_hat, g_hat, ff_tau, ff_force, active, passive)
+    tau, psi_hat_dot = control_rates(v, x[2 * nv:], A_hat, phi_hat, g, active, passive,
                                      psi_d, psi_d_dot, kp, kd, K_omega, rcond, damping, effort)
     A, gamma = stack_motion(J, acc, R, p, v, layout[0], layout[1], layout[2], layout[3],
                             layout[4])

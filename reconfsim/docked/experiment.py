@@ -270,9 +270,9 @@ CHECKPOINT_EVERY = 256
 
 
 @njit(cache=True)
-def _chunk_terms(X, M, V, J, acc, R, p, logs, J_hat, R_hat, p_hat, logs_hat, g_hat, layout,
-                 ref_p, law, active, passive, psi_d, psi_d_dot, kp, kd, K_omega, rcond, damping,
-                 effort, A, residual, tau, qdd, wrench, energy, sigma):
+def _chunk_terms(X, M, V, J, acc, R, p, logs, J_hat, R_hat, p_hat, logs_hat, g_hat, fed, ff_tau,
+                 ff_force, layout, ref_p, law, active, passive, psi_d, psi_d_dot, kp, kd, K_omega,
+                 rcond, damping, effort, A, residual, tau, qdd, wrench, energy, sigma):
     """For a chunk of samples, in place: the closures' rows A and residual g, tau, q'' and the
     closures' forces lambda (9)-(10), K = 1/2 q'^T M q' (20) and sigma_min of A_theta and A_psi
     (inf without passive joints), from what Pinocchio gave per sample.
@@ -286,7 +286,9 @@ def _chunk_terms(X, M, V, J, acc, R, p, logs, J_hat, R_hat, p_hat, logs_hat, g_h
     Args:
         X: the chunk's states (S, nx); M, V: (S, nv, nv), (S, nv) at them.
         J, acc, R, p, logs: the closures' slots at each sample's q (the plant's); J_hat, R_hat,
-            p_hat, logs_hat, g_hat: at its estimate q_hat (read with ``law``).
+            p_hat, logs_hat, g_hat: at its estimate q_hat (read with ``law``); where ``fed``,
+            the feedforward ff_tau, ff_force of a timed path in place of g_hat, as in the
+            right-hand side (:func:`reconfsim.arm.control.feedforward_force`).
         layout, ref_p: the closure set's; psi_d, psi_d_dot: the setpoint at each sample (S, k).
     """
     kind, a, t, start, axes = layout
@@ -299,7 +301,10 @@ def _chunk_terms(X, M, V, J, acc, R, p, logs, J_hat, R_hat, p_hat, logs_hat, g_h
         if law == 1:
             A_hat, phi_hat = estimate_rows(J_hat[i], R_hat[i], p_hat[i], logs_hat[i], layout,
                                            ref_p)
-            tau[i] = control_rates(v, X[i, 2 * nv:], A_hat, phi_hat, g_hat[i], active, passive,
+            g = g_hat[i]
+            if fed[i]:
+                g = feedforward_force(A_hat, ff_tau[i], ff_force[i], active, passive, nv)
+            tau[i] = control_rates(v, X[i, 2 * nv:], A_hat, phi_hat, g, active, passive,
                                    psi_d[i], psi_d_dot[i], kp, kd, K_omega, rcond, damping,
                                    effort)[0]
         elif law == 0:
@@ -325,6 +330,9 @@ class _Chunk:
         self.J_hat, self.R_hat = np.zeros((h, F, 6, nv)), np.tile(np.eye(3), (h, F, 1, 1))
         self.p_hat, self.logs_hat = np.zeros((h, F, 3)), np.zeros((h, K, 6))
         self.g_hat = np.zeros((h, nv))
+        n_a, k = len(exp.arm.active), len(exp.arm.passive)
+        self.fed = np.zeros(h, dtype=np.bool_)
+        self.ff_tau, self.ff_force = np.zeros((h, n_a)), np.zeros((h, k))
         self.A = np.zeros((size, m, nv))
 
     def gather(self, exp: Experiment, i: int, x: np.ndarray, data, data_hat,
@@ -347,13 +355,9 @@ class _Chunk:
                         self.logs_hat[i])
             if system.has_gravity:
                 self.g_hat[i] = pin.computeGeneralizedGravity(model, data_hat, q_hat)
-            elif system.feedforward is not None:  # a row an earlier chunk's feedforward took
-                self.g_hat[i] = 0.0
-            if feedforward is not None:  # in place of G, as ClosedLoop._gather_estimate
-                A_hat = estimate_rows(self.J_hat[i], self.R_hat[i], self.p_hat[i],
-                                      self.logs_hat[i], c.layout, c.ref_p)[0]
-                self.g_hat[i] = feedforward_force(A_hat, *feedforward, exp.arm.active,
-                                                  exp.arm.passive, nv)
+            self.fed[i] = feedforward is not None  # in place of G, as in the right-hand side
+            if feedforward is not None:
+                self.ff_tau[i], self.ff_force[i] = feedforward
 
 
 def diagnose(exp: Experiment, traj: Trajectory) -> dict[str, np.ndarray]:
@@ -395,6 +399,7 @@ def diagnose(exp: Experiment, traj: Trajectory) -> dict[str, np.ndarray]:
         _chunk_terms(X[rows], chunk.M[rows], chunk.V[rows], chunk.J[rows], chunk.acc[rows],
                      chunk.R[rows], chunk.p[rows], chunk.logs[rows], chunk.J_hat[hat],
                      chunk.R_hat[hat], chunk.p_hat[hat], chunk.logs_hat[hat], chunk.g_hat[hat],
+                     chunk.fed[hat], chunk.ff_tau[hat], chunk.ff_force[hat],
                      c.layout, c.ref_p, mode, arm.active, arm.passive,
                      np.ascontiguousarray(psi_d[out]), np.ascontiguousarray(psi_d_dot[out]),
                      *gains, chunk.A[rows], residual[out], tau[out], qdd[out], wrench[out],
