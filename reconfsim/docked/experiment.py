@@ -259,8 +259,8 @@ def _free_initial_velocity(sc: Scenario, arm: Arm, constraint: DockConstraint,
 
 
 # Samples per chunk in diagnose: Pinocchio's terms of a chunk are gathered, then one compiled
-# kernel runs over it; large enough to amortize the calls, small in
-# memory (the terms take ~2 kB per sample: 8 MB per chunk).
+# kernel runs over it; large enough to amortize the calls, small in memory (the terms take
+# ~2 kB per sample: 8 MB per chunk).
 CHUNK = 4096
 # What a non-physical state makes the diagnostics raise (a factorization or an SVD of non-finite
 # numbers): the run is cut there, it is not an internal error.
