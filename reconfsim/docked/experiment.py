@@ -16,7 +16,6 @@ import pinocchio as pin
 from numba import njit
 
 from ..arm.closed_loop import ClosedLoop, ControlLaw
-from ..arm.control import feedforward_force
 from ..arm.description import PRISMATIC
 from ..arm.digital import DigitalControl, Sensors
 from ..arm.friction import JointFriction
@@ -24,7 +23,7 @@ from ..arm.collision import Clearance, along_or_stop
 from ..arm.dock import DockConstraint, sigma_min, singular_values
 from ..arm.estimator import estimator_gain
 from ..arm.model import Arm, load_arm
-from ..arm.rates import control_rates, estimate_rows
+from ..arm.rates import compensated_force, control_rates, estimate_rows
 from ..chain.rows import stack_motion, stack_residual
 from ..chain.closures import Closure, check_closure
 from ..chain.projection import closed_chain_acceleration
@@ -288,7 +287,7 @@ def _chunk_terms(X, M, V, J, acc, R, p, logs, J_hat, R_hat, p_hat, logs_hat, g_h
         J, acc, R, p, logs: the closures' slots at each sample's q (the plant's); J_hat, R_hat,
             p_hat, logs_hat, g_hat: at its estimate q_hat (read with ``law``); where ``fed``,
             the feedforward ff_tau, ff_force of a timed path in place of g_hat, as in the
-            right-hand side (:func:`reconfsim.arm.control.feedforward_force`).
+            right-hand side (:func:`reconfsim.arm.rates.compensated_force`).
         layout, ref_p: the closure set's; psi_d, psi_d_dot: the setpoint at each sample (S, k).
     """
     kind, a, t, start, axes = layout
@@ -301,9 +300,8 @@ def _chunk_terms(X, M, V, J, acc, R, p, logs, J_hat, R_hat, p_hat, logs_hat, g_h
         if law == 1:
             A_hat, phi_hat = estimate_rows(J_hat[i], R_hat[i], p_hat[i], logs_hat[i], layout,
                                            ref_p)
-            g = g_hat[i]
-            if fed[i]:
-                g = feedforward_force(A_hat, ff_tau[i], ff_force[i], active, passive, nv)
+            w = ff_tau.shape[1] if fed[i] else 0  # empty: G, as in the right-hand side
+            g = compensated_force(A_hat, g_hat[i], ff_tau[i, :w], ff_force[i], active, passive)
             tau[i] = control_rates(v, X[i, 2 * nv:], A_hat, phi_hat, g, active, passive,
                                    psi_d[i], psi_d_dot[i], kp, kd, K_omega, rcond, damping,
                                    effort)[0]

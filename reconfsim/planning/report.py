@@ -493,9 +493,10 @@ def format_timing(planned: Planned) -> list[str]:
                  f"{T / lb:.2f}")
     if _the_papers_unfold(sc):
         safe = scenarios.load("unfold-safe", []).duration
+        pd = PD_UNFOLD_SETTLING_S
         lines.append(f"    speed-up: {safe / T:.1f}x over unfold-safe ({safe:g} s: its path "
-                     f"tracked at 0.05 m/s and 0.1 rad/s, then settled), {PD_UNFOLD_SETTLING_S / T:.1f}x "
-                     f"over the PD unfold's settling ({PD_UNFOLD_SETTLING_S:g} s)")
+                     f"tracked at 0.05 m/s and 0.1 rad/s, then settled), {pd / T:.1f}x "
+                     f"over the PD unfold's settling ({pd:g} s)")
     elif sc.speed_limit:
         lines.append(f"    speed-up: {sc.duration / T:.1f}x over this scenario's own run "
                      f"({sc.duration:g} s)")

@@ -365,7 +365,8 @@ def from_dict(raw: dict, src: str, default_name: str = "scenario",
         estimator_gain=gain, initial_error=initial_error, kinetic_energy=kinetic_energy,
         psi_rate=psi_rate, directions=tuple(DIRECTIONS[i] for i in rows),
         on_collision=on_collision, waypoints=waypoints, speed_limit=speed_limit,
-        timed_path=timed_path, closures=closures, obstacles=read_obstacles(top), arm=arm, arm_urdf=arm_urdf,
+        timed_path=timed_path, closures=closures, obstacles=read_obstacles(top), arm=arm,
+        arm_urdf=arm_urdf,
         **flown, **sim)
 
 
@@ -595,4 +596,3 @@ def _path(target: Fields, psi0: dict, unlocked: tuple[str, ...]) -> tuple[tuple,
         previous = {**previous, **PSI.read(src, f"target.waypoints[{i}]", wp, unlocked)}
         points.append(previous)
     return tuple(points), limits
-
